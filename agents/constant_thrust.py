@@ -1,0 +1,151 @@
+"""Constant-thrust baseline and the hover-equilibrium check.
+
+The baseline applies the static hover thrusts ``hover_thrusts(params)`` (N) and zero body
+moments, forever. From the exact hover configuration it must not move: that confirms the
+physics equilibrium (and the layout) before any agent trains. From a perturbed state it does
+not recover, which is what the learned and classical controllers are for.
+
+CLI::
+
+    python -m agents.constant_thrust [--n 3] [--duration 10] [--dt 0.005] [--plot FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from slung_env.dynamics import DEFAULT_DT, SlungState, hover_state, hover_thrusts, step_packed
+from slung_env.params import SystemParams
+
+#: Default pass/fail tolerance of the hover check (m for positions, rad for angles).
+HOVER_TOL = 1e-10
+
+
+class ConstantThrustPolicy:
+    """Hover thrusts and zero moments, whatever the observation.
+
+    ``inputs()`` gives the physical inputs ``(f (n,), M (n, 3))``. Called on an environment
+    observation it returns the matching action (see ``act``).
+    """
+
+    name = "constant_thrust"
+
+    def __init__(self, params: SystemParams):
+        self.params = params
+        self.f = hover_thrusts(params)
+        self.M = np.zeros((params.n, 3))
+
+    def inputs(self):
+        return self.f.copy(), self.M.copy()
+
+    def packed_inputs(self, batch: int = 1) -> np.ndarray:
+        """The kernel's input array U (batch, n, 4): ``(f_i, M_i)`` per quad."""
+        U = np.zeros((batch, self.params.n, 4))
+        U[..., 0] = self.f
+        return U
+
+
+def _angle_between_rotations(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Rotation angle (rad) of Ra^T Rb, accurate near zero: |Ra - Rb|_F = 2 sqrt2 sin(a/2)."""
+    d = np.linalg.norm((Ra - Rb).reshape(Ra.shape[:-2] + (9,)), axis=-1)
+    return 2.0 * np.arcsin(np.minimum(d / (2.0 * math.sqrt(2.0)), 1.0))
+
+
+def _angle_between_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (rad) between unit vectors, accurate near zero: |a - b| = 2 sin(a/2)."""
+    return 2.0 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=-1) / 2.0, 1.0))
+
+
+@dataclass
+class HoverCheckResult:
+    """Outcome of ``hover_check``. Drifts are maxima over time (and over quads)."""
+
+    passed: bool
+    max_drift: dict
+    tol: float
+    duration: float
+    dt: float
+    n: int
+    times: np.ndarray = field(repr=False)
+    states: np.ndarray = field(repr=False)
+
+    def report(self) -> str:
+        lines = [f"constant-thrust hover check: n={self.n}, {self.duration:g} s at dt={self.dt:g} s"]
+        units = {"payload_position": "m", "payload_attitude": "rad", "link_direction": "rad",
+                 "quad_attitude": "rad"}
+        for k, v in self.max_drift.items():
+            lines.append(f"  max |{k} drift| = {v:.3e} {units[k]}")
+        lines.append(f"  tolerance {self.tol:.0e}: {'PASS' if self.passed else 'FAIL'}")
+        return "\n".join(lines)
+
+
+def hover_check(params: SystemParams, duration: float = 10.0, dt: float = DEFAULT_DT,
+                tol: float = HOVER_TOL, f=None, x0=(0.0, 0.0, 0.0)) -> HoverCheckResult:
+    """Roll out the constant-thrust baseline from the hover layout and measure the drift.
+
+    ``f`` (N, shape (n,)) overrides the thrusts (e.g. equal thrusts on an asymmetric layout,
+    which must FAIL). Passes when every drift is below ``tol``.
+    """
+    if not (np.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be a finite number > 0 (s), got {duration!r}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+    start = hover_state(params, x0)
+    policy = ConstantThrustPolicy(params)
+    U = policy.packed_inputs()
+    if f is not None:
+        f = np.asarray(f, dtype=np.float64)
+        if f.shape != (params.n,):
+            raise ValueError(f"f must have shape ({params.n},), got {f.shape}")
+        U[0, :, 0] = f
+    steps = int(round(duration / dt))
+    states = np.empty((steps + 1, params.state_dim))
+    states[0] = start.data
+    S = start.data[None].copy()
+    for k in range(steps):
+        step_packed(params, S, U, dt)
+        states[k + 1] = S[0]
+    st = SlungState.from_array(states)
+    drift = {
+        "payload_position": float(np.max(np.linalg.norm(st.x0 - start.x0, axis=-1))),
+        "payload_attitude": float(np.max(_angle_between_rotations(st.R0, start.R0))),
+        "link_direction": float(np.max(_angle_between_vectors(st.q, start.q))),
+        "quad_attitude": float(np.max(_angle_between_rotations(st.R, start.R))),
+    }
+    passed = bool(all(np.isfinite(v) and v < tol for v in drift.values()))
+    return HoverCheckResult(passed, drift, tol, duration, dt, params.n,
+                            np.arange(steps + 1) * dt, states)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--n", type=int, default=3, help="number of quads (paper layout), default 3")
+    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds (default 10)")
+    ap.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"step in s (default {DEFAULT_DT})")
+    ap.add_argument("--tol", type=float, default=HOVER_TOL, help="pass/fail tolerance (m, rad)")
+    ap.add_argument("--plot", metavar="FILE", help="save the time-series figure (PNG)")
+    args = ap.parse_args(argv)
+    try:
+        params = SystemParams.paper_example(args.n)
+        res = hover_check(params, args.duration, args.dt, args.tol)
+    except ValueError as exc:
+        ap.error(str(exc))
+    print(res.report())
+    if args.plot:
+        from slung_env.plotting import plot_timeseries
+
+        path = plot_timeseries(params, res.times, res.states, args.plot,
+                               title=f"constant-thrust hover, n={args.n}: "
+                                     f"{'PASS' if res.passed else 'FAIL'}")
+        print(f"  plot written to {path}")
+    return 0 if res.passed else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,404 @@
+"""Dynamics of n quadrotors carrying a rigid-body payload on rigid massless links.
+
+The model of Lee, Sreenath & Kumar (CDC 2013) in its corrected form
+(``shared/spec/physics.md``). The equations live once, in the compiled kernel
+``slung_env.kernel``; this module is its user-facing API, batched on an optional leading
+axis B.
+
+Conventions
+-----------
+* Inertial frame: e1, e2 horizontal, **e3 points DOWN**; gravity is ``+g e3``. Altitude is
+  ``-x[2]``. ``hat(a) b = a x b``.
+* Units: SI (m, s, kg, N, N m, rad).
+* Payload: position ``x0`` and velocity ``v0`` (inertial), attitude ``R0`` in SO(3) (body
+  to inertial), angular velocity ``Omega0`` (payload body frame).
+* Link i: unit vector ``q_i`` (inertial) FROM quad i TO its attachment point ``rho_i``
+  (payload body frame): hanging below a quad, ``q_i = +e3``. ``omega_i`` is its angular
+  velocity (inertial), kept perpendicular to ``q_i``.
+* Quad i: attitude ``R_i`` (body to inertial), body rate ``Omega_i``, total thrust
+  ``f_i`` (N) along ``-R_i e3`` (thrust force ``u_i = -f_i R_i e3``), body moment ``M_i``
+  (N m, quad body frame).
+* Quad positions are derived: ``x_i = x0 + R0 rho_i - l_i q_i``.
+* Tension ``T_i`` (N) is positive when the link pulls; a cable could not push.
+
+State layout
+------------
+``SlungState`` wraps one packed float64 array ``data`` of shape ``(18 + 18 n,)`` or
+``(B, 18 + 18 n)``; its fields are views into it::
+
+    x0 (3) v0 (3) R0 (3x3) Omega0 (3) | then per quad: q (3) omega (3) R (3x3) Omega (3)
+
+Integrator
+----------
+``step`` is classical RK4 with the inputs held constant, followed by re-projection onto the
+manifold (Newton-Schulz polar iterations for every rotation, normalisation of ``q`` and
+removal of ``q . omega``). The error of the default step is reported by
+``benchmarks/bench_physics.py``.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import kernel
+from .params import SystemParams
+
+#: Default integrator step (s): the env's default physics step (100 Hz control, 2 substeps).
+DEFAULT_DT = 0.005
+#: Batches at least this large run on all cores (``numba.prange``); smaller run serially.
+PARALLEL_MIN_BATCH = int(os.environ.get("SLUNG_PARALLEL_MIN_BATCH", "256"))
+
+_FIELDS = ("x0", "v0", "R0", "Omega0", "q", "omega", "R", "Omega")
+
+
+def _n_of(D: int) -> int:
+    n, r = divmod(D - 18, 18)
+    if r or n < 1:
+        raise ValueError(f"packed state length must be 18 + 18 n with n >= 1, got {D}")
+    return n
+
+
+class SlungState:
+    """State of the whole system (or a batch of B systems) as views on one packed array.
+
+    Build it from fields, ``SlungState(x0, v0, R0, Omega0, q, omega, R, Omega)`` with
+    unbatched shapes (3,), (3,), (3,3), (3,), (n,3), (n,3), (n,3,3), (n,3) or the same with a
+    leading B, or wrap a packed array with ``SlungState.from_array(data)``. The fields are
+    writable views of ``data``.
+    """
+
+    __slots__ = ("data",)
+
+    def __init__(self, x0, v0, R0, Omega0, q, omega, R, Omega):
+        q = np.asarray(q, dtype=np.float64)
+        if q.ndim not in (2, 3) or q.shape[-1] != 3:
+            raise ValueError(f"q must have shape (n, 3) or (B, n, 3), got {q.shape}")
+        batch, n = q.shape[:-2], q.shape[-2]
+        expect = {"x0": (3,), "v0": (3,), "R0": (3, 3), "Omega0": (3,), "q": (n, 3),
+                  "omega": (n, 3), "R": (n, 3, 3), "Omega": (n, 3)}
+        values = dict(zip(_FIELDS, (x0, v0, R0, Omega0, q, omega, R, Omega)))
+        data = np.empty(batch + (18 + 18 * n,))
+        state = SlungState.from_array(data)
+        for name in _FIELDS:
+            arr = np.asarray(values[name], dtype=np.float64)
+            if arr.shape != batch + expect[name]:
+                raise ValueError(f"{name} must have shape {batch + expect[name]}, got {arr.shape}")
+            getattr(state, name)[...] = arr
+        self.data = data
+
+    @classmethod
+    def from_array(cls, data: np.ndarray) -> "SlungState":
+        """Wrap a packed (18 + 18 n,) or (B, 18 + 18 n) float64 array (no copy)."""
+        data = np.asarray(data, dtype=np.float64)
+        if data.ndim not in (1, 2):
+            raise ValueError(f"packed state must be 1-D or 2-D (B, D), got shape {data.shape}")
+        _n_of(data.shape[-1])
+        obj = cls.__new__(cls)
+        obj.data = data
+        return obj
+
+    # ------------------------------------------------------------------ shapes
+    @property
+    def n(self) -> int:
+        return _n_of(self.data.shape[-1])
+
+    @property
+    def batch_shape(self) -> tuple:
+        return self.data.shape[:-1]
+
+    @property
+    def batched(self) -> bool:
+        return self.data.ndim == 2
+
+    def _quads(self) -> np.ndarray:
+        return self.data[..., 18:].reshape(self.batch_shape + (self.n, 18))
+
+    # ------------------------------------------------------------------ fields (views)
+    @property
+    def x0(self):
+        return self.data[..., 0:3]
+
+    @property
+    def v0(self):
+        return self.data[..., 3:6]
+
+    @property
+    def R0(self):
+        return self.data[..., 6:15].reshape(self.batch_shape + (3, 3))
+
+    @property
+    def Omega0(self):
+        return self.data[..., 15:18]
+
+    @property
+    def q(self):
+        return self._quads()[..., 0:3]
+
+    @property
+    def omega(self):
+        return self._quads()[..., 3:6]
+
+    @property
+    def R(self):
+        return self._quads()[..., 6:15].reshape(self.batch_shape + (self.n, 3, 3))
+
+    @property
+    def Omega(self):
+        return self._quads()[..., 15:18]
+
+    # ------------------------------------------------------------------ helpers
+    def copy(self) -> "SlungState":
+        return SlungState.from_array(self.data.copy())
+
+    def __getitem__(self, idx) -> "SlungState":
+        """Index the batch axis (``state[b]`` is system b)."""
+        if not self.batched:
+            raise IndexError("an unbatched SlungState has no batch axis to index")
+        return SlungState.from_array(self.data[idx])
+
+    def __len__(self) -> int:
+        if not self.batched:
+            raise TypeError("an unbatched SlungState has no length")
+        return self.data.shape[0]
+
+    @staticmethod
+    def stack(states) -> "SlungState":
+        """Stack unbatched states of equal n into a batch."""
+        return SlungState.from_array(np.stack([s.data for s in states]))
+
+    def as_dict(self) -> dict:
+        """Field name -> copy of its array."""
+        return {k: np.array(getattr(self, k)) for k in _FIELDS}
+
+    def __repr__(self) -> str:
+        return f"SlungState(n={self.n}, batch_shape={self.batch_shape})"
+
+
+# --------------------------------------------------------------------------- argument checks
+def _rows(state: SlungState, params: SystemParams) -> np.ndarray:
+    if not isinstance(state, SlungState):
+        raise TypeError(f"state must be a SlungState, got {type(state).__name__}")
+    if state.n != params.n:
+        raise ValueError(f"state has n={state.n} quads but params has n={params.n}")
+    return np.ascontiguousarray(state.data.reshape(-1, params.state_dim))
+
+
+def _inputs(params: SystemParams, state: SlungState, f, M, B: int) -> np.ndarray:
+    """Pack thrusts f (..., n) and moments M (..., n, 3) into the kernel's U (B, n, 4)."""
+    n = params.n
+    batch = state.batch_shape
+    f = np.asarray(f, dtype=np.float64)
+    M = np.asarray(M, dtype=np.float64)
+    if f.shape != batch + (n,):
+        raise ValueError(f"f must have shape {batch + (n,)}, got {f.shape}")
+    if M.shape != batch + (n, 3):
+        raise ValueError(f"M must have shape {batch + (n, 3)}, got {M.shape}")
+    U = np.empty((B, n, 4))
+    U[..., 0] = f.reshape(B, n)
+    U[..., 1:] = M.reshape(B, n, 3)
+    return U
+
+
+def _packed(params: SystemParams):
+    # cached on the (frozen) params object
+    P = params.__dict__.get("_kernel_params")
+    if P is None:
+        P = kernel.pack_params(params)
+        object.__setattr__(params, "_kernel_params", P)
+    return P
+
+
+# --------------------------------------------------------------------------- public API
+def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
+                substeps: int = 1) -> None:
+    """Advance packed states ``S`` (B, D) **in place** by ``substeps`` RK4 steps of ``dt``.
+
+    The low-level entry the environments use: no copies and no checks beyond numba's
+    types. ``U`` (B, n, 4) holds ``(f_i, M_i)`` per quad, C-contiguous float64.
+    """
+    P = _packed(params)
+    B = S.shape[0]
+    if B >= PARALLEL_MIN_BATCH:
+        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B))
+    else:
+        kernel.step_serial(S, U, P, dt, substeps)
+
+
+def _nchunks(B: int) -> int:
+    import numba
+
+    return max(1, min(B, 8 * numba.get_num_threads()))
+
+
+def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
+         substeps: int = 1) -> SlungState:
+    """The state after ``substeps`` RK4 steps of ``dt`` (s) with thrusts ``f`` (N) and
+    moments ``M`` (N m) held constant; re-projected onto SO(3) and S^2. Returns a new state.
+    """
+    dt = float(dt)
+    if not np.isfinite(dt) or dt <= 0.0:
+        raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
+    if int(substeps) != substeps or substeps < 1:
+        raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    S = _rows(state, params).copy()
+    U = _inputs(params, state, f, M, S.shape[0])
+    step_packed(params, S, U, dt, int(substeps))
+    return SlungState.from_array(S.reshape(state.data.shape))
+
+
+def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:
+    """Time derivatives of every field, returned in a ``SlungState`` of the same layout
+    (``.x0`` holds dx0/dt, ``.R0`` holds dR0/dt, and so on)."""
+    S = _rows(state, params)
+    U = _inputs(params, state, f, M, S.shape[0])
+    dS = np.empty_like(S)
+    kernel.derivatives_batch(S, U, _packed(params), dS)
+    return SlungState.from_array(dS.reshape(state.data.shape))
+
+
+def tensions(params: SystemParams, state: SlungState, f, M=None) -> np.ndarray:
+    """Link tensions T (N), shape (n,) or (B, n); positive when the link pulls.
+
+    ``M`` does not enter the tensions (moments act on the quad attitudes only); it is
+    accepted so the call mirrors ``derivatives``.
+    """
+    S = _rows(state, params)
+    if M is None:
+        M = np.zeros(state.batch_shape + (params.n, 3))
+    U = _inputs(params, state, f, M, S.shape[0])
+    T = np.empty((S.shape[0], params.n))
+    kernel.tensions_batch(S, U, _packed(params), T)
+    return T.reshape(state.batch_shape + (params.n,))
+
+
+def quad_positions(params: SystemParams, state: SlungState) -> np.ndarray:
+    """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` (m, inertial): (n, 3) or (B, n, 3)."""
+    return quad_positions_velocities(params, state)[0]
+
+
+def quad_positions_velocities(params: SystemParams, state: SlungState):
+    """Quad positions (m) and velocities (m/s), inertial, each (n, 3) or (B, n, 3)."""
+    S = _rows(state, params)
+    X = np.empty((S.shape[0], params.n, 3))
+    V = np.empty_like(X)
+    kernel.quad_pos_vel_batch(S, _packed(params), X, V)
+    shape = state.batch_shape + (params.n, 3)
+    return X.reshape(shape), V.reshape(shape)
+
+
+def energy(params: SystemParams, state: SlungState):
+    """Total mechanical energy (J): kinetic energy of payload and quads (translation and
+    rotation) plus gravitational potential ``-g e3 . (m0 x0 + sum m_i x_i)``."""
+    S = _rows(state, params)
+    E = np.empty(S.shape[0])
+    kernel.energy_batch(S, _packed(params), E)
+    return E.reshape(state.batch_shape) if state.batched else float(E[0])
+
+
+def constraint_errors(state: SlungState) -> dict:
+    """Largest violation of each manifold constraint (over the batch and quads)."""
+    I = np.eye(3)
+    R0, R = state.R0, state.R
+    err = lambda X: np.max(np.abs(np.swapaxes(X, -1, -2) @ X - I))  # noqa: E731
+    return {
+        "R0_orthogonality": float(err(R0)),
+        "R0_det": float(np.max(np.abs(np.linalg.det(R0) - 1.0))),
+        "R_orthogonality": float(err(R)),
+        "R_det": float(np.max(np.abs(np.linalg.det(R) - 1.0))),
+        "q_norm": float(np.max(np.abs(np.linalg.norm(state.q, axis=-1) - 1.0))),
+        "q_dot_omega": float(np.max(np.abs(np.sum(state.q * state.omega, axis=-1)))),
+    }
+
+
+# --------------------------------------------------------------------------- hover
+def hover_state(params: SystemParams, x0=(0.0, 0.0, 0.0)) -> SlungState:
+    """The hover configuration: payload at ``x0`` (m), identity attitudes, links vertical
+    (``q_i = e3``, quads directly above their attachment points), all velocities zero."""
+    x0 = np.asarray(x0, dtype=np.float64)
+    if x0.shape != (3,) or not np.all(np.isfinite(x0)):
+        raise ValueError(f"x0 must be 3 finite numbers (m), got {x0!r}")
+    n = params.n
+    q = np.zeros((n, 3))
+    q[:, 2] = 1.0
+    return SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q, np.zeros((n, 3)),
+                      np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3)))
+
+
+def hover_tensions(params: SystemParams) -> np.ndarray:
+    """Static link tensions T (N) holding the payload at hover (links vertical).
+
+    Solves ``sum T_i = m0 g`` and ``sum T_i rho_i,xy = 0`` (zero net moment about the
+    payload centre of mass) with ``T >= 0``, taking the minimum-norm solution where several
+    exist. Raises ``ValueError`` where none exists: the payload centre of mass lies outside
+    the convex hull of the attachment points.
+    """
+    A = np.vstack([np.ones(params.n), params.rho[:, 0], params.rho[:, 1]])
+    b = np.array([params.m0 * params.g, 0.0, 0.0])
+    return min_norm_nonneg(A, b, what="hover tensions", hint=(
+        "no non-negative link tensions hold the payload at hover: its centre of mass "
+        "(the origin of the payload frame) lies outside the convex hull of the attachment "
+        f"points rho[:, :2] = {params.rho[:, :2].round(6).tolist()}"))
+
+
+def hover_thrusts(params: SystemParams) -> np.ndarray:
+    """Thrust f_i = m_i g + T_i (N) of each quad at hover, T from ``hover_tensions``."""
+    return params.m * params.g + hover_tensions(params)
+
+
+def min_norm_nonneg(A: np.ndarray, b: np.ndarray, what: str = "solution", hint: str = "",
+                    tol: float = 1e-12) -> np.ndarray:
+    """argmin |x|^2 subject to A x = b, x >= 0 (exact, by a primal active-set method).
+
+    Each iterate solves the equality-constrained least-norm problem on the free set
+    exactly (to rounding), so a feasible answer satisfies ``A x = b`` to machine precision.
+    Feasibility is checked first with an LP (scipy's HiGHS); ``ValueError(hint)`` if none.
+    """
+    from scipy.optimize import linprog
+
+    A = np.asarray(A, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    k, n = A.shape
+    x = np.linalg.lstsq(A, b, rcond=None)[0]
+    scale = max(1.0, float(np.max(np.abs(b))))
+    if np.min(x) >= -tol * scale and np.allclose(A @ x, b, rtol=0, atol=1e-9 * scale):
+        return np.maximum(x, 0.0)
+    lp = linprog(np.zeros(n), A_eq=A, b_eq=b, bounds=[(0, None)] * n, method="highs")
+    if lp.status != 0:
+        raise ValueError(hint or f"no non-negative {what} exists")
+    # primal active-set (Nocedal & Wright, alg. 16.3) with identity Hessian, from the LP vertex
+    x = np.maximum(lp.x, 0.0)
+    active = set(np.flatnonzero(x <= tol * scale))
+    for _ in range(10 * n + 10):
+        free = np.array([i for i in range(n) if i not in active], dtype=int)
+        # step p minimising |x + p|^2 with A p = 0 and p_i = 0 on the active set
+        Af = A[:, free]
+        target = np.zeros(n)
+        target[free] = _least_norm(Af, b)
+        p = target - x
+        if np.max(np.abs(p)) <= tol * scale:
+            # stationary: multipliers of the active bounds must be >= 0
+            nu = np.linalg.lstsq(Af.T, x[free], rcond=None)[0]
+            lam = x - A.T @ nu
+            act = sorted(active)
+            if not act or min(lam[act]) >= -tol * scale:
+                return np.maximum(x, 0.0)
+            active.discard(act[int(np.argmin(lam[act]))])
+            continue
+        neg = [i for i in free if p[i] < 0]
+        alpha, block = 1.0, None
+        for i in neg:
+            a_i = -x[i] / p[i]
+            if a_i < alpha:
+                alpha, block = a_i, i
+        x = x + alpha * p
+        if block is not None:
+            x[block] = 0.0
+            active.add(block)
+    raise RuntimeError(f"{what}: active-set iteration did not converge")
+
+
+def _least_norm(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.linalg.lstsq(A, b, rcond=None)[0]

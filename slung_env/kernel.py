@@ -1,0 +1,421 @@
+"""The compiled physics kernel: the one implementation of the equations of motion.
+
+Pure functions over packed float64 arrays, compiled with numba. No environment logic.
+``slung_env.dynamics`` wraps them in a friendly API; the environments call the batched
+entry points directly. Conventions, equations and state layout are documented in
+``slung_env.dynamics`` (spec: ``shared/spec/physics.md``).
+
+Packed state row (length 18 + 18 n)::
+
+    [x0(3) v0(3) R0(9, row-major) Omega0(3) | q_i(3) omega_i(3) R_i(9) Omega_i(3) for i < n]
+
+Packed parameters ``P`` (one float64 array, see ``pack_params``)::
+
+    [m0, g, J0 (9), J0inv (9) | per quad: rho_i (3), m_i, l_i, J_i (9), J_i^-1 (9)]
+
+Inputs ``U`` are (n, 4) per system: ``U[i] = (f_i, M_i1, M_i2, M_i3)``.
+
+Small vectors and matrices are numba tuples (3 and 9 floats, row-major) so the inner loops
+never touch the heap. The 6x6 payload system is solved by block elimination with the
+3x3 blocks (its matrix is symmetric positive definite). Re-projection onto SO(3) uses
+Newton-Schulz iterations (no SVD); S^2 uses normalisation and removes ``q . omega``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+# "contract" lets LLVM fuse multiply-adds; no reassociation, so results stay deterministic.
+_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
+#: Newton-Schulz iterations after each RK4 step (quadratic convergence: 2 take an
+#: orthogonality error of 1e-6, far above what one RK4 step leaves, to machine precision).
+NS_ITERS = 2
+#: Offsets inside a packed row.
+X0, V0, R0_, OM0, PAYLOAD = 0, 3, 6, 15, 18
+Q, W, R_, OM, QUAD = 0, 3, 6, 15, 18
+
+
+#: Offsets inside the packed parameters.
+PM0, PG, PJ0, PJ0I, PQUADS = 0, 1, 2, 11, 20
+PRHO, PM, PL, PJ, PJI, PQUAD = 0, 3, 4, 5, 14, 23
+
+
+def pack_params(p) -> np.ndarray:
+    """The kernel's packed parameter array from a ``SystemParams``."""
+    quads = np.concatenate([p.rho, p.m[:, None], p.l[:, None], p.J.reshape(-1, 9),
+                            p.Jinv.reshape(-1, 9)], axis=1)
+    P = np.concatenate([[p.m0, p.g], p.J0.ravel(), p.J0inv.ravel(), quads.ravel()])
+    P.setflags(write=False)
+    return P
+
+
+# ----------------------------------------------------------------------------- tuples
+@njit(**_JIT)
+def v3(a, o):
+    return (a[o], a[o + 1], a[o + 2])
+
+
+@njit(**_JIT)
+def m9(a, o):
+    return (a[o], a[o + 1], a[o + 2], a[o + 3], a[o + 4], a[o + 5], a[o + 6], a[o + 7], a[o + 8])
+
+
+@njit(**_JIT)
+def add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit(**_JIT)
+def sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(**_JIT)
+def scl(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@njit(**_JIT)
+def dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(**_JIT)
+def cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(**_JIT)
+def mv(A, x):
+    """A x."""
+    return (A[0] * x[0] + A[1] * x[1] + A[2] * x[2],
+            A[3] * x[0] + A[4] * x[1] + A[5] * x[2],
+            A[6] * x[0] + A[7] * x[1] + A[8] * x[2])
+
+
+@njit(**_JIT)
+def mtv(A, x):
+    """A^T x."""
+    return (A[0] * x[0] + A[3] * x[1] + A[6] * x[2],
+            A[1] * x[0] + A[4] * x[1] + A[7] * x[2],
+            A[2] * x[0] + A[5] * x[1] + A[8] * x[2])
+
+
+@njit(**_JIT)
+def mm(A, B):
+    """A B."""
+    return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
+            A[0] * B[2] + A[1] * B[5] + A[2] * B[8],
+            A[3] * B[0] + A[4] * B[3] + A[5] * B[6], A[3] * B[1] + A[4] * B[4] + A[5] * B[7],
+            A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
+            A[6] * B[0] + A[7] * B[3] + A[8] * B[6], A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
+            A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
+
+
+@njit(**_JIT)
+def mtm(A, B):
+    """A^T B."""
+    return (A[0] * B[0] + A[3] * B[3] + A[6] * B[6], A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
+            A[0] * B[2] + A[3] * B[5] + A[6] * B[8],
+            A[1] * B[0] + A[4] * B[3] + A[7] * B[6], A[1] * B[1] + A[4] * B[4] + A[7] * B[7],
+            A[1] * B[2] + A[4] * B[5] + A[7] * B[8],
+            A[2] * B[0] + A[5] * B[3] + A[8] * B[6], A[2] * B[1] + A[5] * B[4] + A[8] * B[7],
+            A[2] * B[2] + A[5] * B[5] + A[8] * B[8])
+
+
+@njit(**_JIT)
+def madd(A, B, s):
+    """A + s B."""
+    return (A[0] + s * B[0], A[1] + s * B[1], A[2] + s * B[2], A[3] + s * B[3], A[4] + s * B[4],
+            A[5] + s * B[5], A[6] + s * B[6], A[7] + s * B[7], A[8] + s * B[8])
+
+
+@njit(**_JIT)
+def outer(a, b):
+    return (a[0] * b[0], a[0] * b[1], a[0] * b[2], a[1] * b[0], a[1] * b[1], a[1] * b[2],
+            a[2] * b[0], a[2] * b[1], a[2] * b[2])
+
+
+@njit(**_JIT)
+def hat(a):
+    return (0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0)
+
+
+@njit(**_JIT)
+def inv3(A):
+    """Inverse of a 3x3 (adjugate / determinant)."""
+    c00 = A[4] * A[8] - A[5] * A[7]
+    c01 = A[5] * A[6] - A[3] * A[8]
+    c02 = A[3] * A[7] - A[4] * A[6]
+    det = A[0] * c00 + A[1] * c01 + A[2] * c02
+    s = 1.0 / det
+    return (c00 * s, (A[2] * A[7] - A[1] * A[8]) * s, (A[1] * A[5] - A[2] * A[4]) * s,
+            c01 * s, (A[0] * A[8] - A[2] * A[6]) * s, (A[2] * A[3] - A[0] * A[5]) * s,
+            c02 * s, (A[1] * A[6] - A[0] * A[7]) * s, (A[0] * A[4] - A[1] * A[3]) * s)
+
+
+# ----------------------------------------------------------------------------- parameters
+@njit(**_JIT)
+def n_quads(P):
+    return (P.shape[0] - PQUADS) // PQUAD
+
+
+@njit(**_JIT)
+def quad_params(P, i):
+    """(rho_i, m_i, l_i) of quad i."""
+    o = PQUADS + PQUAD * i
+    return v3(P, o + PRHO), P[o + PM], P[o + PL]
+
+
+# ----------------------------------------------------------------------------- equations
+@njit(**_JIT)
+def payload_accel(s, U, P, h, u):
+    """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
+
+    Also fills the scratch rows ``h[i] = R0 hat(Omega0)^2 rho_i`` and ``u[i] = -f_i R_i e3``
+    (n x 3 each) for the caller.
+    """
+    m0 = P[PM0]
+    J0 = m9(P, PJ0)
+    R0 = m9(s, R0_)
+    Om0 = v3(s, OM0)
+    A11 = (m0, 0.0, 0.0, 0.0, m0, 0.0, 0.0, 0.0, m0)
+    A12 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    A22 = J0
+    r1 = (0.0, 0.0, 0.0)
+    r2 = scl(-1.0, cross(Om0, mv(J0, Om0)))
+    for i in range(n_quads(P)):
+        rh, mi, li = quad_params(P, i)
+        o = PAYLOAD + QUAD * i
+        q = v3(s, o + Q)
+        w = v3(s, o + W)
+        fi = U[i, 0]
+        ui = (-fi * s[o + R_ + 2], -fi * s[o + R_ + 5], -fi * s[o + R_ + 8])
+        hi = mv(R0, cross(Om0, cross(Om0, rh)))
+        b = scl(dot(q, ui) - mi * li * dot(w, w) - mi * dot(q, hi), q)   # b_i
+        z = cross(rh, mtv(R0, q))                                          # hat(rho_i) R0^T q_i
+        A11 = madd(A11, outer(q, q), mi)
+        A12 = madd(A12, outer(q, z), mi)
+        A22 = madd(A22, outer(z, z), mi)
+        r1 = add(r1, b)
+        r2 = add(r2, cross(rh, mtv(R0, b)))
+        for k in range(3):
+            h[i, k] = hi[k]
+            u[i, k] = ui[k]
+    # block elimination: [A11 A12; A12^T A22] [a; dOm0] = [r1; r2]
+    A11i = inv3(A11)
+    Y = mm(A11i, A12)                                                      # A11^-1 A12
+    S = madd(A22, mtm(A12, Y), -1.0)                                       # Schur complement
+    ya = mv(A11i, r1)
+    dOm0 = mv(inv3(S), sub(r2, mtv(A12, ya)))
+    a = sub(ya, mv(Y, dOm0))
+    return a, dOm0
+
+
+@njit(**_JIT)
+def link_accel(s, P, i, a, dOm0, h):
+    """``c_i = a + R0 hat(Omega0)^2 rho_i - R0 hat(rho_i) dOmega0`` (inertial)."""
+    rh = v3(P, PQUADS + PQUAD * i + PRHO)
+    return add(add(a, v3(h[i], 0)), scl(-1.0, mv(m9(s, R0_), cross(rh, dOm0))))
+
+
+@njit(**_JIT)
+def derivatives_row(s, U, P, ds, h, u):
+    """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
+
+    ``h`` and ``u`` are (n, 3) scratch arrays.
+    """
+    a, dOm0 = payload_accel(s, U, P, h, u)
+    for k in range(3):
+        ds[X0 + k] = s[V0 + k]
+    ds[V0], ds[V0 + 1], ds[V0 + 2] = a[0], a[1], a[2] + P[PG]
+    dR0 = mm(m9(s, R0_), hat(v3(s, OM0)))
+    for k in range(9):
+        ds[R0_ + k] = dR0[k]
+    ds[OM0], ds[OM0 + 1], ds[OM0 + 2] = dOm0
+    for i in range(n_quads(P)):
+        _, mi, li = quad_params(P, i)
+        o = PAYLOAD + QUAD * i
+        op = PQUADS + PQUAD * i
+        q = v3(s, o + Q)
+        w = v3(s, o + W)
+        Om = v3(s, o + OM)
+        c = link_accel(s, P, i, a, dOm0, h)
+        dq = cross(w, q)
+        dw = sub(scl(1.0 / li, cross(q, c)), scl(1.0 / (mi * li), cross(q, v3(u[i], 0))))
+        dR = mm(m9(s, o + R_), hat(Om))
+        Mi = (U[i, 1], U[i, 2], U[i, 3])
+        dOm = mv(m9(P, op + PJI), sub(Mi, cross(Om, mv(m9(P, op + PJ), Om))))
+        for k in range(3):
+            ds[o + Q + k] = dq[k]
+            ds[o + W + k] = dw[k]
+            ds[o + OM + k] = dOm[k]
+        for k in range(9):
+            ds[o + R_ + k] = dR[k]
+    return a, dOm0
+
+
+@njit(**_JIT)
+def tensions_row(s, U, P, T, h, u):
+    """Link tensions T_i (N, positive = pulling) at state s under inputs U."""
+    a, dOm0 = payload_accel(s, U, P, h, u)
+    for i in range(n_quads(P)):
+        _, mi, li = quad_params(P, i)
+        o = PAYLOAD + QUAD * i
+        q = v3(s, o + Q)
+        w = v3(s, o + W)
+        c = link_accel(s, P, i, a, dOm0, h)
+        T[i] = mi * dot(q, c) + mi * li * dot(w, w) - dot(q, v3(u[i], 0))
+
+
+@njit(**_JIT)
+def quad_pos_vel_row(s, P, x, v):
+    """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial)."""
+    x0 = v3(s, X0)
+    v0 = v3(s, V0)
+    R0 = m9(s, R0_)
+    Om0 = v3(s, OM0)
+    for i in range(n_quads(P)):
+        rh, _, li = quad_params(P, i)
+        o = PAYLOAD + QUAD * i
+        q = v3(s, o + Q)
+        w = v3(s, o + W)
+        xi = sub(add(x0, mv(R0, rh)), scl(li, q))
+        vi = sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q)))
+        for k in range(3):
+            x[i, k] = xi[k]
+            v[i, k] = vi[k]
+
+
+@njit(**_JIT)
+def energy_row(s, P, x, v):
+    """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays."""
+    g = P[PG]
+    m0 = P[PM0]
+    quad_pos_vel_row(s, P, x, v)
+    v0 = v3(s, V0)
+    Om0 = v3(s, OM0)
+    E = 0.5 * m0 * dot(v0, v0) + 0.5 * dot(Om0, mv(m9(P, PJ0), Om0)) - g * m0 * s[X0 + 2]
+    for i in range(n_quads(P)):
+        _, mi, _ = quad_params(P, i)
+        o = PAYLOAD + QUAD * i
+        Om = v3(s, o + OM)
+        vi = v3(v[i], 0)
+        Ji = m9(P, PQUADS + PQUAD * i + PJ)
+        E += 0.5 * mi * dot(vi, vi) + 0.5 * dot(Om, mv(Ji, Om)) - g * mi * x[i, 2]
+    return E
+
+
+@njit(**_JIT)
+def project_rotation(s, o):
+    """Newton-Schulz polar iterations X <- X (3 I - X^T X) / 2 on the 3x3 at offset o."""
+    X = m9(s, o)
+    for _ in range(NS_ITERS):
+        Y = mm(X, mtm(X, X))
+        X = (1.5 * X[0] - 0.5 * Y[0], 1.5 * X[1] - 0.5 * Y[1], 1.5 * X[2] - 0.5 * Y[2],
+             1.5 * X[3] - 0.5 * Y[3], 1.5 * X[4] - 0.5 * Y[4], 1.5 * X[5] - 0.5 * Y[5],
+             1.5 * X[6] - 0.5 * Y[6], 1.5 * X[7] - 0.5 * Y[7], 1.5 * X[8] - 0.5 * Y[8])
+    for k in range(9):
+        s[o + k] = X[k]
+
+
+@njit(**_JIT)
+def project_row(s, n):
+    """Put a packed state back on SO(3) x (TS^2 x SO(3))^n."""
+    project_rotation(s, R0_)
+    for i in range(n):
+        o = PAYLOAD + QUAD * i
+        q = v3(s, o + Q)
+        q = scl(1.0 / np.sqrt(dot(q, q)), q)
+        w = v3(s, o + W)
+        w = sub(w, scl(dot(q, w), q))
+        for k in range(3):
+            s[o + Q + k] = q[k]
+            s[o + W + k] = w[k]
+        project_rotation(s, o + R_)
+
+
+@njit(**_JIT)
+def rk4_row(s, U, P, dt, work, h, u):
+    """One RK4 step of length dt followed by re-projection, in place on row ``s``.
+
+    ``work`` is a (3, D) scratch array, ``h`` and ``u`` are (n, 3).
+    """
+    D = s.shape[0]
+    y, k, acc = work[0], work[1], work[2]
+    derivatives_row(s, U, P, k, h, u)                                      # k1
+    for j in range(D):
+        acc[j] = k[j]
+        y[j] = s[j] + 0.5 * dt * k[j]
+    derivatives_row(y, U, P, k, h, u)                                      # k2
+    for j in range(D):
+        acc[j] += 2.0 * k[j]
+        y[j] = s[j] + 0.5 * dt * k[j]
+    derivatives_row(y, U, P, k, h, u)                                      # k3
+    for j in range(D):
+        acc[j] += 2.0 * k[j]
+        y[j] = s[j] + dt * k[j]
+    derivatives_row(y, U, P, k, h, u)                                      # k4
+    for j in range(D):
+        s[j] = s[j] + (dt / 6.0) * (acc[j] + k[j])
+    project_row(s, n_quads(P))
+
+
+# ----------------------------------------------------------------------------- batched
+@njit(**_JIT)
+def _step_rows(S, U, P, dt, substeps, lo, hi):
+    n = n_quads(P)
+    work = np.empty((3, S.shape[1]))
+    h = np.empty((n, 3))
+    u = np.empty((n, 3))
+    for b in range(lo, hi):
+        for _ in range(substeps):
+            rk4_row(S[b], U[b], P, dt, work, h, u)
+
+
+@njit(**_JIT)
+def step_serial(S, U, P, dt, substeps):
+    """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S."""
+    _step_rows(S, U, P, dt, substeps, 0, S.shape[0])
+
+
+@njit(parallel=True, **_JIT)
+def step_parallel(S, U, P, dt, substeps, nchunks):
+    """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads."""
+    B = S.shape[0]
+    for c in prange(nchunks):
+        _step_rows(S, U, P, dt, substeps, (c * B) // nchunks, ((c + 1) * B) // nchunks)
+
+
+@njit(**_JIT)
+def derivatives_batch(S, U, P, dS):
+    n = n_quads(P)
+    h = np.empty((n, 3))
+    u = np.empty((n, 3))
+    for b in range(S.shape[0]):
+        derivatives_row(S[b], U[b], P, dS[b], h, u)
+
+
+@njit(**_JIT)
+def tensions_batch(S, U, P, T):
+    n = n_quads(P)
+    h = np.empty((n, 3))
+    u = np.empty((n, 3))
+    for b in range(S.shape[0]):
+        tensions_row(S[b], U[b], P, T[b], h, u)
+
+
+@njit(**_JIT)
+def quad_pos_vel_batch(S, P, X, V):
+    for b in range(S.shape[0]):
+        quad_pos_vel_row(S[b], P, X[b], V[b])
+
+
+@njit(**_JIT)
+def energy_batch(S, P, E):
+    n = n_quads(P)
+    x = np.empty((n, 3))
+    v = np.empty((n, 3))
+    for b in range(S.shape[0]):
+        E[b] = energy_row(S[b], P, x, v)
