@@ -5,7 +5,8 @@ Imports are lazy so ``python -m agents.<module>`` runs cleanly.
 
 import importlib
 
-_EXPORTS = {"ConstantThrustPolicy": "constant_thrust", "hover_check": "constant_thrust"}
+_EXPORTS = {"Policy": "base", "ConstantThrustPolicy": "constant_thrust",
+            "hover_check": "constant_thrust"}
 __all__ = list(_EXPORTS)
 
 

@@ -22,23 +22,33 @@ import numpy as np
 from slung_env.dynamics import DEFAULT_DT, SlungState, hover_state, hover_thrusts, step_packed
 from slung_env.params import SystemParams
 
+from .base import Policy
+
 #: Default pass/fail tolerance of the hover check (m for positions, rad for angles).
 HOVER_TOL = 1e-10
 
 
-class ConstantThrustPolicy:
-    """Hover thrusts and zero moments, whatever the observation.
+class ConstantThrustPolicy(Policy):
+    """Hover thrusts and zero moments, whatever the state.
 
-    ``inputs()`` gives the physical inputs ``(f (n,), M (n, 3))``. Called on an environment
-    observation it returns the matching action (see ``act``).
+    On an env it is the zero action in normalized mode and ``(f_hover, 0, 0, 0)`` in
+    physical mode. ``inputs()`` gives the physical inputs ``(f (n,), M (n, 3))``.
+    ``params`` is optional for env use (the task's own parameters are used there).
     """
 
     name = "constant_thrust"
 
-    def __init__(self, params: SystemParams):
+    def __init__(self, params: SystemParams | None = None):
         self.params = params
-        self.f = hover_thrusts(params)
-        self.M = np.zeros((params.n, 3))
+        if params is not None:
+            self.f = hover_thrusts(params)
+            self.M = np.zeros((params.n, 3))
+
+    def act_task(self, task) -> np.ndarray:
+        a = np.zeros((task.B, task.n, 4))
+        if task.config.action_mode == "physical":
+            a[..., 0] = task.config.hover_thrusts
+        return a
 
     def inputs(self):
         return self.f.copy(), self.M.copy()

@@ -1,0 +1,90 @@
+"""The evaluation protocol: N seeded perturbed-hover episodes, all run as one batch.
+
+Episode k starts from ``HoverTask.reset`` with seed ``seed + k`` (the same start a
+``parallel_env().reset(seed=seed + k)`` gives). Success: the episode is not terminated before
+the time limit, and over its last ``window`` seconds (default 2 s) the payload position error
+stays below ``position_tol`` (0.1 m) and its tilt (angle of R0 e3 from e3) below
+``tilt_tol_deg`` (5 degrees).
+"""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+
+from .config import EnvConfig
+from .task import REASONS, HoverTask
+
+#: The protocol's fixed default first seed.
+EVAL_SEED = 10_000
+
+
+def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SEED,
+             window: float = 2.0, position_tol: float = 0.1, tilt_tol_deg: float = 5.0) -> dict:
+    """Run ``episodes`` seeded episodes of ``policy`` (an ``agents.Policy``); return metrics.
+
+    Metrics: ``success_rate`` in [0, 1], ``mean_return`` / ``std_return`` (sum of rewards),
+    ``mean_final_position_error`` (m), ``mean_final_tilt_deg``, ``mean_survival_time`` (s),
+    ``terminations`` (reason -> count), and the protocol's settings.
+    """
+    if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
+        raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
+    task = HoverTask(config, int(episodes))
+    B, T = task.B, config.max_steps
+    task.reset(seeds=[seed + k for k in range(B)])
+    policy.reset(task)
+    tgt = np.asarray(config.target)
+    last = max(1, int(round(window * config.control_hz)))
+    alive = np.ones(B, dtype=bool)
+    steps = np.zeros(B, dtype=np.int64)
+    ret = np.zeros(B)
+    reason = np.zeros(B, dtype=np.int64)
+    in_window_ok = np.ones(B, dtype=bool)
+    pos_err = np.linalg.norm(task.S[:, 0:3] - tgt, axis=1)
+    tilt = np.degrees(np.arccos(np.clip(task.S[:, 14], -1.0, 1.0)))
+    for t in range(T):
+        terminated, _ = task.step(policy.act_task(task))
+        ret[alive] += task.reward[alive]
+        steps[alive] += 1
+        finite = np.all(np.isfinite(task.S[:, 0:15]), axis=1)
+        now_err = np.linalg.norm(task.S[:, 0:3] - tgt, axis=1)
+        now_tilt = np.degrees(np.arccos(np.clip(task.S[:, 14], -1.0, 1.0)))
+        upd = alive & finite
+        pos_err[upd], tilt[upd] = now_err[upd], now_tilt[upd]
+        if t >= T - last:
+            in_window_ok &= ~alive | ((pos_err < position_tol) & (tilt < tilt_tol_deg))
+        ended = alive & terminated
+        reason[ended] = task.code[ended]
+        alive &= ~terminated
+    success = (reason == 0) & in_window_ok
+    counts = Counter(REASONS[r] if r else "time_limit" for r in reason)
+    return {
+        "episodes": B,
+        "seed": seed,
+        "success_rate": float(np.mean(success)),
+        "mean_return": float(np.mean(ret)),
+        "std_return": float(np.std(ret)),
+        "mean_final_position_error": float(np.mean(pos_err)),
+        "mean_final_tilt_deg": float(np.mean(tilt)),
+        "mean_survival_time": float(np.mean(steps) / config.control_hz),
+        "terminations": dict(sorted(counts.items())),
+        "success_window_s": window,
+        "position_tol_m": position_tol,
+        "tilt_tol_deg": tilt_tol_deg,
+        "max_return": float(T),
+    }
+
+
+def format_table(results: dict) -> str:
+    """A plain-text table of ``{policy name: metrics}``."""
+    head = f"{'policy':<20} {'success':>8} {'return':>16} {'pos err (m)':>12} {'tilt (deg)':>11} {'survival (s)':>13}"
+    rows = [head, "-" * len(head)]
+    for name, m in results.items():
+        rows.append(f"{name:<20} {m['success_rate']:>8.0%} {m['mean_return']:>8.1f} ± {m['std_return']:<6.1f} "
+                    f"{m['mean_final_position_error']:>12.3f} {m['mean_final_tilt_deg']:>11.2f} "
+                    f"{m['mean_survival_time']:>13.2f}")
+    return "\n".join(rows)
+
+
+__all__ = ["EVAL_SEED", "evaluate", "format_table"]
