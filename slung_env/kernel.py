@@ -143,6 +143,15 @@ def hat(a):
 
 
 @njit(**_JIT)
+def mhat(A, w):
+    """A hat(w): row i is (row i of A) x w."""
+    r0 = cross((A[0], A[1], A[2]), w)
+    r1 = cross((A[3], A[4], A[5]), w)
+    r2 = cross((A[6], A[7], A[8]), w)
+    return (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
+
+
+@njit(**_JIT)
 def inv3(A):
     """Inverse of a 3x3 (adjugate / determinant)."""
     c00 = A[4] * A[8] - A[5] * A[7]
@@ -193,13 +202,13 @@ def payload_accel(s, U, P, h, u):
         fi = U[i, 0]
         ui = (-fi * s[o + R_ + 2], -fi * s[o + R_ + 5], -fi * s[o + R_ + 8])
         hi = mv(R0, cross(Om0, cross(Om0, rh)))
-        b = scl(dot(q, ui) - mi * li * dot(w, w) - mi * dot(q, hi), q)   # b_i
+        beta = dot(q, ui) - mi * li * dot(w, w) - mi * dot(q, hi)         # b_i = beta q_i
         z = cross(rh, mtv(R0, q))                                          # hat(rho_i) R0^T q_i
         A11 = madd(A11, outer(q, q), mi)
         A12 = madd(A12, outer(q, z), mi)
         A22 = madd(A22, outer(z, z), mi)
-        r1 = add(r1, b)
-        r2 = add(r2, cross(rh, mtv(R0, b)))
+        r1 = add(r1, scl(beta, q))
+        r2 = add(r2, scl(beta, z))                                         # hat(rho_i) R0^T b_i
         for k in range(3):
             h[i, k] = hi[k]
             u[i, k] = ui[k]
@@ -230,7 +239,7 @@ def derivatives_row(s, U, P, ds, h, u):
     for k in range(3):
         ds[X0 + k] = s[V0 + k]
     ds[V0], ds[V0 + 1], ds[V0 + 2] = a[0], a[1], a[2] + P[PG]
-    dR0 = mm(m9(s, R0_), hat(v3(s, OM0)))
+    dR0 = mhat(m9(s, R0_), v3(s, OM0))
     for k in range(9):
         ds[R0_ + k] = dR0[k]
     ds[OM0], ds[OM0 + 1], ds[OM0 + 2] = dOm0
@@ -244,7 +253,7 @@ def derivatives_row(s, U, P, ds, h, u):
         c = link_accel(s, P, i, a, dOm0, h)
         dq = cross(w, q)
         dw = sub(scl(1.0 / li, cross(q, c)), scl(1.0 / (mi * li), cross(q, v3(u[i], 0))))
-        dR = mm(m9(s, o + R_), hat(Om))
+        dR = mhat(m9(s, o + R_), Om)
         Mi = (U[i, 1], U[i, 2], U[i, 3])
         dOm = mv(m9(P, op + PJI), sub(Mi, cross(Om, mv(m9(P, op + PJ), Om))))
         for k in range(3):

@@ -106,7 +106,14 @@ def pack_task(config: EnvConfig) -> np.ndarray:
 # ----------------------------------------------------------------------------- actions
 @njit(**_JIT)
 def map_actions(A, C, physical, U, An):
-    """Clip actions A (B, n, 4) and map them to inputs U (f, M) and normalized actions An."""
+    """Clip actions A (B, n, 4) and map them to inputs U (f, M) and normalized actions An.
+
+    Returns False (and writes nothing) if any action is not finite."""
+    for b in range(A.shape[0]):
+        for i in range(A.shape[1]):
+            for k in range(4):
+                if not np.isfinite(A[b, i, k]):
+                    return False
     fmax = C[_FMAX]
     for b in range(A.shape[0]):
         for i in range(A.shape[1]):
@@ -128,6 +135,7 @@ def map_actions(A, C, physical, U, An):
                     a = min(max(A[b, i, 1 + k], -1.0), 1.0)
                     An[b, i, 1 + k] = a
                     U[b, i, 1 + k] = a * C[_MMAX + k]
+    return True
 
 
 def normalized_to_physical(action, config: EnvConfig) -> np.ndarray:
@@ -142,13 +150,12 @@ def physical_to_normalized(action, config: EnvConfig) -> np.ndarray:
 
 def _convert(action, config, physical):
     a = np.asarray(action, dtype=np.float64)
-    if a.shape[-2:] != (config.n, 4):
+    if a.ndim < 2 or a.shape[-2:] != (config.n, 4):
         raise ValueError(f"action must have shape (..., {config.n}, 4), got {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError("action must be finite")
     A = np.ascontiguousarray(a.reshape(-1, config.n, 4))
     U, An = np.empty_like(A), np.empty_like(A)
-    map_actions(A, pack_task(config), physical, U, An)
+    if not map_actions(A, pack_task(config), physical, U, An):
+        raise ValueError("action must be finite")
     return U.reshape(a.shape), An.reshape(a.shape)
 
 
@@ -388,13 +395,17 @@ class HoverTask:
         self.code[idx] = OK
 
     # ------------------------------------------------------------------ step
-    def check_actions(self, actions) -> np.ndarray:
+    def apply_actions(self, actions) -> None:
+        """Validate, clip and map actions (B, n, 4) into ``inputs`` and ``last_action``."""
         a = np.asarray(actions)
         if a.shape != (self.B, self.n, 4):
             raise ValueError(f"actions must have shape {(self.B, self.n, 4)}, got {a.shape}")
-        if not np.issubdtype(a.dtype, np.number) or not np.all(np.isfinite(a)):
-            raise ValueError("actions must be finite numbers")
-        return np.ascontiguousarray(a, dtype=np.float64)
+        if a.dtype.kind not in "fiub":
+            raise ValueError(f"actions must be numbers, got dtype {a.dtype}")
+        if a.dtype not in (np.float32, np.float64) or not a.flags.c_contiguous:
+            a = np.ascontiguousarray(a, dtype=np.float64)
+        if not map_actions(a, self.C, self.physical, self.inputs, self.last_action):
+            raise ValueError("actions must be finite (no NaN or inf)")
 
     def step(self, actions) -> tuple[np.ndarray, np.ndarray]:
         """Apply actions (B, n, 4), advance every system one control period, observe.
@@ -402,8 +413,7 @@ class HoverTask:
         Returns ``(terminated, truncated)`` boolean arrays; the other results are in the
         buffers. Systems are not reset here (the adapters decide).
         """
-        A = self.check_actions(actions)
-        map_actions(A, self.C, self.physical, self.inputs, self.last_action)
+        self.apply_actions(actions)
         step_packed(self.params, self.S, self.inputs, self.config.physics_dt, self.config.substeps)
         self._observe(slice(None))
         self.t += 1
