@@ -43,7 +43,7 @@ LAYOUTS = ("paper", "max_spread")
 
 #: Counts above this never "fit": far beyond any real swarm, and it keeps every count a
 #: small integer (and the engine-out LP small) whatever the inputs.
-MAX_COUNT = 10_000
+MAX_COUNT = 1_000
 
 #: The paper's margins in its recommendations: radius ``side / 3.01``, thrust ``+ 0.01 N``.
 RADIUS_DIVISOR = 3.01
@@ -207,7 +207,7 @@ def side_length(n: int, dims: Sequence[float], layout: str = "paper") -> float:
     if n == 1:
         return 0.0
     x, y = _vertices(n, W, H, layout, np.arange(2))
-    return float(np.hypot(x[1] - x[0], y[1] - y[0]))
+    return float(np.linalg.norm([x[1] - x[0], y[1] - y[0]]))
 
 
 # =========================================================================== counting rules
@@ -399,7 +399,10 @@ def engine_out(rho, m0: float, m, thrust: float, g: float = G,
     attachment points: a regular triangle never survives, nor a square once the failed
     quad has weight.
     """
-    rho = np.asarray(rho, dtype=np.float64)
+    try:
+        rho = np.asarray(rho, dtype=np.float64)
+    except (TypeError, ValueError):
+        rho = np.full((0, 0), np.nan)
     if rho.ndim != 2 or rho.shape[1] != 3 or rho.shape[0] < 1 or not np.all(np.isfinite(rho)):
         raise ValueError(f"rho must be a finite array of shape (n, 3) with n >= 1 (m), got "
                          f"shape {rho.shape}")
@@ -407,8 +410,12 @@ def engine_out(rho, m0: float, m, thrust: float, g: float = G,
     m0 = _check_number("m0", m0, "kg")
     thrust = _check_number("thrust", thrust, "N")
     g = _check_number("g", g, "m/s^2")
-    m_arr = np.broadcast_to(np.asarray(m, dtype=np.float64), (n,)) if np.ndim(m) == 0 \
-        else np.asarray(m, dtype=np.float64)
+    try:
+        m_arr = np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError):
+        m_arr = np.full(n, np.nan)
+    if m_arr.ndim == 0:
+        m_arr = np.full(n, float(m_arr))
     if m_arr.shape != (n,) or not np.all(np.isfinite(m_arr)) or np.any(m_arr < 0):
         raise ValueError(f"m must be a finite quad mass >= 0 (kg), a scalar or shape ({n},), "
                          f"got {m!r}")
@@ -423,6 +430,10 @@ def engine_out(rho, m0: float, m, thrust: float, g: float = G,
 
 
 # =========================================================================== sizing
+def _quads(n: int) -> str:
+    return f"{n} quad" if n == 1 else f"{n} quads"
+
+
 def _ceil_to(x: float, decimals: int) -> float:
     """``x`` rounded UP to ``decimals`` places (a printed minimum stays sufficient)."""
     s = 10.0 ** decimals
@@ -507,13 +518,14 @@ class SizingResult:
                     "quads lifts the payload.")
         if self.scenario == "ok":
             why = "" if ns == 1 else f" (side {self.side_safety:.4f} m >= {fit})"
-            return (f"OK: use n = {self.n} quads: n0 = {n0} lift the payload, ns = "
+            lift = "lifts" if n0 == 1 else "lift"
+            return (f"OK: use n = {_quads(self.n)}: n0 = {n0} {lift} the payload, ns = "
                     f"round_half_up({sf} x {n0}) = {ns} with the safety factor{why}.")
         miss = self._too_close(ns, self.side_safety)
         if self.scenario == "caution":
             what = ("a single quad lifts the payload, with no redundancy" if n0 == 1 else
                     "they lift the payload, but without the safety factor")
-            return f"CAUTION: use n = {n0} quads (n0): {what}; {miss}."
+            return f"CAUTION: use n = {_quads(n0)} (n0): {what}; {miss}."
         n0_side = "too many" if self.side_min is None else f"side {self.side_min:.4f} m"
         return f"NOT FEASIBLE (n = 0): {miss}, and n0 = {n0} neither ({n0_side})." 
 
@@ -535,7 +547,8 @@ class SizingResult:
             ("payload W x H x Z", f"{W:g} x {H:g} x {Z:g} m, layout '{self.layout}'"),
             ("safety factor SF", f"{self.safety_factor:g}"),
             ("safety distance d_safe", f"{self.d_safe:.4f} m (3 r_q)"),
-            ("n0 = ceil(P / (T - w))", f"{fmt(self.n_min, 'd')}   side {fmt(self.side_min, '.4f')} m"),
+            ("n0 = ceil(P / (T - w))", f"{fmt(self.n_min, 'd')}   side "
+                                       f"{fmt(self.side_min, '.4f')} m"),
             ("ns = round_half_up(SF n0)", f"{fmt(self.n_safety, 'd')}   side "
                                           f"{fmt(self.side_safety, '.4f')} m"),
             ("largest count that fits", f"{self.n_fit}"),
@@ -697,7 +710,9 @@ def plot_sizing(result: SizingResult, path: str, l: float = 1.0) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x (m, payload frame)")
     ax.set_ylabel("y (m, payload frame)")
-    ax.set_title(f"top face: {count} attachment points ({result.layout} layout)\n"
+    what = (f"{count} attachment points" if result.n else
+            f"REJECTED ns = {count} layout" if count else "no count lifts the payload")
+    ax.set_title(f"top face: {what} ({result.layout} layout)\n"
                  f"blue: quad r_q = {r_q:g} m, dashed: d_safe/2 (touching = d_safe apart)",
                  fontsize=9)
 
@@ -744,7 +759,10 @@ def _table_header() -> str:
 
 
 def _table_row(r: SizingResult) -> str:
-    fmt = lambda x, spec: "-" if x is None else format(x, spec)  # noqa: E731
+    def fmt(x, spec):  # "-" for None, right-aligned like the numbers
+        width = int(spec.split(".")[0].rstrip("df") or 0)
+        return f"{'-':>{width}}" if x is None else format(x, spec)
+
     if r.engine_out is None:
         eo = "-"
     elif math.isinf(r.engine_out.min_thrust):
@@ -813,6 +831,23 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+#: ``size_swarm`` argument -> the command-line option that sets it (for error messages).
+_OPTION = {"thrust": "--thrust", "quad_radius": "--radius", "quad_weight": "--quad-weight",
+           "payload_weight": "--payload-weight", "dims": "--dims",
+           "safety_factor": "--safety-factor", "layout": "--layout", "g": "--g",
+           "l": "--link-length"}
+
+
+def _cli_message(exc: Exception) -> str:
+    """The error text with the Python argument name replaced by its option."""
+    text = str(exc)
+    head, sep, rest = text.partition(" must ")
+    where, _, name = head.rpartition(": ")
+    if sep and name in _OPTION:
+        return f"{where}: {_OPTION[name]} must {rest}" if where else f"{_OPTION[name]} must {rest}"
+    return text
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """``slung-size``: print the sizing table, the recommendation and the engine-out verdict.
 
@@ -826,7 +861,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         parser.error("--table replaces --thrust/--radius/--plot; give one or the other")
     try:
         g = _check_number("--g", a.g, "m/s^2")
-        w = a.quad_weight if a.quad_mass is None else _check_number("--quad-mass", a.quad_mass, "kg") * g
+        w = (a.quad_weight if a.quad_mass is None
+             else _check_number("--quad-mass", a.quad_mass, "kg") * g)
         P = (a.payload_weight if a.payload_mass is None
              else _check_number("--payload-mass", a.payload_mass, "kg") * g)
         common = dict(quad_weight=w, payload_weight=P, dims=a.dims,
@@ -850,7 +886,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if a.plot:
             plot_sizing(res, a.plot, a.link_length)
     except (ValueError, OSError) as exc:
-        parser.error(str(exc))
+        parser.error(_cli_message(exc))
     print("Swarm sizing (seed paper Sec. IV, exact)")
     print(res.table())
     print()
