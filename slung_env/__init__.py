@@ -3,17 +3,34 @@
 Physics (``dynamics``, ``kernel``), parameters (``params``), layout and sizing
 (``configuration``), the task (``config``, ``task``) and its adapters: PettingZoo
 (``parallel_env``), Gymnasium (``gym_env``) and batched vector envs (``vector``).
+
+Names are imported lazily, so ``slung-size`` or ``import slung_env.params`` does not pay
+for numba, torch or Stable-Baselines3.
 """
 
-from .params import PayloadParams, QuadParams, SystemParams
-from .dynamics import (SlungState, derivatives, energy, hover_state, hover_tensions,
-                       hover_thrusts, quad_positions, step, tensions)
-from .config import EnvConfig
-from .task import HoverTask, normalized_to_physical, physical_to_normalized
-from .vector import SB3CentralVecEnv, SB3SharedVecEnv, SlungVecEnv
+import importlib
 
-__all__ = ["PayloadParams", "QuadParams", "SystemParams", "SlungState", "derivatives",
-           "energy", "hover_state", "hover_tensions", "hover_thrusts", "quad_positions",
-           "step", "tensions", "EnvConfig", "HoverTask", "normalized_to_physical",
-           "physical_to_normalized", "SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv"]
 __version__ = "0.1.0"
+
+_EXPORTS = {
+    "params": ("PayloadParams", "QuadParams", "SystemParams"),
+    "dynamics": ("SlungState", "derivatives", "energy", "hover_state", "hover_tensions",
+                 "hover_thrusts", "quad_positions", "step", "tensions"),
+    "config": ("EnvConfig",),
+    "task": ("HoverTask", "normalized_to_physical", "physical_to_normalized"),
+    "vector": ("SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv"),
+}
+_WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
+__all__ = sorted(_WHERE)
+
+
+def __getattr__(name):
+    if name in _WHERE:
+        value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'slung_env' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
