@@ -356,8 +356,6 @@ def min_norm_nonneg(A: np.ndarray, b: np.ndarray, what: str = "solution", hint: 
     exactly (to rounding), so a feasible answer satisfies ``A x = b`` to machine precision.
     Feasibility is checked first with an LP (scipy's HiGHS); ``ValueError(hint)`` if none.
     """
-    from scipy.optimize import linprog
-
     A = np.asarray(A, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     k, n = A.shape
@@ -365,6 +363,8 @@ def min_norm_nonneg(A: np.ndarray, b: np.ndarray, what: str = "solution", hint: 
     scale = max(1.0, float(np.max(np.abs(b))))
     if np.min(x) >= -tol * scale and np.allclose(A @ x, b, rtol=0, atol=1e-9 * scale):
         return np.maximum(x, 0.0)
+    from scipy.optimize import linprog  # only needed off the easy path
+
     lp = linprog(np.zeros(n), A_eq=A, b_eq=b, bounds=[(0, None)] * n, method="highs")
     if lp.status != 0:
         raise ValueError(hint or f"no non-negative {what} exists")
