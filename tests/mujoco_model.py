@@ -37,10 +37,10 @@ from slung_env.params import SystemParams
 
 E3 = np.array([0.0, 0.0, 1.0])
 
-#: Defaults: the link-mass perturbation (~ link_mass / m0 ~ 1e-7) is far below the 1e-4
+#: Defaults: the link-mass perturbation (linear in link_mass, ~1e-8 here) is far below the 1e-4
 #: agreement required; see the test module for the measured sensitivity.
-LINK_MASS = 1e-7
-LINK_INERTIA = 1e-9
+LINK_MASS = 1e-10
+LINK_INERTIA = 1e-12
 TIMESTEP = 1e-4
 
 
