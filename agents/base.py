@@ -24,10 +24,10 @@ class Policy:
         raise NotImplementedError
 
     def act_parallel(self, env) -> dict:
-        """Actions dict {agent: (4,) float32} for a PettingZoo env of ours."""
-        a = self.act_task(env.task)[0].astype(np.float32)
+        """Actions dict {agent: (4,)} for a PettingZoo env of ours (float64: exact)."""
+        a = self.act_task(env.task)[0]
         return {agent: a[i] for i, agent in enumerate(env.possible_agents)}
 
     def act_gym(self, env) -> np.ndarray:
-        """Flat (n * 4,) float32 action for the single-agent Gymnasium env of ours."""
-        return self.act_task(env.unwrapped.task)[0].astype(np.float32).ravel()
+        """Flat (n * 4,) action for the single-agent Gymnasium env of ours (float64: exact)."""
+        return self.act_task(env.unwrapped.task)[0].ravel()

@@ -18,13 +18,23 @@ _EXPORTS = {
                  "hover_thrusts", "quad_positions", "step", "tensions"),
     "config": ("EnvConfig",),
     "task": ("HoverTask", "normalized_to_physical", "physical_to_normalized"),
-    "vector": ("SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv"),
+    "vector": ("SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv", "SlungGymVectorEnv"),
+    "parallel_env": ("SlungParallelEnv", "raw_env", "env"),
+    "gym_env": ("SlungGymEnv",),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
-__all__ = sorted(_WHERE)
+__all__ = sorted(_WHERE) + ["parallel_env", "register_envs"]
+
+from .registration import register_envs  # noqa: E402
+
+register_envs()
 
 
 def __getattr__(name):
+    if name == "parallel_env":  # the factory function (the submodule of the same name is callable too)
+        from .parallel_env import parallel_env
+
+        return parallel_env
     if name in _WHERE:
         value = getattr(importlib.import_module(f".{_WHERE[name]}", __name__), name)
         globals()[name] = value

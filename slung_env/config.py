@@ -160,6 +160,9 @@ class EnvConfig:
                  "episode_seconds", "a whole number (>= 1) of control periods (1/control_hz)",
                  self.episode_seconds)
 
+        from .configuration import LAYOUTS
+
+        _require(self.layout in LAYOUTS, "layout", f"one of {LAYOUTS}", self.layout)
         params = self.params
         if params is None:
             try:

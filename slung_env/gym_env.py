@@ -16,7 +16,7 @@ from .config import EnvConfig
 from .parallel_env import TaskRow, _fps, action_bounds, check_reset_options, render_task
 from .task import HoverTask, state_dim
 
-ENV_ID = "SlungPayload-v0"
+from .registration import ENV_ID, register_envs  # noqa: F401  (re-exported)
 
 
 class SlungGymEnv(gymnasium.Env):
@@ -143,19 +143,6 @@ class SlungGymEnv(gymnasium.Env):
 if SlungGymEnv.__doc__ and _task.__doc__:  # (None under python -OO)
     SlungGymEnv.__doc__ += "\n" + "\n".join("    " + ln if ln else ""
                                               for ln in _task.__doc__.splitlines())
-
-
-def register_envs() -> None:
-    """Register ``SlungPayload-v0`` with Gymnasium (idempotent). The time limit is the
-    task's (``max_episode_steps=None``: no extra ``TimeLimit`` wrapper);
-    ``gymnasium.make_vec(ENV_ID, num_envs=B, vectorization_mode="vector_entry_point")``
-    builds the batched ``slung_env.vector.SlungGymVectorEnv``."""
-    from gymnasium.envs.registration import register, registry
-
-    if ENV_ID not in registry:
-        register(id=ENV_ID, entry_point="slung_env.gym_env:SlungGymEnv",
-                 vector_entry_point="slung_env.vector:SlungGymVectorEnv",
-                 max_episode_steps=None)
 
 
 register_envs()

@@ -41,7 +41,8 @@ Global state (``state()``, float32, ``state_dim = 18 + 22 n``)
     ``x0 - target, v0, R0, Omega0`` (as above), then per quad ``q_i, omega_i, R_i, Omega_i``
     (inertial / quad body) and its last action.
 
-Reward (one team reward, in (0, 1], 1 only at exact hover at the target)
+Reward (one team reward, in (0, 1], 1 only at exact hover at the target; 0 on the step a
+state turns non-finite)
     ``r = exp(-c)`` with ``c = w_position |x0 - target|^2 + w_attitude (3 - tr R0) / 2
     + w_velocity |v0|^2 + w_payload_rate |Omega0|^2 + (1/n) sum_i [ w_link_tilt (1 - q_i . e3)
     + w_link_rate |omega_i|^2 + w_quad_tilt (1 - e3 . R_i e3) + w_quad_rate |Omega_i|^2
@@ -355,6 +356,9 @@ class HoverTask:
         self._hover_U = np.zeros((n, 4))
         self._hover_U[:, 0] = config.hover_thrusts
         self._nchunks = max(1, min(B, 8 * _num_threads()))
+        self._dt, self._substeps = config.physics_dt, config.substeps
+        self._max_steps = config.max_steps
+        self._all_rows = self._observe_args(slice(None))
 
     # ------------------------------------------------------------------ reset
     def reset(self, idx=None, seeds=None, state: SlungState | None = None,
@@ -414,17 +418,21 @@ class HoverTask:
         buffers. Systems are not reset here (the adapters decide).
         """
         self.apply_actions(actions)
-        step_packed(self.params, self.S, self.inputs, self.config.physics_dt, self.config.substeps)
-        self._observe(slice(None))
+        step_packed(self.params, self.S, self.inputs, self._dt, self._substeps)
+        self._observe(None)
         self.t += 1
         terminated = self.code != OK
-        truncated = (self.t >= self.config.max_steps) & ~terminated
+        truncated = (self.t >= self._max_steps) & ~terminated
         return terminated, truncated
 
-    def _observe(self, rows: slice) -> None:
-        args = (self.S[rows], self.inputs[rows], self.last_action[rows], self.P, self.C,
+    def _observe_args(self, rows: slice) -> tuple:
+        return (self.S[rows], self.inputs[rows], self.last_action[rows], self.P, self.C,
                 self.obs[rows], self.global_state[rows], self.tensions[rows], self.quad_pos[rows],
                 self.quad_vel[rows], self.reward[rows], self.code[rows])
+
+    def _observe(self, rows: slice | None) -> None:
+        """Run the observe kernel on ``rows`` (None: all, with cached views)."""
+        args = self._all_rows if rows is None else self._observe_args(rows)
         if args[0].shape[0] >= PARALLEL_MIN_BATCH:
             observe_parallel(*args, self._nchunks)
         else:

@@ -2,27 +2,41 @@
 
 * ``SlungVecEnv(num_envs, **config)``: the batched multi-agent env. ``reset`` returns
   ``(obs (B, n, obs_dim), info)``; ``step(actions (B, n, 4))`` returns
-  ``(obs, reward (B,), terminated (B,), truncated (B,), info)``. A system that ends is reset
-  on its own in the same call (Gymnasium's "same-step" autoreset): its returned ``obs`` row
-  is the first of the new episode, and ``info["final_obs"]`` / ``info["final_info"]`` hold
-  the end of the old one (masked by ``info["_final_obs"]``).
-* ``SB3SharedVecEnv``: a Stable-Baselines3 ``VecEnv`` with parameter sharing: every
-  (system b, quad i) pair is one SB3 sub-env ``k = b n + i`` (``num_envs = B n``) and one
-  policy drives all quads from their own observations.
-* ``SB3CentralVecEnv``: an SB3 ``VecEnv`` for the centralised task: one sub-env per system,
-  observation = global state, action = all quads' actions concatenated (4 n).
+  ``(obs, reward (B,), terminated (B,), truncated (B,), info)``.
+* ``SB3SharedVecEnv(num_systems, **config)``: a Stable-Baselines3 ``VecEnv`` with parameter
+  sharing: every (system b, quad i) pair is one SB3 sub-env ``k = b n + i``
+  (``num_envs = B n``) and one policy drives all quads from their own observations.
+* ``SB3CentralVecEnv(num_systems, **config)``: an SB3 ``VecEnv`` for the centralised task:
+  one sub-env per system, observation = global state, action = all quads' actions
+  concatenated (4 n).
+* ``SlungGymVectorEnv(num_envs, **config)``: a ``gymnasium.vector.VectorEnv`` of the
+  centralised task (obs (B, state_dim), action (B, 4 n)); ``gymnasium.make_vec(
+  "SlungPayload-v0", num_envs=B, vectorization_mode="vector_entry_point")`` builds it.
 
-All of them are adapters over ``slung_env.task.HoverTask``: the same config, reward,
-termination, reset perturbations and observations as the PettingZoo env, not a copy.
+All of them are thin adapters over ``slung_env.task.HoverTask``: the same config, reward,
+termination, reset perturbations and observations as the PettingZoo and Gymnasium envs,
+not a copy. Stepping is one compiled call for the whole batch; the only Python loops on
+the step path are SB3's list of per-sub-env info dicts and the resets of the systems that
+ended (one ``HoverTask.reset`` call for all of them).
 
-They replace SuperSuit's ``pettingzoo_env_to_vec_env_v1`` route, which with current SB3
-crashes when seeded and drops the ``TimeLimit.truncated`` flag. Here SB3 gets a correct
-``terminal_observation`` per sub-env, ``TimeLimit.truncated`` on time-limit ends only, and
-per-sub-env seeding through ``seed()`` and ``reset()``.
+Autoreset ("same-step", Gymnasium's ``AutoresetMode.SAME_STEP``, and SB3's convention): a
+system that ends is reset in the same ``step`` call; its returned observation row is the
+first of the new episode. The end of the old episode is in ``info["final_obs"]`` /
+``info["final_info"]`` (masked by ``info["_final_obs"]``) for the Slung/Gymnasium envs and
+in ``infos[k]["terminal_observation"]`` for SB3 (with ``"TimeLimit.truncated"`` True on
+time-limit ends only). Auto-resets continue each system's random stream, exactly as
+``parallel_env().reset()`` (no seed) does after an episode.
 
-Seeding: ``SlungVecEnv.reset(seed=s)`` seeds system b with ``s + b`` (a list gives one seed
-per system), the same stream ``parallel_env().reset(seed=s + b)`` uses. In the SB3 shared
-env, system b takes the seed of its first sub-env ``b n``.
+Seeding
+    ``SlungVecEnv.reset(seed=s)`` / ``SlungGymVectorEnv.reset(seed=s)`` seed system b with
+    ``s + b`` (a list gives one seed per system, ``None`` entries keep that stream): the same
+    stream ``parallel_env().reset(seed=s + b)`` uses. SB3: ``seed(s)`` (SB3's convention)
+    gives sub-env k the seed ``s + k`` for the next ``reset()``; system b uses the seed of
+    its first sub-env, ``b n`` with parameter sharing (so system b of ``SB3SharedVecEnv``
+    starts like ``parallel_env().reset(seed=s + b n)``) and ``b`` in ``SB3CentralVecEnv``.
+
+They replace SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1`` route
+(see ``docs/vector.md`` for what that route does with the installed versions).
 """
 
 from __future__ import annotations
@@ -31,12 +45,21 @@ from typing import Any, Sequence
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .config import EnvConfig
-from .task import REASONS, HoverTask, obs_dim, state_dim
+from .task import NON_FINITE, OK, REASONS, HoverTask, obs_dim, state_dim
+
+#: ``REASONS`` plus "time_limit", indexed by termination code (time limit: the last entry).
+_REASON_TABLE = np.array(list(REASONS) + ["time_limit"], dtype=object)
+_TIME_LIMIT = len(REASONS)
+#: Info keys (per system), as in the PettingZoo env's per-agent infos.
+INFO_KEYS = ("reason", "tensions", "thrusts", "moments", "quad_positions", "payload_position")
 
 
+# --------------------------------------------------------------------------- spaces
 def action_box(config: EnvConfig) -> spaces.Box:
     """One quad's action space: normalized Box(-1, 1, (4,)) or the physical limits."""
     if config.action_mode == "physical":
@@ -44,6 +67,12 @@ def action_box(config: EnvConfig) -> spaces.Box:
         return spaces.Box(np.array([0.0, *-m], dtype=np.float32),
                           np.array([config.thrust_limit, *m], dtype=np.float32), dtype=np.float32)
     return spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
+
+
+def central_action_box(config: EnvConfig) -> spaces.Box:
+    """All quads' actions concatenated: (4 n,), quad i at ``[4 i, 4 i + 4)``."""
+    a = action_box(config)
+    return spaces.Box(np.tile(a.low, config.n), np.tile(a.high, config.n), dtype=np.float32)
 
 
 def observation_box(config: EnvConfig) -> spaces.Box:
@@ -54,24 +83,150 @@ def state_box(config: EnvConfig) -> spaces.Box:
     return spaces.Box(-np.inf, np.inf, (state_dim(config.n),), dtype=np.float32)
 
 
+# --------------------------------------------------------------------------- shared plumbing
 def _seeds_for(seed, B: int) -> list:
+    """Per-system seeds: None -> keep the streams; int s -> s + b; a list -> as given."""
     if seed is None:
         return [None] * B
     if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
         return [int(seed) + b for b in range(B)]
+    if isinstance(seed, (str, bytes, bool, float)):
+        raise ValueError(f"seed must be an int, None or a list of {B} seeds, got {seed!r}")
     seeds = list(seed)
     if len(seeds) != B:
         raise ValueError(f"seed must be an int, None or a list of {B} seeds, got {len(seeds)}")
     return seeds
 
 
-class SlungVecEnv:
-    """B independent slung-payload systems (n quads each) stepped together.
+def _reset_task(task: HoverTask, seed, options: dict | None) -> None:
+    """``reset(seed, options)`` of the Slung/Gymnasium vector envs. Options, as in the
+    ParallelEnv: ``{"perturb": False}`` (exact hover), ``{"state": SlungState}`` (that start
+    for every reset system); plus ``{"reset_mask": (B,) bool}``: reset only those systems."""
+    options = dict(options or {})
+    unknown = set(options) - {"state", "perturb", "reset_mask"}
+    if unknown:
+        raise ValueError(f"unknown reset option(s) {sorted(unknown)}; "
+                         "known: 'state', 'perturb', 'reset_mask'")
+    seeds = _seeds_for(seed, task.B)
+    mask = options.get("reset_mask")
+    if mask is None:
+        idx = np.arange(task.B)
+    else:
+        mask = np.asarray(mask)
+        if mask.shape != (task.B,) or mask.dtype != np.bool_:
+            raise ValueError(f"options['reset_mask'] must be a ({task.B},) bool array")
+        idx = np.flatnonzero(mask)
+        seeds = [seeds[b] for b in idx]
+    task.reset(idx, seeds=seeds, state=options.get("state"),
+               perturb=bool(options.get("perturb", True)))
+
+
+def _reasons(task: HoverTask, truncated: np.ndarray | None = None) -> np.ndarray:
+    """Reason strings (B,) object: the termination reason, "time_limit" where truncated
+    (and not terminated), "" while running."""
+    if truncated is None or not truncated.any():
+        return _REASON_TABLE[task.code]
+    code = task.code.copy()
+    code[truncated & (code == OK)] = _TIME_LIMIT
+    return _REASON_TABLE[code]
+
+
+def _info(task: HoverTask, reasons: np.ndarray, rows: np.ndarray | None = None) -> dict:
+    """Per-system info arrays (copies), the PettingZoo env's per-agent infos stacked. With
+    ``rows``, only those rows are filled (the others are zero / ""), which costs O(rows).
+    Where the state blew up (``non_finite``) the payload position is the last finite one,
+    as in the PettingZoo env."""
+    B = task.B
+    if rows is None:
+        x0 = task.S[:, 0:3].copy()
+        blown = task.code == NON_FINITE
+        if blown.any():
+            x0[blown] = (task.global_state[blown, 0:3].astype(np.float64)
+                         + np.asarray(task.config.target))
+        return {"reason": reasons, "tensions": task.tensions.copy(),
+                "thrusts": task.inputs[:, :, 0].copy(), "moments": task.inputs[:, :, 1:].copy(),
+                "quad_positions": task.quad_pos.copy(), "payload_position": x0}
+    part = _info(_Rows(task, rows), reasons[rows])
+    out = {}
+    for k, v in part.items():
+        full = np.full(B, "", dtype=object) if k == "reason" else np.zeros((B, *v.shape[1:]), v.dtype)
+        full[rows] = v
+        out[k] = full
+    return out
+
+
+class _Rows:
+    """The buffers ``_info`` reads, restricted to some rows of a task."""
+
+    def __init__(self, task: HoverTask, rows: np.ndarray):
+        self.B, self.config = len(rows), task.config
+        for name in ("S", "code", "global_state", "tensions", "inputs", "quad_pos"):
+            setattr(self, name, getattr(task, name)[rows])
+
+
+def _with_masks(info: dict, mask: np.ndarray) -> dict:
+    """Gymnasium's vector-info convention: every key ``k`` paired with a bool mask ``_k``."""
+    out = {}
+    for k, v in info.items():
+        out[k] = v
+        out["_" + k] = mask.copy()
+    return out
+
+
+class _Batched:
+    """Reset/step logic shared by ``SlungVecEnv`` and ``SlungGymVectorEnv`` (one task)."""
+
+    task: HoverTask
+    _needs_reset = True
+
+    def _obs(self) -> np.ndarray:
+        raise NotImplementedError
+
+    def _reset(self, seed, options):
+        _reset_task(self.task, seed, options)
+        self._needs_reset = False
+        return self._obs().copy(), _info(self.task, _reasons(self.task))
+
+    def _step(self, actions):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        task = self.task
+        terminated, truncated = task.step(actions)
+        reward = task.reward.copy()
+        ended_mask = terminated | truncated
+        ended = np.flatnonzero(ended_mask)
+        final = None
+        if ended.size:
+            obs_now = self._obs()
+            final_obs = np.zeros_like(obs_now)
+            final_obs[ended] = obs_now[ended]
+            final_state = np.zeros_like(task.global_state)
+            final_state[ended] = task.global_state[ended]
+            final = (final_obs, final_state, _info(task, _reasons(task, truncated), ended),
+                     ended_mask)
+            task.reset(ended)
+        return (self._obs().copy(), reward, terminated, truncated,
+                _info(task, _reasons(task)), final)
+
+
+# --------------------------------------------------------------------------- SlungVecEnv
+class SlungVecEnv(_Batched):
+    """B independent slung-payload systems (n quads each) stepped together, multi-agent.
 
     ``config`` (an ``EnvConfig`` or dict) and keyword arguments configure every system.
+
+    ``info`` (reset and step) holds per-system arrays, the ParallelEnv's per-agent infos
+    stacked: ``reason`` (B,) object, ``tensions`` (B, n) N, ``thrusts`` (B, n) N,
+    ``moments`` (B, n, 3) N m, ``quad_positions`` (B, n, 3) m, ``payload_position`` (B, 3) m.
+    After a same-step autoreset the top-level rows of the reset systems describe the new
+    episode's start (as the ParallelEnv's ``reset()`` infos); the step that ended is in
+    ``info["final_obs"]`` (B, n, obs_dim), ``info["final_state"]`` (B, state_dim) and
+    ``info["final_info"]`` (the same keys; ``reason`` = why it ended), valid where
+    ``info["_final_obs"]`` (= ``info["_final_info"]``) is True. These keys are present only
+    on steps where some system ended.
     """
 
-    metadata = {"autoreset_mode": "same_step"}
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int, config: EnvConfig | dict | None = None, **config_kwargs):
         self.config = EnvConfig.make(config, **config_kwargs)
@@ -83,49 +238,21 @@ class SlungVecEnv:
         self.state_space = state_box(self.config)
         self._needs_reset = True
 
-    # ------------------------------------------------------------------ API
+    def _obs(self):
+        return self.task.obs
+
     def reset(self, seed=None, options: dict | None = None):
-        """Reset every system. ``options`` as in the ParallelEnv: ``{"perturb": False}``
-        or ``{"state": SlungState}`` (the same start for all)."""
-        options = options or {}
-        self.task.reset(seeds=_seeds_for(seed, self.num_envs), state=options.get("state"),
-                        perturb=options.get("perturb", True))
-        self._needs_reset = False
-        return self.task.obs.copy(), self._info(np.arange(self.num_envs), np.zeros(self.num_envs, bool))
+        """Reset every system (or ``options["reset_mask"]``'s); see ``_reset_task``."""
+        return self._reset(seed, options)
 
     def step(self, actions):
-        if self._needs_reset:
-            raise RuntimeError("call reset() before step()")
-        terminated, truncated = self.task.step(actions)
-        ended = np.flatnonzero(terminated | truncated)
-        info = {}
-        if ended.size:
-            final_obs = np.zeros_like(self.task.obs)
-            final_obs[ended] = self.task.obs[ended]
-            mask = np.zeros(self.num_envs, dtype=bool)
-            mask[ended] = True
-            final_info = self._info(None, truncated)
-            info = {"final_obs": final_obs, "_final_obs": mask, "final_info": final_info,
-                    "_final_info": mask}
-        reward = self.task.reward.copy()
-        if ended.size:
-            self.task.reset(ended)
-        obs = self.task.obs.copy()
-        info.update(self._info(None, truncated))
+        """``actions`` (B, n, 4) (clipped to the box; non-finite raises ``ValueError``)."""
+        obs, reward, terminated, truncated, info, final = self._step(actions)
+        if final is not None:
+            final_obs, final_state, final_info, mask = final
+            info.update({"final_obs": final_obs, "_final_obs": mask, "final_state": final_state,
+                         "final_info": final_info, "_final_info": mask})
         return obs, reward, terminated, truncated, info
-
-    def _info(self, idx, truncated) -> dict:
-        """Per-system info arrays (rows ``idx``, or all rows when None)."""
-        t = self.task
-        rows = slice(None) if idx is None else idx
-        codes = t.code[rows]
-        tr = truncated[rows]
-        reason = np.array([REASONS[c] if c else ("time_limit" if x else "")
-                           for c, x in zip(codes, tr)], dtype=object) if (codes.any() or tr.any()) \
-            else np.full(len(codes), "", dtype=object)
-        return {"reason": reason, "tensions": t.tensions[rows].copy(),
-                "thrusts": t.inputs[rows, :, 0].copy(), "moments": t.inputs[rows, :, 1:].copy(),
-                "quad_positions": t.quad_pos[rows].copy(), "payload_position": t.S[rows, 0:3].copy()}
 
     def state(self) -> np.ndarray:
         """Global states (B, state_dim) for centralised critics."""
@@ -135,19 +262,142 @@ class SlungVecEnv:
         pass
 
 
+# --------------------------------------------------------------------------- Gymnasium
+class SlungGymVectorEnv(_Batched, VectorEnv):
+    """``gymnasium.vector.VectorEnv`` of the centralised task over B systems.
+
+    Observation: the global state, (B, ``state_dim``) float32 (``single_observation_space``
+    is ``Box(-inf, inf, (state_dim,))``); action: every quad's action concatenated, (B, 4 n)
+    (``single_action_space``: quad i at ``[4 i, 4 i + 4)``; (B, n, 4) is accepted too).
+    Reward (B,) float64, one team reward per system. Infos follow Gymnasium's convention
+    (each key ``k`` with a bool mask ``_k``), with the keys of ``SlungVecEnv``.
+
+    ``autoreset_mode`` (``metadata["autoreset_mode"]``, a ``gymnasium.vector.AutoresetMode``
+    or its value string):
+
+    * ``SAME_STEP`` (default; SB3's convention, as ``SlungVecEnv``): an ended system is reset
+      in the same ``step``; ``info["final_obs"]`` (B, state_dim) and ``info["final_info"]``
+      (with masks ``_final_obs`` / ``_final_info``) hold the step that ended, present only on
+      steps where some system ended. Gymnasium's ``RecordEpisodeStatistics`` and
+      ``NormalizeReward`` support it; its observation wrappers (``NormalizeObservation``,
+      ``TransformObservation``, ...) refuse it.
+    * ``NEXT_STEP`` (Gymnasium's default, accepted by every Gymnasium wrapper): the step that
+      ends returns the terminal observation; the next ``step`` ignores that system's action,
+      resets it and returns its first observation with reward 0 and
+      ``terminated = truncated = False``.
+    * ``DISABLED``: no autoreset; call ``reset(options={"reset_mask": mask})``.
+
+    Seeding: ``reset(seed=s)`` seeds system b with ``s + b`` (a list: one seed per system),
+    the stream of ``SlungGymEnv().reset(seed=s + b)``. ``max_episode_steps`` (what
+    ``make_vec`` passes when the registration sets it) is the time limit in control steps,
+    i.e. ``episode_seconds = max_episode_steps / control_hz``.
+    """
+
+    metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": ["rgb_array"]}
+
+    def __init__(self, num_envs: int = 1, config: EnvConfig | dict | None = None,
+                 render_mode: str | None = None, max_episode_steps: int | None = None,
+                 autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
+                 **config_kwargs):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        try:
+            mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(f"autoreset_mode must be an AutoresetMode or one of "
+                             f"{[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") from None
+        cfg = EnvConfig.make(config, **config_kwargs)
+        if max_episode_steps is not None and int(max_episode_steps) != cfg.max_steps:
+            explicit = ("episode_seconds" in config_kwargs or isinstance(config, EnvConfig)
+                        or (isinstance(config, dict) and "episode_seconds" in config))
+            if explicit or int(max_episode_steps) < 1:
+                raise ValueError(f"max_episode_steps={max_episode_steps} contradicts "
+                                 f"episode_seconds={cfg.episode_seconds} ({cfg.max_steps} steps)")
+            cfg = cfg.replace(episode_seconds=int(max_episode_steps) / cfg.control_hz)
+        self.config = cfg
+        self.task = HoverTask(cfg, num_envs)
+        self.num_envs = self.task.B
+        self.n = cfg.n
+        self.render_mode = render_mode
+        self.autoreset_mode = mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": mode}
+        self.single_observation_space = state_box(cfg)
+        self.single_action_space = central_action_box(cfg)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._needs_reset = True
+        self._pending = np.zeros(self.num_envs, dtype=bool)   # NEXT_STEP: reset at next step
+
+    def _obs(self):
+        return self.task.global_state
+
+    def reset(self, *, seed=None, options: dict | None = None):
+        """Seed ``s``: system b gets ``s + b`` (a list: one per system). Options: ``state``,
+        ``perturb``, ``reset_mask`` (see ``_reset_task``)."""
+        super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
+        obs, info = self._reset(seed, options)
+        mask = (options or {}).get("reset_mask")
+        if mask is None:
+            self._pending[:] = False
+        else:
+            self._pending &= ~np.asarray(mask, dtype=bool)
+        return obs, _with_masks(info, np.ones(self.num_envs, dtype=bool))
+
+    def step(self, actions):
+        a = np.asarray(actions)
+        if a.shape == (self.num_envs, 4 * self.n):
+            a = a.reshape(self.num_envs, self.n, 4)
+        elif a.shape != (self.num_envs, self.n, 4):
+            raise ValueError(f"actions must have shape {(self.num_envs, 4 * self.n)}, got {a.shape}")
+        ones = np.ones(self.num_envs, dtype=bool)
+        if self.autoreset_mode is AutoresetMode.SAME_STEP:
+            obs, reward, terminated, truncated, info, final = self._step(a)
+            info = _with_masks(info, ones)
+            if final is not None:
+                final_obs, _, final_info, mask = final
+                info.update({"final_obs": final_obs, "_final_obs": mask,
+                             "final_info": _with_masks(final_info, mask), "_final_info": mask})
+            return obs, reward, terminated, truncated, info
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
+        task = self.task
+        terminated, truncated = task.step(a)
+        reward = task.reward.copy()
+        reasons = _reasons(task, truncated)
+        if self.autoreset_mode is AutoresetMode.NEXT_STEP and self._pending.any():
+            idx = np.flatnonzero(self._pending)
+            task.reset(idx)          # the step above also advanced them: overwritten here
+            reward[idx] = 0.0
+            terminated[idx] = truncated[idx] = False
+            reasons[idx] = ""
+        self._pending = terminated | truncated
+        return (task.global_state.copy(), reward, terminated, truncated,
+                _with_masks(_info(task, reasons), ones))
+
+    def render(self):
+        """One RGB frame (H, W, 3) uint8 per system (``render_mode="rgb_array"``)."""
+        if self.render_mode != "rgb_array":
+            return None
+        from .rendering import render_frame
+
+        return tuple(render_frame(self.config, self.task.state(b)) for b in range(self.num_envs))
+
+    def close_extras(self, **kwargs) -> None:
+        pass
+
+
 # --------------------------------------------------------------------------- SB3
-def _indices(indices, num_envs: int) -> Sequence[int]:
-    if indices is None:
-        return range(num_envs)
-    if isinstance(indices, (int, np.integer)):
-        return [int(indices)]
-    return list(indices)
-
-
 class _SB3Adapter(VecEnv):
     """Shared SB3 plumbing over one ``HoverTask``; subclasses say how sub-envs map to it.
 
-    Each system is viewed by ``per_system`` sub-envs (n with parameter sharing, else 1).
+    Each system is viewed by ``per_system`` sub-envs (n with parameter sharing, else 1):
+    sub-env ``k`` belongs to system ``k // per_system``.
+
+    There is one task object behind all sub-envs, so ``get_attr`` / ``set_attr`` /
+    ``env_method`` act on this adapter (``get_attr("config")``, ``get_attr("task")``,
+    ``env_method("state_of", b)``, ...): ``get_attr`` returns the value once per requested
+    sub-env; ``set_attr`` sets it for all of them (a strict subset of ``indices`` raises);
+    ``env_method`` calls the method once and returns its result once per requested sub-env.
     """
 
     shared: bool = False
@@ -159,54 +409,80 @@ class _SB3Adapter(VecEnv):
         self.num_systems = self.task.B
         self.n = self.config.n
         self.per_system = self.n if self.shared else 1
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         self.render_mode = render_mode
         obs_space, act_space = self._spaces()
+        self._act_shape = act_space.shape
         super().__init__(self.num_systems * self.per_system, obs_space, act_space)
         self._actions = None
+        self._needs_reset = True
 
     # --- subclass hooks
     def _spaces(self):
         raise NotImplementedError
 
     def _obs(self) -> np.ndarray:
-        """(num_envs, obs_dim) view of the task's buffers (copied on return)."""
-        raise NotImplementedError
-
-    def _to_task_actions(self, actions: np.ndarray) -> np.ndarray:
+        """(num_envs, obs) view of the task's buffers (copied on return)."""
         raise NotImplementedError
 
     # --- VecEnv
     def reset(self):
-        seeds = [self._seeds[b * self.per_system] for b in range(self.num_systems)]
-        opts = self._options[0] if self._options else {}
-        self.task.reset(seeds=seeds, state=opts.get("state"), perturb=opts.get("perturb", True))
+        """Reset every system with the seeds of ``seed()`` / options of ``set_options()``
+        (then forgotten, as in SB3): system b uses those of sub-env ``b * per_system``."""
+        k = self.per_system
+        seeds = [self._seeds[b * k] for b in range(self.num_systems)]
+        opts = [self._options[b * k] or {} for b in range(self.num_systems)]
+        for o in opts:
+            unknown = set(o) - {"state", "perturb"}
+            if unknown:
+                raise ValueError(f"unknown reset option(s) {sorted(unknown)}; known: 'state', 'perturb'")
+        if all(o == {} for o in opts):
+            self.task.reset(seeds=seeds)
+        else:
+            for b, (sd, o) in enumerate(zip(seeds, opts)):
+                self.task.reset([b], seeds=[sd], state=o.get("state"),
+                                perturb=bool(o.get("perturb", True)))
         self._reset_seeds()
         self._reset_options()
+        self._needs_reset = False
+        self._actions = None
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return self._obs().copy()
 
     def step_async(self, actions: np.ndarray) -> None:
-        self._actions = np.asarray(actions)
+        a = np.asarray(actions)
+        if a.shape != (self.num_envs, *self._act_shape):
+            raise ValueError(f"actions must have shape {(self.num_envs, *self._act_shape)}, "
+                             f"got {a.shape}")
+        self._actions = a
 
     def step_wait(self):
+        if self._needs_reset:
+            raise RuntimeError("call reset() before step()")
         if self._actions is None:
             raise RuntimeError("step_async() must be called before step_wait()")
-        terminated, truncated = self.task.step(self._to_task_actions(self._actions))
-        self._actions = None
+        actions, self._actions = self._actions, None
+        task = self.task
+        terminated, truncated = task.step(actions.reshape(self.num_systems, self.n, 4))
         k = self.per_system
-        rewards = np.repeat(self.task.reward, k).astype(np.float32)
-        dones = np.repeat(terminated | truncated, k)
-        infos = [{} for _ in range(self.num_envs)]
-        ended = np.flatnonzero(terminated | truncated)
+        ended_mask = terminated | truncated
+        rewards = np.repeat(task.reward, k).astype(np.float32) if k > 1 \
+            else task.reward.astype(np.float32)
+        dones = np.repeat(ended_mask, k) if k > 1 else ended_mask
+        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        ended = np.flatnonzero(ended_mask)
         if ended.size:
-            final = self._obs().copy()
-            for b in ended:
-                reason = self.task.reason(b, truncated[b])
-                for j in range(b * k, (b + 1) * k):
-                    infos[j] = {"terminal_observation": final[j],
-                                "TimeLimit.truncated": bool(truncated[b] and not terminated[b]),
-                                "reason": reason}
-            self.task.reset(ended)
+            final = self._obs()[ended_mask.repeat(k)] if k > 1 else self._obs()[ended]
+            reasons = _reasons(task, truncated)
+            j = 0
+            for b in ended.tolist():
+                tl = bool(truncated[b])
+                for s in range(b * k, (b + 1) * k):
+                    infos[s] = {"terminal_observation": final[j], "TimeLimit.truncated": tl,
+                                "reason": reasons[b]}
+                    j += 1
+            task.reset(ended)
         return self._obs().copy(), rewards, dones, infos
 
     def close(self) -> None:
@@ -214,35 +490,57 @@ class _SB3Adapter(VecEnv):
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seeds for the next ``reset``: sub-env k gets ``seed + k`` (SB3's convention);
-        system b uses its first sub-env's seed."""
+        system b uses the seed of its first sub-env, ``b * per_system``."""
         return super().seed(seed)
+
+    def state_of(self, b: int):
+        """A copy of system b's physical state (``SlungState``)."""
+        return self.task.state(b)
+
+    def _indices(self, indices) -> list[int]:
+        if indices is None:
+            return list(range(self.num_envs))
+        idx = [int(indices)] if isinstance(indices, (int, np.integer)) else [int(i) for i in indices]
+        for i in idx:
+            if not -self.num_envs <= i < self.num_envs:
+                raise IndexError(f"sub-env index {i} out of range for {self.num_envs} sub-envs")
+        return idx
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
         value = getattr(self, attr_name)
-        return [value for _ in _indices(indices, self.num_envs)]
+        return [value for _ in self._indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
+        idx = self._indices(indices)
+        if len({i % self.num_envs for i in idx}) != self.num_envs:
+            raise ValueError("the sub-envs share one task: set_attr sets an attribute for all "
+                             "of them (indices=None)")
         setattr(self, attr_name, value)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs) -> list[Any]:
+        idx = self._indices(indices)
         out = getattr(self, method_name)(*method_args, **method_kwargs)
-        return [out for _ in _indices(indices, self.num_envs)]
+        return [out for _ in idx]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in _indices(indices, self.num_envs)]
+        return [False for _ in self._indices(indices)]
 
     def get_images(self):
+        """One RGB frame per sub-env (``render_mode="rgb_array"``); the sub-envs of one
+        system share its frame."""
         from .rendering import render_frame
 
-        return [render_frame(self.config, self.task.state(b)) for b in range(self.num_systems)
-                for _ in range(self.per_system)]
+        frames = [render_frame(self.config, self.task.state(b)) for b in range(self.num_systems)]
+        return [frames[s // self.per_system] for s in range(self.num_envs)]
 
 
 class SB3SharedVecEnv(_SB3Adapter):
-    """SB3 VecEnv with parameter sharing: sub-env ``k = b n + i`` is quad i of system b.
+    """SB3 VecEnv with parameter sharing over ``num_systems`` systems: sub-env
+    ``k = b n + i`` is quad i of system b (``num_envs = num_systems * n``).
 
     Observations are each quad's own (``obs_dim``); actions are one quad's (4,). The team
-    reward is given to every quad of a system; all quads of a system end together.
+    reward is given to every quad of a system; all quads of a system end (and reset)
+    together, so their ``terminal_observation`` and ``TimeLimit.truncated`` come together.
     """
 
     shared = True
@@ -253,21 +551,17 @@ class SB3SharedVecEnv(_SB3Adapter):
     def _obs(self):
         return self.task.obs.reshape(self.num_envs, -1)
 
-    def _to_task_actions(self, actions):
-        return np.asarray(actions).reshape(self.num_systems, self.n, 4)
-
 
 class SB3CentralVecEnv(_SB3Adapter):
     """SB3 VecEnv for the centralised task: one sub-env per system, observation = global
     state (``state_dim``), action = every quad's action concatenated (4 n)."""
 
     def _spaces(self):
-        a = action_box(self.config)
-        return state_box(self.config), spaces.Box(np.tile(a.low, self.n), np.tile(a.high, self.n),
-                                                  dtype=np.float32)
+        return state_box(self.config), central_action_box(self.config)
 
     def _obs(self):
         return self.task.global_state
 
-    def _to_task_actions(self, actions):
-        return np.asarray(actions).reshape(self.num_systems, self.n, 4)
+
+__all__ = ["SlungVecEnv", "SlungGymVectorEnv", "SB3SharedVecEnv", "SB3CentralVecEnv",
+           "action_box", "central_action_box", "observation_box", "state_box", "INFO_KEYS"]

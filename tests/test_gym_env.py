@@ -83,18 +83,13 @@ def test_make_after_import_slung_env():
     """``gymnasium.make("SlungPayload-v0", n=3)`` after a plain ``import slung_env``."""
     code = ("import gymnasium, slung_env\n"
             "import sys\n"
-            "ok = 'SlungPayload-v0' in gymnasium.registry\n"
-            "print('registered' if ok else 'missing')\n"
-            "if ok:\n"
-            "    e = gymnasium.make('SlungPayload-v0', n=3)\n"
-            "    print(e.observation_space.shape, e.action_space.shape)\n")
+            "print('registered' if 'SlungPayload-v0' in gymnasium.registry else 'missing')\n"
+            "e = gymnasium.make('SlungPayload-v0', n=3)\n"
+            "print(e.observation_space.shape, e.action_space.shape)\n")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    if out.stdout.startswith("missing"):
-        pytest.xfail("slung_env/__init__.py does not call slung_env.gym_env.register_envs() "
-                     "(owner's file; see the report)")
-    assert out.stdout.splitlines()[1] == f"({state_dim(3)},) (12,)"
+    assert out.stdout.splitlines() == ["registered", f"({state_dim(3)},) (12,)"]
 
 
 # ============================================================================ spaces / actions
@@ -219,15 +214,15 @@ def test_constant_thrust_hover_earns_max_reward(n):
 
 
 def test_physical_hover_through_make_wrappers():
-    """Physical mode through gymnasium.make's wrappers. The exact hover thrusts (float64)
-    keep the reward at 1.0; ``Policy.act_gym`` casts them to float32, which rounds the
-    thrusts by ~1e-6 N, so that hover is only within 1e-9 of the maximum."""
+    """Physical mode through gymnasium.make's wrappers: the exact hover thrusts (float64),
+    given by hand or by ``Policy.act_gym``, keep the reward at exactly 1.0 (a float32 cast
+    would round the thrusts by ~1e-6 N and lose that)."""
     register_envs()
     e = gymnasium.make(ENV_ID, n=2, action_mode="physical", episode_seconds=1.0)
     f = e.unwrapped.config.hover_thrusts
     exact = np.array([f[0], 0, 0, 0, f[1], 0, 0, 0], dtype=np.float64)
     policy = ConstantThrustPolicy()
-    for act, tol in ((lambda: exact, 0.0), (lambda: policy.act_gym(e), 1e-9)):
+    for act, tol in ((lambda: exact, 0.0), (lambda: policy.act_gym(e), 0.0)):
         e.reset(seed=0, options={"perturb": False})
         rewards = []
         while True:
