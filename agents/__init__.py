@@ -6,6 +6,7 @@ Imports are lazy so ``python -m agents.<module>`` runs cleanly.
 import importlib
 
 _EXPORTS = {"Policy": "base", "ConstantThrustPolicy": "constant_thrust",
+            "GeometricController": "geometric", "GeometricGains": "geometric",
             "hover_check": "constant_thrust"}
 __all__ = list(_EXPORTS)
 

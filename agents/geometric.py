@@ -1,0 +1,504 @@
+"""Hierarchical geometric controller: the strong classical baseline (issue 7).
+
+After T. Lee, K. Sreenath, V. Kumar, "Geometric control of cooperating multiple quadrotor
+UAVs with a suspended payload" (CDC 2013) and T. Lee, "Geometric control of quadrotor UAVs
+transporting a cable-suspended rigid body" (TCST 2018), for n quadrotors on rigid links
+carrying a rigid-body payload, with thrust/moment inputs. Conventions are the simulator's
+(``shared/spec/physics.md``): e3 points DOWN (gravity ``+g e3``), ``q_i`` is the unit vector
+FROM quad i TO its attachment point, the thrust force is ``u_i = -f_i R_i e3`` and link i
+pulls the payload with ``-T_i q_i``.
+
+The chain (evaluated for all B systems and n quads at once with numpy)
+---------------------------------------------------------------------
+1. **Payload loop** (PD on position, PD on SO(3) for the attitude, with feed-forward)::
+
+       a_c = a_d - kx (x0 - x_d) - kv (v0 - v_d)        (then saturated, see below)
+       F_d = m0 (a_c - g e3)                             (inertial; -m0 g e3 at hover)
+       M_d = J0 (-kR0 e_R0 - kW0 Omega0) + Omega0 x J0 Omega0     (payload body frame)
+
+   ``e_R0 = vee(R0d^T R0 - R0^T R0d) / 2`` with ``R0d = I`` (the target frame holds the
+   yaw). The gains are per unit mass / inertia (accelerations), so they carry over to other
+   masses. Gravity compensation of the quads is done by the quads themselves (step 3).
+   Saturation: the horizontal part of ``a_c`` is capped at ``max_horizontal_accel`` (so
+   the links never tilt far), its vertical part to ``[-max_up_accel, max_down_accel]``
+   (e3 down: the links always carry at least ``(1 - max_down_accel / g) m0 g``).
+2. **Allocation** (``allocate``): desired link forces ``mu_i`` on the payload (inertial)
+   from the wrench map of Lee 2013, in the payload frame ``nu_i = R0^T mu_i``::
+
+       sum_i nu_i = R0^T F_d,    sum_i hat(rho_i) nu_i = M_d,
+       P = [I ... I; hat(rho_1) ... hat(rho_n)]  (6 x 3n)
+
+   solved by the minimum-norm solution with **force priority**: ``nu = G_F R0^T F + G_M M``
+   with constant matrices ``G_F, G_M`` precomputed from ``rho`` once. Where the wrench is
+   feasible (``P`` has rank 6, which needs n >= 3 non-collinear points) this IS the
+   minimum-norm solution ``P^+ w`` and reproduces the wrench exactly; where ``P`` is rank
+   deficient (n = 2, or collinear points) the force is still exact and the moment is the
+   least-squares best within the force's null space (e.g. for n = 2 the moment about the
+   line through the two points is unreachable and left to the payload's passive pendulum
+   stability). Positivity: min-norm can ask a link to push when the moment command is
+   large; with ``min_lift`` the moment part is scaled down (one factor ``s`` in [0, 1] per
+   system, force kept) until every link carries at least ``min_lift`` N upwards
+   (``-mu_i . e3 >= min_lift``), so every desired link direction ``q_d = -mu/|mu|`` points
+   down from its quad. This is the documented behaviour when infeasible: force first, then
+   as much moment as keeps the links taut; ``feasible`` is False where even ``s = 0``
+   fails (only if ``F`` itself does not point up enough).
+3. **Link loop** (PD on S^2 for each link, as in Lee 2013)::
+
+       q_d = -mu_i / |mu_i|,  e_q = q_d x q_i,  e_w = omega_i + hat(q_i)^2 omega_d
+       a_i = F_d / m0 + R0 (Omega0 x (Omega0 x rho_i) + dOmega0_d x rho_i)   (attachment
+             point's desired acceleration minus g e3)
+       u_par  = q q^T (mu_i + m_i a_i) + m_i l_i |omega_i|^2 q_i
+       u_perp = m_i l_i q_i x (-kq e_q - kw e_w) + m_i (I - q q^T) a_i
+       u_i = u_par + u_perp
+
+   ``u_par`` makes the tension equal the desired one projected on the current link,
+   ``-mu_i . q_i`` (it carries the quad's own weight and acceleration too), and ``u_perp``
+   turns the link dynamics into ``domega = -kq e_q - kw e_w`` (exactly, in the model).
+   ``omega_d`` is the rate of the REFERENCE's link direction ``-(a_d - g e3)/|.|`` (a
+   backward difference over one control period, capped at ``max_link_rate_ff``): zero for
+   a setpoint, the planned swing for a trajectory. (Differentiating the full ``q_d``, with
+   its feedback part, was measured to slow the transients; it is not done.)
+4. **Quad attitude loop** (Lee, Leok & McClamroch 2010) tracks ``b3_d = -u_i / |u_i|``
+   with the heading ``b1_d`` = the payload x-axis ``R0 e1`` projected onto the plane
+   normal to ``b3_d``::
+
+       f_i = -u_i . (R_i e3)
+       M_i = J_i (-kR e_R - kW e_W - Omega x R^T R_d Omega_d) + Omega_i x J_i Omega_i,
+       e_W = Omega_i - R^T R_d Omega_d
+
+   written in cascade form ``M = J (-kW (Omega - Omega_c) - ...)`` with the rate command
+   ``Omega_c = R^T R_d Omega_d - (kR / kW) e_R``, whose feedback part is capped per body
+   axis at ``rate_cap_margin * (moment_limit / J_kk) * kW / kR``: below the cap it is
+   exactly the PD above; the cap keeps the rate low enough that the saturated moment can
+   still brake along the PD's sliding line (without it, kR = 400 with these moment limits
+   runs into a growing saturated oscillation). ``Omega_d`` is a backward difference of
+   ``R_d`` over one control period (zero on the first step after a reset); ``dOmega_d`` is
+   neglected. Time-scale separation: attitude ~20 rad/s, links 5 rad/s, payload 1.4 rad/s.
+
+Saturation (physical): ``f_i`` is clipped to ``[0, thrust_limit]``; the roll/pitch moment
+pair is scaled down together (direction kept) so both are within ``moment_limits[:2]``,
+and the yaw moment is clipped to ``moment_limits[2]`` on its own (roll/pitch have
+priority: yaw never takes from them, it has its own limit). Non-finite states (a
+terminated system the evaluation keeps stepping) get the hover action, so the env never
+sees a non-finite action.
+
+Simplifications (vs the papers): no integral terms (the model is exact); ``domega_d`` and
+``dOmega_d`` neglected, ``omega_d`` / ``Omega_d`` by finite differences (so the controller
+keeps one step of history per system; ``reset`` clears it, and a jump in ``task.t`` is
+detected); the attachment-point acceleration uses the DESIRED payload acceleration; the
+payload attitude setpoint is the identity (the target frame); tension positivity is
+enforced by scaling the moment command, not by a QP; there is no explicit quad collision
+avoidance (the layout's spacing and the link loop keep the quads apart).
+
+Targets: a fixed setpoint (default ``config.target``; ``set_setpoint`` moves it, e.g. a
+step) or a trajectory ``trajectory(t) -> (x_d, v_d, a_d)`` with ``t`` the time since
+reset in seconds (a float; called once per distinct time in the batch), each a (3,) array
+(inertial, m, m/s, m/s^2). The env's reward and termination still measure the error from
+``config.target``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Optional
+
+import numpy as np
+
+from slung_env.task import physical_to_normalized
+
+from .base import Policy
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+# ----------------------------------------------------------------------------- gains
+@dataclass(frozen=True)
+class GeometricGains:
+    """Gains of the hierarchical geometric controller (tuned for the paper's example).
+
+    All per unit mass or inertia (accelerations per error), so they carry across masses:
+
+    * payload position ``kx`` (1/s^2), ``kv`` (1/s): omega_n ~ 1.4 rad/s, zeta ~ 0.9;
+    * payload attitude ``kR0`` (1/s^2), ``kW0`` (1/s);
+    * link direction ``kq`` (1/s^2), ``kw`` (1/s): omega_n = 5 rad/s;
+    * quad attitude ``kR`` (1/s^2), ``kW`` (1/s): omega_n = 20 rad/s.
+
+    Saturations: ``max_horizontal_accel`` (m/s^2) on the commanded payload acceleration,
+    ``max_up_accel`` / ``max_down_accel`` (m/s^2; up = -e3), ``min_lift_ratio`` (fraction of
+    the equal share ``m0 g / n`` of the payload weight that every link must at least carry
+    upward; the allocation scales the moment command to keep it), ``rate_cap_margin``
+    (fraction of the moment-limited angular acceleration the attitude rate command is
+    sized for; 0 disables the cap).
+
+    Feed-forwards and options: ``rate_feedforward`` (Omega_d of the quad attitude by a
+    backward difference of R_d), ``link_feedforward`` (omega_d of the reference's link
+    direction, trajectories only), ``max_link_rate_ff`` (rad/s cap on it),
+    ``force_priority`` (allocation: force exact first; False: plain P^+; the same where P
+    has rank 6).
+    """
+
+    kx: float = 2.0
+    kv: float = 2.6
+    kR0: float = 4.0
+    kW0: float = 3.5
+    kq: float = 25.0
+    kw: float = 9.0
+    kR: float = 400.0
+    kW: float = 36.0
+    max_horizontal_accel: float = 3.0
+    max_up_accel: float = 4.0
+    max_down_accel: float = 4.0
+    min_lift_ratio: float = 0.2
+    rate_feedforward: bool = True
+    link_feedforward: bool = True
+    max_link_rate_ff: float = 2.0
+    force_priority: bool = True
+    rate_cap_margin: float = 0.8
+
+    def __post_init__(self):
+        for name, v in self.__dict__.items():
+            if not (np.isfinite(v) and v >= 0):
+                raise ValueError(f"GeometricGains.{name} must be a finite number >= 0, got {v!r}")
+        if self.max_down_accel >= 9.81:
+            raise ValueError("GeometricGains.max_down_accel must be below g (the links must "
+                             f"keep carrying the payload), got {self.max_down_accel!r}")
+
+
+# ----------------------------------------------------------------------------- SO(3) helpers
+def hat(v: np.ndarray) -> np.ndarray:
+    """hat(v) w = v x w, batched over leading axes."""
+    v = np.asarray(v, dtype=np.float64)
+    H = np.zeros(v.shape[:-1] + (3, 3))
+    H[..., 0, 1], H[..., 0, 2] = -v[..., 2], v[..., 1]
+    H[..., 1, 0], H[..., 1, 2] = v[..., 2], -v[..., 0]
+    H[..., 2, 0], H[..., 2, 1] = -v[..., 1], v[..., 0]
+    return H
+
+
+def vee(H: np.ndarray) -> np.ndarray:
+    return np.stack([H[..., 2, 1], H[..., 0, 2], H[..., 1, 0]], axis=-1)
+
+
+def _attitude_error(R: np.ndarray, Rd: np.ndarray) -> np.ndarray:
+    """e_R = vee(Rd^T R - R^T Rd) / 2."""
+    E = np.swapaxes(Rd, -1, -2) @ R
+    return 0.5 * vee(E - np.swapaxes(E, -1, -2))
+
+
+# ----------------------------------------------------------------------------- allocation
+@dataclass(frozen=True)
+class Allocation:
+    """Result of ``allocate``: link forces ``mu`` (..., n, 3) on the payload (inertial, N),
+    ``tensions`` |mu_i| (N; the tension of link i once aligned with ``q_d``), ``lift``
+    ``-mu_i . e3`` (N), the moment scale ``scale`` (...,) in [0, 1] applied to keep every
+    lift >= min_lift (1 where no scaling was needed), and ``feasible`` (...,): every lift
+    >= min_lift after scaling (without ``min_lift``: every lift > 0)."""
+
+    mu: np.ndarray
+    tensions: np.ndarray
+    lift: np.ndarray
+    scale: np.ndarray
+    feasible: np.ndarray
+
+
+def allocation_matrix(rho: np.ndarray) -> np.ndarray:
+    """P = [I ... I; hat(rho_1) ... hat(rho_n)] (6 x 3n): payload-frame wrench of the
+    payload-frame link forces ``nu`` stacked as (3n,)."""
+    rho = np.asarray(rho, dtype=np.float64)
+    n = rho.shape[0]
+    P = np.zeros((6, 3 * n))
+    for i in range(n):
+        P[0:3, 3 * i:3 * i + 3] = np.eye(3)
+        P[3:6, 3 * i:3 * i + 3] = hat(rho[i])
+    return P
+
+
+def allocation_gains(rho: np.ndarray, rcond: float = 1e-10, force_priority: bool = True):
+    """Constant matrices ``G_F, G_M`` (3n x 3 each) with ``nu = G_F F_b + G_M M``: the
+    minimum-norm solution of ``P nu = (F_b, M)`` with the force equations given priority
+    (exact always; the moment in the least-squares sense within their null space).
+    ``force_priority=False``: plain ``P^+`` (the same where P has rank 6)."""
+    P = allocation_matrix(rho)
+    if not force_priority:
+        Pp = np.linalg.pinv(P, rcond=rcond)
+        return Pp[:, :3], Pp[:, 3:]
+    PF, PM = P[:3], P[3:]
+    AF = np.linalg.pinv(PF, rcond=rcond)                     # (1/n) [I; ...; I]
+    N = np.eye(P.shape[1]) - AF @ PF                         # null-space projector of PF
+    BM = np.linalg.pinv(PM @ N, rcond=rcond)
+    BM = N @ BM
+    GF = AF - BM @ PM @ AF
+    return GF, BM
+
+
+def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None) -> Allocation:
+    """Desired link forces on the payload from the desired payload wrench.
+
+    ``rho`` (n, 3) attachment points (payload frame), ``R0`` (..., 3, 3) payload attitude,
+    ``F`` (..., 3) total link force on the payload (INERTIAL, N), ``M`` (..., 3) moment
+    about its centre of mass (PAYLOAD frame, N m). Returns an ``Allocation`` whose ``mu``
+    satisfies ``sum mu_i = F`` and ``sum hat(rho_i) R0^T mu_i = M`` exactly where the
+    wrench is reachable (rank-6 P; see the module docstring for the other cases).
+
+    ``min_lift`` (N): if given, the moment command is scaled by the largest ``s`` in
+    [0, 1] keeping ``-mu_i . e3 >= min_lift`` for every link (force kept exact).
+    ``gains``: precomputed ``allocation_gains(rho)`` (for speed).
+    """
+    rho = np.asarray(rho, dtype=np.float64)
+    n = rho.shape[0]
+    GF, GM = allocation_gains(rho) if gains is None else gains
+    R0 = np.asarray(R0, dtype=np.float64)
+    F = np.asarray(F, dtype=np.float64)
+    M = np.asarray(M, dtype=np.float64)
+    Fb = np.einsum("...ji,...j->...i", R0, F)                # R0^T F
+    nuF = (Fb @ GF.T).reshape(Fb.shape[:-1] + (n, 3))
+    nuM = (M @ GM.T).reshape(M.shape[:-1] + (n, 3))
+    muF = np.einsum("...ij,...nj->...ni", R0, nuF)
+    muM = np.einsum("...ij,...nj->...ni", R0, nuM)
+    liftF, liftM = -muF[..., 2], -muM[..., 2]
+    batch = np.broadcast_shapes(liftF.shape[:-1], liftM.shape[:-1])
+    scale = np.ones(batch)
+    if min_lift is not None:
+        # lift(s) = liftF + s liftM >= min_lift; binding where liftM < 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            lim = np.where(liftM < 0, (liftF - min_lift) / np.where(liftM < 0, -liftM, 1.0),
+                           np.inf)
+        scale = np.clip(np.min(lim, axis=-1), 0.0, 1.0)
+    mu = muF + scale[..., None, None] * muM
+    lift = -mu[..., 2]
+    if min_lift is None:
+        feasible = np.all(lift > 0.0, axis=-1)
+    else:
+        feasible = np.all(lift >= min_lift - 1e-12 * (1.0 + abs(min_lift)), axis=-1)
+    return Allocation(mu, np.linalg.norm(mu, axis=-1), lift, scale, feasible)
+
+
+# ----------------------------------------------------------------------------- controller
+class GeometricController(Policy):
+    """Hierarchical geometric controller for ``HoverTask`` (see the module docstring).
+
+    ``GeometricController(config, gains=None, setpoint=None, trajectory=None)``:
+    ``setpoint`` (3,) or (B, 3) payload position (m, inertial; default ``config.target``),
+    ``trajectory(t) -> (x_d, v_d, a_d)`` overrides it (t in s since reset).
+    ``act_task(task)`` returns (B, n, 4) actions in ``task.config.action_mode``;
+    ``physical_inputs(task)`` the saturated physical ``(f, M1, M2, M3)``.
+    """
+
+    name = "geometric"
+
+    def __init__(self, config, gains: Optional[GeometricGains] = None, setpoint=None,
+                 trajectory: Optional[Callable] = None):
+        self.config = config
+        self.gains = GeometricGains() if gains is None else gains
+        if not isinstance(self.gains, GeometricGains):
+            raise TypeError(f"gains must be a GeometricGains, got {type(self.gains).__name__}")
+        self.trajectory = trajectory
+        self.set_setpoint(config.target if setpoint is None else setpoint)
+        self._cache = {}
+        self._mem = None
+
+    # ------------------------------------------------------------------ targets
+    def set_setpoint(self, x) -> None:
+        """Move the payload position setpoint (m, inertial; (3,) or (B, 3))."""
+        x = np.array(x, dtype=np.float64)
+        if x.shape[-1:] != (3,) or x.ndim > 2 or not np.all(np.isfinite(x)):
+            raise ValueError(f"setpoint must be 3 finite numbers (or (B, 3)), got {x!r}")
+        self.setpoint = x
+
+    def reference(self, task):
+        """(x_d, v_d, a_d), each (B, 3), at the task's current times."""
+        B = task.B
+        if self.trajectory is None:
+            xd = np.broadcast_to(self.setpoint, (B, 3))
+            return xd, np.zeros((B, 3)), np.zeros((B, 3))
+        t = np.asarray(task.t) / task.config.control_hz
+        xd, vd, ad = (np.empty((B, 3)) for _ in range(3))
+        for tt in np.unique(t):
+            rows = t == tt
+            x, v, a = self.trajectory(float(tt))
+            xd[rows], vd[rows], ad[rows] = x, v, a
+        return xd, vd, ad
+
+    # ------------------------------------------------------------------ constants
+    def _constants(self, task):
+        key = (id(task.params), id(task.config))
+        c = self._cache.get(key)
+        if c is None or c["params"] is not task.params or c["config"] is not task.config:
+            p = task.params
+            c = {"params": p, "config": task.config, "rho": np.array(p.rho),
+                 "m": np.array(p.m), "l": np.array(p.l), "J": np.array(p.J),
+                 "J0": np.array(p.J0), "J0inv": np.linalg.inv(p.J0), "m0": float(p.m0),
+                 "g": float(p.g),
+                 "alloc": allocation_gains(p.rho, force_priority=self.gains.force_priority),
+                 "min_lift": self.gains.min_lift_ratio * p.m0 * p.g / p.n}
+            k = self.gains
+            if k.rate_cap_margin > 0 and k.kR > 0:
+                # largest angular acceleration per body axis at the moment limits
+                acc = np.asarray(task.config.moment_limits) / np.diagonal(p.J, axis1=1, axis2=2)
+                c["rate_cap"] = (k.rate_cap_margin * acc * k.kW / k.kR)[None]   # (1, n, 3)
+            else:
+                c["rate_cap"] = None
+            self._cache = {key: c}
+        return c
+
+    # ------------------------------------------------------------------ the chain
+    def physical_inputs(self, task) -> np.ndarray:
+        """Saturated physical inputs (B, n, 4): ``(f, M1, M2, M3)`` in N and N m."""
+        with np.errstate(all="ignore"):                # non-finite rows are replaced below
+            return self._physical_inputs(task)
+
+    def _physical_inputs(self, task) -> np.ndarray:
+        k = self.gains
+        c = self._constants(task)
+        cfg = task.config
+        S = task.S
+        B, n = S.shape[0], c["rho"].shape[0]
+        m0, g, J0, rho = c["m0"], c["g"], c["J0"], c["rho"]
+        m, l, J = c["m"][None, :, None], c["l"][None, :, None], c["J"][None]
+        x0, v0 = S[:, 0:3], S[:, 3:6]
+        R0 = S[:, 6:15].reshape(B, 3, 3)
+        Om0 = S[:, 15:18]
+        Qs = S[:, 18:].reshape(B, n, 18)
+        q, w = Qs[..., 0:3], Qs[..., 3:6]
+        R = Qs[..., 6:15].reshape(B, n, 3, 3)
+        Om = Qs[..., 15:18]
+
+        # 1. payload loop
+        xd, vd, ad = self.reference(task)
+        a_c = ad - k.kx * (x0 - xd) - k.kv * (v0 - vd)
+        ah = np.linalg.norm(a_c[:, :2], axis=1, keepdims=True)
+        a_c[:, :2] *= np.minimum(1.0, k.max_horizontal_accel / np.maximum(ah, 1e-12))
+        a_c[:, 2] = np.clip(a_c[:, 2], -k.max_up_accel, k.max_down_accel)
+        Fd = m0 * (a_c - g * E3)
+        eR0 = vee(R0 - np.swapaxes(R0, 1, 2)) * 0.5            # R0d = I
+        dOm0d = -k.kR0 * eR0 - k.kW0 * Om0
+        Md = dOm0d @ J0.T + np.cross(Om0, Om0 @ J0.T)
+
+        # 2. allocation
+        al = allocate(rho, R0, Fd, Md, min_lift=c["min_lift"], gains=c["alloc"])
+        mu = al.mu
+        # the payload angular acceleration the allocated (possibly scaled) moment gives
+        dOm0d = (al.scale[:, None] * Md - np.cross(Om0, Om0 @ J0.T)) @ c["J0inv"].T
+
+        # 3. link loop
+        qd = -mu / np.linalg.norm(mu, axis=-1, keepdims=True)
+        rot = np.cross(Om0[:, None, :], np.cross(Om0[:, None, :], rho[None]))
+        rot += np.cross(dOm0d[:, None, :], rho[None])
+        a_i = Fd[:, None, :] / m0 + np.einsum("bij,bnj->bni", R0, rot)
+        eq = np.cross(qd, q)
+        if k.link_feedforward and self.trajectory is not None:
+            # the reference's own link direction (no feedback): its rate, for every link
+            qref = -(ad - g * E3)
+            qref /= np.linalg.norm(qref, axis=-1, keepdims=True)
+            wd = np.broadcast_to(self._desired_link_rate(task, qref)[:, None, :], (B, n, 3))
+        else:
+            wd = np.zeros((B, n, 3))
+        ew = w - (wd - q * np.sum(q * wd, axis=-1, keepdims=True))   # w + hat(q)^2 w_d
+        qpar = np.sum(q * (mu + m * a_i), axis=-1, keepdims=True)
+        w2 = np.sum(w * w, axis=-1, keepdims=True)
+        u_par = q * (qpar + m * l * w2)
+        a_perp = a_i - q * np.sum(q * a_i, axis=-1, keepdims=True)
+        u_perp = m * l * np.cross(q, -k.kq * eq - k.kw * ew) + m * a_perp
+        u = u_par + u_perp
+
+        # 4. quad attitude loop
+        un = np.linalg.norm(u, axis=-1, keepdims=True)
+        b3 = -u / np.maximum(un, 1e-9)
+        b3 = np.where(un > 1e-9, b3, -E3)                       # no thrust asked: level
+        c1 = np.broadcast_to(R0[:, None, :, 0], (B, n, 3))       # payload x-axis
+        b2 = np.cross(b3, c1)
+        b2n = np.linalg.norm(b2, axis=-1, keepdims=True)
+        b2 = b2 / np.maximum(b2n, 1e-12)
+        bad = b2n[..., 0] <= 1e-3
+        if np.any(bad):                     # heading degenerate (b3 along R0 e1): use e2
+            e2 = np.array([0.0, 1.0, 0.0])
+            alt = e2 - b3[bad] * (b3[bad] @ e2)[:, None]
+            b2[bad] = alt / np.linalg.norm(alt, axis=-1, keepdims=True)
+        b1 = np.cross(b2, b3)
+        Rd = np.stack([b1, b2, b3], axis=-1)
+        eR = _attitude_error(R, Rd)
+        Omd = (self._desired_attitude_rate(task, Rd) if k.rate_feedforward
+               else np.zeros((B, n, 3)))
+        RtRd = np.swapaxes(R, -1, -2) @ Rd
+        Omd_b = np.einsum("bnij,bnj->bni", RtRd, Omd)           # R^T Rd Omega_d
+        # PD on SO(3) in cascade form: a rate command Omega_c = R^T Rd Omega_d
+        # - (kR / kW) e_R, capped per axis at c["rate_cap"] so that the moment limits can
+        # always brake it along the PD's sliding line (identical to the PD unsaturated)
+        corr = (k.kR / max(k.kW, 1e-12)) * eR
+        if c["rate_cap"] is not None:
+            corr = np.clip(corr, -c["rate_cap"], c["rate_cap"])
+        eW = Om - Omd_b + corr
+        JOm = np.einsum("nij,bnj->bni", c["J"], Om)
+        Mq = (np.einsum("nij,bnj->bni", c["J"], -k.kW * eW - np.cross(Om, Omd_b))
+              + np.cross(Om, JOm))
+        f = -np.sum(u * R[..., :, 2], axis=-1)
+
+        # saturation
+        out = np.empty((B, n, 4))
+        out[..., 0] = np.clip(f, 0.0, cfg.thrust_limit)
+        lim = cfg.moment_limits
+        rp = np.max(np.abs(Mq[..., :2]) / lim[:2], axis=-1, keepdims=True)
+        out[..., 1:3] = Mq[..., :2] / np.maximum(rp, 1.0)
+        out[..., 3] = np.clip(Mq[..., 2], -lim[2], lim[2])
+        bad = ~np.all(np.isfinite(out), axis=(1, 2))
+        if np.any(bad):
+            out[bad] = 0.0
+            out[bad, :, 0] = cfg.hover_thrusts
+        return out
+
+    def _previous(self, task, name: str, value: np.ndarray):
+        """The value of ``name`` one control period ago and a (B,) mask of the systems where
+        it exists (not on the first step after a reset). Remembers ``value`` for the next
+        step; calling it twice in one step is safe (the history is keyed on ``task.t``)."""
+        B = value.shape[0]
+        t = np.asarray(task.t, dtype=np.int64)
+        if self._mem is None or self._mem["task"] is not task:
+            self._mem = {"task": task}
+        mem = self._mem.get(name)
+        if mem is None or mem["x"].shape != value.shape:
+            mem = self._mem[name] = {"t": np.full(B, -10), "x": value.copy(),
+                                     "t_prev": np.full(B, -10), "x_prev": value.copy()}
+        new = mem["t"] != t
+        mem["t_prev"][new] = mem["t"][new]
+        mem["x_prev"][new] = mem["x"][new]
+        mem["t"][new] = t[new]
+        mem["x"][new] = value[new]
+        ok = (mem["t_prev"] == t - 1) & np.all(np.isfinite(mem["x_prev"].reshape(B, -1)), axis=1)
+        return mem["x_prev"], ok
+
+    def _desired_attitude_rate(self, task, Rd: np.ndarray) -> np.ndarray:
+        """Omega_d (B, n, 3, body of Rd) by a backward difference of R_d over one period."""
+        prev, ok = self._previous(task, "Rd", Rd)
+        E = np.swapaxes(prev, -1, -2) @ Rd
+        Omd = 0.5 * vee(E - np.swapaxes(E, -1, -2)) * task.config.control_hz
+        Omd[~ok] = 0.0
+        return Omd
+
+    def _desired_link_rate(self, task, qd: np.ndarray) -> np.ndarray:
+        """omega_d = q_d x dq_d/dt by a backward difference of q_d (any leading shape B)."""
+        prev, ok = self._previous(task, "qd", qd)
+        wd = np.cross(prev, qd) * task.config.control_hz
+        wd[~ok] = 0.0
+        cap = self.gains.max_link_rate_ff          # a jump of a_d must not kick the links
+        nrm = np.linalg.norm(wd, axis=-1, keepdims=True)
+        wd *= np.minimum(1.0, cap / np.maximum(nrm, 1e-12))
+        return wd
+
+    def reset(self, task, idx=None) -> None:
+        """Forget the one-step history (R_d, reference q) of systems ``idx`` (default all)."""
+        if self._mem is not None and self._mem["task"] is task:
+            rows = slice(None) if idx is None else np.asarray(idx, dtype=np.int64).ravel()
+            for name, mem in self._mem.items():
+                if name != "task":
+                    mem["t"][rows] = -10
+                    mem["t_prev"][rows] = -10
+
+    def act_task(self, task) -> np.ndarray:
+        phys = self.physical_inputs(task)
+        if task.config.action_mode == "physical":
+            return phys
+        return physical_to_normalized(phys, task.config)
+
+
+__all__ = ["GeometricGains", "GeometricController", "Allocation", "allocate",
+           "allocation_gains", "allocation_matrix", "hat", "vee"]
