@@ -11,15 +11,15 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from . import task as _task
 from .config import EnvConfig
-from .parallel_env import TaskRow, _fps, action_bounds, check_reset_options, render_task
+from .parallel_env import (TaskRendering, TaskRow, _fps, action_bounds, append_task_doc,
+                           check_reset_options)
 from .task import HoverTask, state_dim
 
 from .registration import ENV_ID, register_envs  # noqa: F401  (re-exported)
 
 
-class SlungGymEnv(gymnasium.Env):
+class SlungGymEnv(TaskRendering, gymnasium.Env):
     """n quadrotors carry one rigid-body payload on rigid links; one controller commands all.
 
     Description
@@ -98,8 +98,6 @@ class SlungGymEnv(gymnasium.Env):
         self._shape = (4 * n,)
         self._row = TaskRow(self.task)
         self._done = True
-        self._renderer = None
-        self._viewer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         opts = check_reset_options(options, strict=True)
@@ -130,19 +128,7 @@ class SlungGymEnv(gymnasium.Env):
             self.render()
         return row.state.copy(), row.reward.item(), term, trunc, info
 
-    def render(self):
-        return render_task(self, self.task)
-
-    def close(self) -> None:
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
-        self._renderer = None
-
-
-if SlungGymEnv.__doc__ and _task.__doc__:  # (None under python -OO)
-    SlungGymEnv.__doc__ += "\n" + "\n".join("    " + ln if ln else ""
-                                              for ln in _task.__doc__.splitlines())
+append_task_doc(SlungGymEnv)
 
 
 register_envs()

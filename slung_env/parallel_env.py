@@ -99,29 +99,47 @@ class TaskRow:
                 "payload_position": x0}
 
 
-def render_task(env, task: HoverTask):
-    """``render()`` for both envs: a frame (rgb_array), a window (human) or None."""
-    mode = env.render_mode
-    if mode is None:
-        logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or "
-                    "'human' when making the env")
+class TaskRendering:
+    """``render()`` and ``close()`` for the envs over ``self.task`` (B = 1): a frame
+    (rgb_array), a window (human) or None."""
+
+    _renderer = None
+    _viewer = None
+
+    def render(self):
+        mode = self.render_mode
+        if mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' or "
+                        "'human' when making the env")
+            return None
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.task.config)
+        frame = self._renderer.render(self.task.state(0))
+        if mode == "rgb_array":
+            return frame
+        if self._viewer is None:
+            from .rendering import HumanViewer
+
+            self._viewer = HumanViewer(self.metadata.get("name", "slung"))
+        self._viewer.show(frame, self.metadata["render_fps"])
         return None
-    if env._renderer is None:
-        from .rendering import Renderer
 
-        env._renderer = Renderer(task.config)
-    frame = env._renderer.render(task.state(0))
-    if mode == "rgb_array":
-        return frame
-    if env._viewer is None:
-        from .rendering import HumanViewer
-
-        env._viewer = HumanViewer(env.metadata["name"] if "name" in env.metadata else "slung")
-    env._viewer.show(frame, env.metadata["render_fps"])
-    return None
+    def close(self) -> None:
+        if self._viewer is not None:
+            self._viewer.close()
+            self._viewer = None
+        self._renderer = None
 
 
-class SlungParallelEnv(ParallelEnv):
+def append_task_doc(cls) -> None:
+    """Append the task's spec (``slung_env.task`` docstring) to an env class's docstring."""
+    if cls.__doc__ and _task.__doc__:  # (None under python -OO)
+        cls.__doc__ += "\n" + "\n".join("    " + ln if ln else "" for ln in _task.__doc__.splitlines())
+
+
+class SlungParallelEnv(TaskRendering, ParallelEnv):
     """n quadrotors carry one rigid-body payload on rigid links and must hold it at the target.
 
     Description
@@ -218,8 +236,6 @@ class SlungParallelEnv(ParallelEnv):
         self._A = np.zeros((1, n, 4))
         self._A0 = self._A[0]
         self._row = TaskRow(self.task)
-        self._renderer = None
-        self._viewer = None
 
     # ------------------------------------------------------------------ spaces
     def observation_space(self, agent: str) -> spaces.Box:
@@ -295,19 +311,7 @@ class SlungParallelEnv(ParallelEnv):
         """The global state (``state_space``), a copy."""
         return self._row.state.copy()
 
-    def render(self):
-        return render_task(self, self.task)
-
-    def close(self) -> None:
-        if self._viewer is not None:
-            self._viewer.close()
-            self._viewer = None
-        self._renderer = None
-
-
-if SlungParallelEnv.__doc__ and _task.__doc__:  # (None under python -OO)
-    SlungParallelEnv.__doc__ += "\n" + "\n".join("    " + ln if ln else ""
-                                                   for ln in _task.__doc__.splitlines())
+append_task_doc(SlungParallelEnv)
 
 
 def parallel_env(render_mode: str | None = None, config: EnvConfig | dict | None = None,
