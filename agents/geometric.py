@@ -354,7 +354,7 @@ class GeometricController(Policy):
         S = task.S
         B, n = S.shape[0], c["rho"].shape[0]
         m0, g, J0, rho = c["m0"], c["g"], c["J0"], c["rho"]
-        m, l, J = c["m"][None, :, None], c["l"][None, :, None], c["J"][None]
+        m, l = c["m"][None, :, None], c["l"][None, :, None]
         x0, v0 = S[:, 0:3], S[:, 3:6]
         R0 = S[:, 6:15].reshape(B, 3, 3)
         Om0 = S[:, 15:18]

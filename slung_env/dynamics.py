@@ -39,7 +39,6 @@ removal of ``q . omega``). The error of the default step is reported by
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
 import numpy as np
 

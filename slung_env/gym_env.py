@@ -12,9 +12,9 @@ import numpy as np
 from gymnasium import spaces
 
 from .config import EnvConfig
-from .parallel_env import (TaskRendering, TaskRow, _fps, action_bounds, append_task_doc,
+from .parallel_env import (TaskRendering, TaskRow, action_bounds, append_task_doc,
                            check_reset_options)
-from .task import HoverTask, state_dim
+from .task import state_dim
 
 from .registration import ENV_ID, register_envs  # noqa: F401  (re-exported)
 
@@ -84,13 +84,7 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | dict | None = None,
                  **config_kwargs):
-        self.config = cfg = EnvConfig.make(config, **config_kwargs)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": _fps(cfg)}
-        self.task = HoverTask(cfg, 1)
+        cfg = self._init_task(render_mode, config, config_kwargs)
         n = self.n = cfg.n
         lo, hi = action_bounds(cfg)
         self.action_space = spaces.Box(np.tile(lo, n), np.tile(hi, n), dtype=np.float32)

@@ -100,11 +100,22 @@ class TaskRow:
 
 
 class TaskRendering:
-    """``render()`` and ``close()`` for the envs over ``self.task`` (B = 1): a frame
-    (rgb_array), a window (human) or None."""
+    """What both single-system envs share: building ``self.task`` (B = 1) from a config
+    with a checked render mode, and ``render()`` / ``close()``: a frame (rgb_array), a window
+    (human) or None."""
 
     _renderer = None
     _viewer = None
+
+    def _init_task(self, render_mode, config, config_kwargs) -> EnvConfig:
+        self.config = cfg = EnvConfig.make(config, **config_kwargs)
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or one of "
+                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+        self.render_mode = render_mode
+        self.metadata = {**type(self).metadata, "render_fps": _fps(cfg)}
+        self.task = HoverTask(cfg, 1)
+        return cfg
 
     def render(self):
         mode = self.render_mode
@@ -216,13 +227,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | dict | None = None,
                  **config_kwargs):
-        self.config = cfg = EnvConfig.make(config, **config_kwargs)
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
-        self.render_mode = render_mode
-        self.metadata = {**type(self).metadata, "render_fps": _fps(cfg)}
-        self.task = HoverTask(cfg, 1)
+        cfg = self._init_task(render_mode, config, config_kwargs)
         n = cfg.n
         self.possible_agents = [f"quad_{i}" for i in range(n)]
         self.agents: list[str] = []
