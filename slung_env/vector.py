@@ -41,7 +41,8 @@ They replace SuperSuit's ``pettingzoo_env_to_vec_env_v1`` + ``concat_vec_envs_v1
 
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 from gymnasium import spaces
@@ -563,5 +564,14 @@ class SB3CentralVecEnv(_SB3Adapter):
         return self.task.global_state
 
 
-__all__ = ["SlungVecEnv", "SlungGymVectorEnv", "SB3SharedVecEnv", "SB3CentralVecEnv",
-           "action_box", "central_action_box", "observation_box", "state_box", "INFO_KEYS"]
+__all__ = [
+    "INFO_KEYS",
+    "SB3CentralVecEnv",
+    "SB3SharedVecEnv",
+    "SlungGymVectorEnv",
+    "SlungVecEnv",
+    "action_box",
+    "central_action_box",
+    "observation_box",
+    "state_box",
+]
