@@ -23,8 +23,18 @@ Newton-Schulz iterations (no SVD); S^2 uses normalisation and removes ``q . omeg
 
 from __future__ import annotations
 
+import os
+
+import numba
 import numpy as np
 from numba import njit, prange
+
+# numba's default OpenMP layer spins its worker threads; on a small shared machine they fight
+# torch and other processes for the cores (measured on the 2-core CI machine under load:
+# B = 1024 steps fell from ~650k/s with "workqueue" to ~130k/s with "omp"). Use the
+# non-spinning workqueue layer unless the user chose one (NUMBA_THREADING_LAYER).
+if "NUMBA_THREADING_LAYER" not in os.environ:
+    numba.config.THREADING_LAYER = "workqueue"
 
 # "contract" lets LLVM fuse multiply-adds; no reassociation, so results stay deterministic.
 _JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")

@@ -87,6 +87,9 @@ class TaskRow:
         self.code = task.code
         self.target = np.asarray(task.config.target, dtype=np.float64)
 
+    def __reduce__(self):  # rebuild the views on unpickling (pickled views would detach)
+        return (TaskRow, (self.task,))
+
     def info(self, reason: str) -> dict:
         """The team's info: fresh copies (the thrusts and moments are views of one copy)."""
         U = self.inputs.copy()
@@ -239,7 +242,6 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
                               for a in self.possible_agents}
         self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(n),), np.float32)
         self._A = np.zeros((1, n, 4))
-        self._A0 = self._A[0]
         self._row = TaskRow(self.task)
 
     # ------------------------------------------------------------------ spaces
@@ -288,7 +290,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}}, got "
                              f"{type(actions).__name__}")
-        A = self._A0
+        A = self._A[0]
         for i, agent in self._pairs:
             try:
                 a = actions[agent]

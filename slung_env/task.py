@@ -288,33 +288,52 @@ def observe_parallel(S, U, An, P, C, O, G, T, X, V, R, code, nchunks):
 
 
 # ----------------------------------------------------------------------------- reset sampling
-def _tilt(rng: np.random.Generator, max_deg: float) -> np.ndarray:
-    """A rotation about a uniformly random horizontal axis by an angle ~ U[0, max_deg]."""
-    ang = math.radians(max_deg) * rng.uniform()
-    phi = rng.uniform(0.0, 2.0 * math.pi)
-    axis = np.array([math.cos(phi), math.sin(phi), 0.0])
-    Kx = np.array([[0.0, -axis[2], axis[1]], [axis[2], 0.0, -axis[0]], [-axis[1], axis[0], 0.0]])
-    return np.eye(3) + math.sin(ang) * Kx + (1.0 - math.cos(ang)) * (Kx @ Kx)
+def _tilts(max_deg: float, d_angle: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
+    """Rotations (E, 3, 3) about horizontal axes at azimuth ``2 pi d_axis`` by angles
+    ``max_deg d_angle`` (d in [0, 1): one uniform draw each)."""
+    ang = math.radians(max_deg) * d_angle
+    phi = 2.0 * math.pi * d_axis
+    Kx = np.zeros((ang.shape[0], 3, 3))       # hat of the unit axis (cos phi, sin phi, 0)
+    c, s = np.cos(phi), np.sin(phi)
+    Kx[:, 0, 2], Kx[:, 1, 2], Kx[:, 2, 0], Kx[:, 2, 1] = s, -c, -s, c
+    return (np.eye(3) + np.sin(ang)[:, None, None] * Kx
+            + (1.0 - np.cos(ang))[:, None, None] * (Kx @ Kx))
 
 
-def sample_perturbed(config: EnvConfig, rng: np.random.Generator) -> SlungState:
-    """The hover configuration at the target with seeded uniform perturbations."""
+#: Uniform draws per system of one perturbed reset: payload 11, then 10 per quad.
+def _draws_per_reset(n: int) -> int:
+    return 11 + 10 * n
+
+
+def sample_perturbed(config: EnvConfig, rngs) -> np.ndarray:
+    """Packed states (E, D): the hover configuration at the target with seeded uniform
+    perturbations, one system per generator in ``rngs``.
+
+    Each system draws ``11 + 10 n`` doubles from its own generator, in a fixed order:
+    payload offset (3), velocity (3), tilt angle and axis (2), rate (3); then per quad: link
+    tilt angle and axis (2), link rate (3, made perpendicular to the link), quad tilt angle
+    and axis (2), body rate (3). Tilts are about a uniformly random horizontal axis by an
+    angle uniform in [0, max].
+    """
     c = config
-    st = hover_state(c.system, c.target)
     n = c.n
-    u = lambda scale, shape=(3,): rng.uniform(-scale, scale, size=shape)  # noqa: E731
-    st.x0[...] += u(c.payload_offset)
-    st.v0[...] = u(c.payload_velocity)
-    st.R0[...] = _tilt(rng, c.payload_tilt_deg)
-    st.Omega0[...] = u(c.payload_rate)
+    d = np.stack([rng.random(_draws_per_reset(n)) for rng in rngs])
+    E = d.shape[0]
+    u = lambda scale, k: scale * (2.0 * d[:, k:k + 3] - 1.0)  # noqa: E731  (U[-scale, scale])
+    S = np.repeat(hover_state(c.system, c.target).data[None], E, axis=0)
+    S[:, K.X0:K.X0 + 3] += u(c.payload_offset, 0)
+    S[:, K.V0:K.V0 + 3] = u(c.payload_velocity, 3)
+    S[:, K.R0_:K.R0_ + 9] = _tilts(c.payload_tilt_deg, d[:, 6], d[:, 7]).reshape(E, 9)
+    S[:, K.OM0:K.OM0 + 3] = u(c.payload_rate, 8)
     for i in range(n):
-        q = _tilt(rng, c.link_tilt_deg) @ np.array([0.0, 0.0, 1.0])
-        w = u(c.link_rate)
-        st.q[i] = q
-        st.omega[i] = w - np.dot(w, q) * q
-        st.R[i] = _tilt(rng, c.quad_tilt_deg)
-        st.Omega[i] = u(c.quad_rate)
-    return st
+        o, j = K.PAYLOAD + K.QUAD * i, 11 + 10 * i
+        q = _tilts(c.link_tilt_deg, d[:, j], d[:, j + 1])[:, :, 2]
+        w = u(c.link_rate, j + 2)
+        S[:, o + K.Q:o + K.Q + 3] = q
+        S[:, o + K.W:o + K.W + 3] = w - np.sum(w * q, axis=1, keepdims=True) * q
+        S[:, o + K.R_:o + K.R_ + 9] = _tilts(c.quad_tilt_deg, d[:, j + 5], d[:, j + 6]).reshape(E, 9)
+        S[:, o + K.OM:o + K.OM + 3] = u(c.quad_rate, j + 7)
+    return S
 
 
 # ----------------------------------------------------------------------------- the task
@@ -366,7 +385,8 @@ class HoverTask:
         """Reset systems ``idx`` (default all). ``seeds`` (one per system, None = keep the
         stream) reseeds their generators. ``state`` starts every one of them from that exact
         ``SlungState``; else the hover configuration at the target, perturbed if
-        ``perturb``. The last action is the zero (hover) action."""
+        ``perturb`` (``sample_perturbed``; a start that is already terminal is drawn again
+        from the same stream). The last action is the zero (hover) action."""
         idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.int64).ravel()
         if seeds is not None:
             for b, sd in zip(idx, seeds):
@@ -377,25 +397,26 @@ class HoverTask:
                 raise ValueError(f"options['state'] must be an unbatched SlungState with n={self.n}")
             if not np.all(np.isfinite(state.data)):
                 raise ValueError("options['state'] must be finite")
-        for b in idx:
-            self.inputs[b] = self._hover_U
-            self.last_action[b] = 0.0
-            self.t[b] = 0
+        self.inputs[idx] = self._hover_U
+        self.last_action[idx] = 0.0
+        self.t[idx] = 0
+        if state is not None or not perturb:
+            self.S[idx] = state.data if state is not None else hover_state(
+                self.params, self.config.target).data
+            self._observe(idx)
+        else:
+            todo = idx
             for _ in range(self.MAX_RESET_TRIES):
-                if state is not None:
-                    self.S[b] = state.data
-                elif perturb:
-                    self.S[b] = sample_perturbed(self.config, self.rngs[b]).data
-                else:
-                    self.S[b] = hover_state(self.params, self.config.target).data
-                self._observe(slice(b, b + 1))
-                if state is not None or self.code[b] == OK:
+                self.S[todo] = sample_perturbed(self.config, [self.rngs[b] for b in todo])
+                self._observe(todo)
+                todo = todo[self.code[todo] != OK]
+                if not todo.size:
                     break
             else:
                 raise RuntimeError(
                     f"{self.MAX_RESET_TRIES} perturbed resets in a row started in a terminal "
-                    f"state ({REASONS[self.code[b]]}): the reset perturbation ranges are too "
-                    "large for the termination bounds")
+                    f"state ({REASONS[self.code[todo[0]]]}): the reset perturbation ranges are "
+                    "too large for the termination bounds")
         self.code[idx] = OK
 
     # ------------------------------------------------------------------ step
@@ -425,18 +446,35 @@ class HoverTask:
         truncated = (self.t >= self._max_steps) & ~terminated
         return terminated, truncated
 
-    def _observe_args(self, rows: slice) -> tuple:
-        return (self.S[rows], self.inputs[rows], self.last_action[rows], self.P, self.C,
-                self.obs[rows], self.global_state[rows], self.tensions[rows], self.quad_pos[rows],
-                self.quad_vel[rows], self.reward[rows], self.code[rows])
+    _INPUTS = ("S", "inputs", "last_action")
+    _OUTPUTS = ("obs", "global_state", "tensions", "quad_pos", "quad_vel", "reward", "code")
 
-    def _observe(self, rows: slice | None) -> None:
-        """Run the observe kernel on ``rows`` (None: all, with cached views)."""
+    def _observe_args(self, rows) -> tuple:
+        ins = [getattr(self, k)[rows] for k in self._INPUTS]
+        outs = [getattr(self, k)[rows] for k in self._OUTPUTS]
+        return (*ins, self.P, self.C, *outs)
+
+    def _observe(self, rows=None) -> None:
+        """Run the observe kernel on all systems (cached views) or on the index array
+        ``rows`` (gathered, observed, scattered back)."""
         args = self._all_rows if rows is None else self._observe_args(rows)
         if args[0].shape[0] >= PARALLEL_MIN_BATCH:
             observe_parallel(*args, self._nchunks)
         else:
             observe_serial(*args)
+        if rows is not None:  # fancy indexing gave copies: write the outputs back
+            for k, out in zip(self._OUTPUTS, args[len(self._INPUTS) + 2:]):
+                getattr(self, k)[rows] = out
+
+    # the cached full-batch views must not survive pickling / deepcopy (they would detach)
+    def __getstate__(self):
+        d = dict(self.__dict__)
+        d.pop("_all_rows", None)
+        return d
+
+    def __setstate__(self, d):
+        self.__dict__.update(d)
+        self._all_rows = self._observe_args(slice(None))
 
     # ------------------------------------------------------------------ views
     def state(self, b: int) -> SlungState:

@@ -443,15 +443,13 @@ def test_make_vec_vector_entry_point():
 
 
 def test_make_vec_registered_id():
-    """``gymnasium.make_vec("SlungPayload-v0", ...)``: needs ``vector_entry_point`` in
-    ``gym_env.register_envs`` (xfail until that registration lands)."""
+    """``gymnasium.make_vec("SlungPayload-v0", ...)`` (registered on ``import slung_env``
+    with ``vector_entry_point``) gives the batched ``SlungGymVectorEnv``."""
     import gymnasium as gym
 
-    pytest.importorskip("slung_env.gym_env")
-    spec = gym.spec("SlungPayload-v0")
-    if spec.vector_entry_point is None:
-        pytest.xfail("SlungPayload-v0 is registered without "
-                     "vector_entry_point='slung_env.vector:SlungGymVectorEnv'")
+    import slung_env  # noqa: F401  (registers)
+
+    assert gym.spec("SlungPayload-v0").vector_entry_point == "slung_env.vector:SlungGymVectorEnv"
     env = gym.make_vec("SlungPayload-v0", num_envs=3, vectorization_mode="vector_entry_point")
     assert isinstance(env.unwrapped, SlungGymVectorEnv) and env.num_envs == 3
     o, _ = env.reset(seed=0)
@@ -472,9 +470,18 @@ def test_pickled_copies_behave_alike():
     for t in (task, twin):
         t.reset(seeds=[1, 2])
         t.step(np.full((2, N, 4), 0.3))
-    if not np.array_equal(task.obs, twin.obs):
-        pytest.xfail("a pickled HoverTask does not step like the original (it keeps cached "
-                     "views of its buffers, which pickling detaches): to fix in task.py")
+    assert np.array_equal(task.obs, twin.obs) and np.array_equal(task.reward, twin.reward)
+    from slung_env.parallel_env import parallel_env
+
+    pe = parallel_env(n=N)
+    pe_twin = pickle.loads(pickle.dumps(pe))
+    steps = []
+    for e in (pe, pe_twin):
+        e.reset(seed=3)
+        steps.append(e.step({a: np.full(4, 0.3, np.float32) for a in e.possible_agents}))
+    for agent in pe.possible_agents:
+        assert np.array_equal(steps[0][0][agent], steps[1][0][agent])
+        assert steps[0][1][agent] == steps[1][1][agent]
     for make in (lambda: SlungVecEnv(3, **SHORT), lambda: SB3SharedVecEnv(3, **SHORT),
                  lambda: SlungGymVectorEnv(3, **SHORT)):
         env = make()
