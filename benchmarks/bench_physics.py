@@ -28,7 +28,6 @@ import argparse
 import json
 import math
 import os
-import platform
 import subprocess
 import sys
 import tempfile
@@ -39,6 +38,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py: the script's own folder)
 
 BATCHES = (1, 64, 1024, 8192, 16384)
 N_QUADS = 3
@@ -48,37 +48,6 @@ SLOW_TEST_FILES = ("tests/test_dynamics.py", "tests/test_params.py", "tests/test
 
 
 # ----------------------------------------------------------------------------- machine
-def machine_info() -> dict:
-    import numba
-    import scipy
-
-    cpu = "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = os.cpu_count()
-    info = {
-        "cpu": cpu, "logical_cpus": os.cpu_count(), "cpus_available": affinity,
-        "numba_threads": numba.get_num_threads(), "numba_threading_layer": None,
-        "python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
-        "scipy": scipy.__version__, "platform": platform.platform(),
-        "load_average_start": list(os.getloadavg()),
-    }
-    try:
-        import mujoco
-        info["mujoco"] = mujoco.__version__
-    except ImportError:
-        info["mujoco"] = None
-    return info
-
-
 # ----------------------------------------------------------------------------- speed
 def _perturbed_hover(params, B, rng, scale=1.0):
     from scipy.spatial.transform import Rotation
@@ -317,11 +286,11 @@ def report(res: dict) -> str:
     m = res["machine"]
     L = ["# Physics kernel benchmark", ""]
     L += ["## Machine and settings", "",
-          f"- CPU: {m['cpu']} ({m['logical_cpus']} logical CPUs, {m['cpus_available']} available "
+          f"- CPU: {m['cpu']} ({m['logical_cpus']} logical CPUs, {m['usable_cpus']} available "
           f"to this process); numba threads: {m['numba_threads']} (layer: {m['numba_threading_layer']})",
           f"- Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, scipy {m['scipy']}, "
           f"mujoco {m['mujoco']}; {m['platform']}",
-          f"- load average (1, 5, 15 min) at start: {', '.join(f'{x:.2f}' for x in m['load_average_start'])}"
+          f"- load average (1, 5, 15 min) at start: {', '.join(f'{x:.2f}' for x in m['load_average'])}"
           f"; at end: {', '.join(f'{x:.2f}' for x in m['load_average_end'])}",
           ""]
     sp = res["speed"]
@@ -399,7 +368,7 @@ def main(argv=None) -> int:
     from slung_env import dynamics as dyn
 
     res = {"command": " ".join([Path(sys.executable).name, *sys.argv])}
-    res["machine"] = machine_info()
+    res["machine"] = machine_info(("numpy", "numba", "scipy", "mujoco"))
     res["compile"] = bench_compile()      # first: before this process warms anything
     res["speed"] = bench_speed(args.quick)
     try:

@@ -32,7 +32,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import subprocess
 import sys
 import time
@@ -41,6 +40,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from machine import machine_info, threading_layer  # noqa: E402  (benchmarks/machine.py)
 
 from slung_env import EnvConfig, HoverTask
 from slung_env.vector import (
@@ -53,48 +53,10 @@ from slung_env.vector import (
 
 # ----------------------------------------------------------------------------- machine
 def machine() -> dict:
-    import gymnasium
-    import numba
-    import pettingzoo
-    import stable_baselines3
-    import torch
-
-    try:
-        import supersuit
-        ss = supersuit.__version__
-    except Exception:  # pragma: no cover
-        ss = "not installed"
-    cpu = platform.processor() or "?"
-    try:
-        for line in open("/proc/cpuinfo"):
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        affinity = len(os.sched_getaffinity(0))
-    except AttributeError:
-        affinity = os.cpu_count()
-    return {
-        "cpu": cpu, "logical_cpus": os.cpu_count(), "usable_cpus": affinity,
-        "numba_threads": numba.get_num_threads(),
-        "numba_threading_layer": _threading_layer(),
-        "python": platform.python_version(), "numpy": np.__version__, "numba": numba.__version__,
-        "gymnasium": gymnasium.__version__, "pettingzoo": pettingzoo.__version__,
-        "stable_baselines3": stable_baselines3.__version__, "supersuit": ss,
-        "torch": torch.__version__, "platform": platform.platform(),
-        "SLUNG_PARALLEL_MIN_BATCH": os.environ.get("SLUNG_PARALLEL_MIN_BATCH", "256 (default)"),
-    }
-
-
-def _threading_layer() -> str:
-    import numba
-
-    try:
-        return numba.threading_layer()
-    except ValueError:   # no parallel function run yet
-        return "(not initialised)"
+    info = machine_info(("numpy", "numba", "gymnasium", "pettingzoo", "stable_baselines3",
+                         "supersuit", "torch"))
+    info["SLUNG_PARALLEL_MIN_BATCH"] = os.environ.get("SLUNG_PARALLEL_MIN_BATCH", "256 (default)")
+    return info
 
 
 def load() -> str:
@@ -265,7 +227,7 @@ def run(args) -> dict:
             print(f"{name:26s} B={B:5d}  best {best:10,.0f} env-steps/s {best * cfg.n:10,.0f} "
                   f"agent-steps/s {1e3 * B / best:8.3f} ms/step; median {median:10,.0f} "
                   f"(load {load()})", flush=True)
-    out["machine"]["numba_threading_layer"] = _threading_layer()
+    out["machine"]["numba_threading_layer"] = threading_layer()
     out["load_after"] = load()
     return out
 
