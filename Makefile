@@ -3,8 +3,9 @@ PYTHON ?= python3.11
 VENV   ?= .venv
 PY      = $(VENV)/bin/python
 OUT    ?= out
+PRETRAINED ?= agents/pretrained/shared_n3
 
-.PHONY: setup run test hover bench clean
+.PHONY: setup run hover train eval eval-pretrained test bench clean
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -14,11 +15,23 @@ $(VENV)/.installed: pyproject.toml constraints.txt
 
 setup: $(VENV)/.installed
 
-# The main job: the constant-thrust hover check (prints drift, writes a plot).
-run: setup
+# The main job: hover check, then the reference PPO run (which checks the hover
+# equilibrium again before it trains), then its evaluation against the baselines.
+run: hover train eval
+
+# The constant-thrust hover check alone (prints the drift, writes a plot).
+hover: setup
 	$(PY) -m agents.constant_thrust --plot $(OUT)/hover_check.png
 
-hover: run
+train: setup
+	$(PY) train.py --out $(OUT)/reference
+
+eval: setup
+	$(PY) train.py eval $(OUT)/reference
+
+# Evaluate the shipped pretrained policy (no training).
+eval-pretrained: setup
+	$(PY) train.py eval $(PRETRAINED) --json $(OUT)/pretrained_eval.json
 
 # The unit suite (slow checks are excluded and live in benchmarks/).
 test: setup
@@ -26,6 +39,8 @@ test: setup
 
 bench: setup
 	$(PY) benchmarks/bench_physics.py
+	$(PY) benchmarks/bench_env.py
+	$(PY) benchmarks/bench_vector.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache
