@@ -1,0 +1,161 @@
+"""Acceptance tests of train.py (issue 6): smoke training in both modes, the pretrained
+reference policy, and the equilibrium gate. About a minute on 2 cores."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+import train  # noqa: E402
+from agents.base import Policy  # noqa: E402
+from agents.constant_thrust import ConstantThrustPolicy  # noqa: E402
+from agents.ppo import PPOPolicy  # noqa: E402
+from slung_env.config import EnvConfig  # noqa: E402
+from slung_env.evaluation import evaluate  # noqa: E402
+from slung_env.params import SystemParams  # noqa: E402
+
+PRETRAINED = os.path.join(ROOT, "agents", "pretrained")
+OUTPUTS = ("model.zip", "vecnormalize.pkl", "config.json", "eval.json", "learning_curve.png",
+           "episode.gif", "throughput.json", "eval_log.json")
+
+
+def _pretrained_dirs():
+    if not os.path.isdir(PRETRAINED):
+        return []
+    return sorted(os.path.join(PRETRAINED, d) for d in os.listdir(PRETRAINED)
+                  if os.path.exists(os.path.join(PRETRAINED, d, "model.zip")))
+
+
+# ---------------------------------------------------------------------------- smoke training
+@pytest.mark.parametrize("mode", ["shared", "central"])
+def test_smoke_training_writes_outputs_and_eval_reads_them(tmp_path, mode, capsys):
+    out = tmp_path / mode
+    rc = train.main([
+        "--mode", mode, "--total-timesteps", "3000", "--num-envs", "8", "--n-steps", "32",
+        "--batch-size", "256", "--n-epochs", "1", "--net", "16,16", "--episode-seconds", "2",
+        "--eval-freq", "100000", "--eval-episodes", "2", "--final-episodes", "3",
+        "--seed", "1", "--out", str(out), "--no-progress",
+        "--perturb-scale", "0.5", "--curriculum", "0.5"])        # exercises the curriculum
+    assert rc == 0
+    for name in OUTPUTS:
+        assert (out / name).is_file() and (out / name).stat().st_size > 0, name
+    meta = json.loads((out / "config.json").read_text())
+    assert meta["mode"] == mode and meta["n_quads"] == 3
+    cfg = EnvConfig.from_dict(meta["env"])
+    assert cfg.episode_seconds == 2.0 and cfg.payload_offset == 0.3   # rebuilt exactly
+    assert meta["train_env"]["payload_offset"] == pytest.approx(0.15)  # training-only scale
+    res = json.loads((out / "eval.json").read_text())
+    assert f"ppo_{mode}" in res and "constant_thrust" in res
+    for m in res.values():
+        assert 0.0 <= m["success_rate"] <= 1.0 and m["episodes"] == 3
+    thr = json.loads((out / "throughput.json").read_text())
+    assert thr["timesteps"] >= 3000 and 0.0 < thr["env_share"] < 1.0
+
+    # eval reads the directory back (in-process CLI), json elsewhere
+    path = tmp_path / f"{mode}_eval.json"
+    assert train.main(["eval", str(out), "--episodes", "2", "--seed", "5",
+                       "--json", str(path), "--no-baselines"]) == 0
+    again = json.loads(path.read_text())
+    assert list(again) == [f"ppo_{mode}"] and again[f"ppo_{mode}"]["seed"] == 5
+    assert "ppo_" in capsys.readouterr().out
+
+    # the loaded policy reproduces the in-training normalisation and is deterministic
+    pol = PPOPolicy.load(str(out))
+    a = evaluate(pol, cfg, episodes=2, seed=5)
+    assert a["mean_return"] == pytest.approx(again[f"ppo_{mode}"]["mean_return"], rel=1e-9)
+
+
+def test_resume_continues_from_latest_checkpoint(tmp_path):
+    out = tmp_path / "r"
+    common = ["--total-timesteps", "1536", "--num-envs", "8", "--n-steps", "32",
+              "--batch-size", "256", "--n-epochs", "1", "--net", "16,16", "--episode-seconds",
+              "1", "--eval-freq", "100000", "--eval-episodes", "2", "--final-episodes", "2",
+              "--checkpoint-freq", "768", "--out", str(out), "--no-progress", "--no-gif"]
+    assert train.main(common) == 0
+    ck = train.latest_checkpoint(str(out))
+    assert ck is not None and ck[1] is not None and ck[2] >= 1536
+    common[1] = "3072"
+    assert train.main(common + ["--resume"]) == 0
+    assert train.latest_checkpoint(str(out))[2] > ck[2]
+
+
+# ---------------------------------------------------------------------------- pretrained
+@pytest.mark.parametrize("directory", _pretrained_dirs() or [None])
+def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path):
+    if directory is None:
+        pytest.fail("no pretrained policy in agents/pretrained/")
+    size = sum(os.path.getsize(os.path.join(directory, f)) for f in os.listdir(directory))
+    assert size < 1_000_000
+    meta = json.loads(open(os.path.join(directory, "config.json")).read())
+    recorded = json.loads(open(os.path.join(directory, "eval.json")).read())
+    cfg = EnvConfig.from_dict(meta["env"])
+    # the evaluation perturbations are the protocol's defaults, not shrunk
+    d = EnvConfig(n=cfg.n)
+    for f in train.PERTURB_FIELDS:
+        assert getattr(cfg, f) == getattr(d, f), f
+
+    path = tmp_path / "eval10.json"
+    assert train.main(["eval", directory, "--episodes", "10", "--json", str(path)]) == 0
+    res = json.loads(path.read_text())
+    name = f"ppo_{meta['mode']}"
+    ppo, ct = res[name], res["constant_thrust"]
+    assert ppo["success_rate"] > ct["success_rate"]
+    assert ppo["mean_return"] > ct["mean_return"]
+    # within noise of the recorded 100-episode rate: binomial 3 sigma for 10 episodes (the
+    # 10 seeds are the first 10 of the 100, so this also guards against a changed policy)
+    p = recorded[name]["success_rate"]
+    assert recorded[name]["episodes"] >= 100
+    sigma = math.sqrt(max(p * (1 - p), 0.05 * 0.95) / 10)
+    assert abs(ppo["success_rate"] - p) <= 3 * sigma + 1e-9, (ppo["success_rate"], p)
+
+
+# ---------------------------------------------------------------------------- equilibrium gate
+def test_gate_refuses_payload_outside_attachment_hull(tmp_path, capsys):
+    p = SystemParams.paper_example(3).to_dict()
+    p["rho"] = (np.asarray(p["rho"]) + [2.0, 0.0, 0.0]).tolist()   # CoM outside the hull
+    cfg_file = tmp_path / "unbalanced.json"
+    cfg_file.write_text(json.dumps({"n": 3, "params": p}))
+    out = tmp_path / "run"
+    rc = train.main(["--config", str(cfg_file), "--out", str(out), "--total-timesteps", "1000",
+                     "--no-progress"])
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "REFUSING TO TRAIN" in err and "convex hull" in err and "Traceback" not in err
+    assert not (out / "model.zip").exists()
+
+
+def test_gate_refuses_drifting_hover_action():
+    class Biased(Policy):
+        name = "biased"
+
+        def act_task(self, task):   # a hover action mis-mapped by 1e-3 of the hover share
+            a = np.zeros((task.B, task.n, 4))
+            a[..., 0] = 1e-3
+            return a
+
+    cfg = EnvConfig()
+    drift = train.equilibrium_gate(cfg, duration=1.0, verbose=False)
+    assert max(drift["task"].values()) < train.TASK_HOVER_TOL
+    with pytest.raises(train.GateError, match="drift"):
+        train.equilibrium_gate(cfg, duration=1.0, policy=Biased(), verbose=False)
+    assert max(train.equilibrium_gate(cfg, duration=1.0, policy=ConstantThrustPolicy(),
+                                      verbose=False)["physics"].values()) < 1e-10
+
+
+def test_gate_refuses_invalid_set_value(tmp_path, capsys):
+    rc = train.main(["--set", "thrust_ratio=0.5", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert rc == 2 and "thrust_ratio" in capsys.readouterr().err
+
+
+def test_baselines_are_discovered():
+    found = train.discover_baselines(EnvConfig())
+    assert "constant_thrust" in found
+    assert not any(isinstance(p, PPOPolicy) for p in found.values())
