@@ -462,7 +462,7 @@ class HoverTask:
             observe_parallel(*args, self._nchunks)
         else:
             observe_serial(*args)
-        if rows is not None:  # fancy indexing gave copies: write the outputs back
+        if rows is not None and not isinstance(rows, slice):  # index arrays gave copies
             for k, out in zip(self._OUTPUTS, args[len(self._INPUTS) + 2:]):
                 getattr(self, k)[rows] = out
 
