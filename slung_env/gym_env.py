@@ -9,12 +9,11 @@ from __future__ import annotations
 
 import gymnasium
 import numpy as np
-from gymnasium import spaces
 
 from .config import EnvConfig
-from .parallel_env import (TaskRendering, TaskRow, action_bounds, append_task_doc,
+from .spaces import central_action_box, state_box
+from .parallel_env import (TaskRendering, TaskRow, append_task_doc,
                            check_reset_options)
-from .task import state_dim
 
 from .registration import ENV_ID, register_envs  # noqa: F401  (re-exported)
 
@@ -86,9 +85,8 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
                  **config_kwargs):
         cfg = self._init_task(render_mode, config, config_kwargs)
         n = self.n = cfg.n
-        lo, hi = action_bounds(cfg)
-        self.action_space = spaces.Box(np.tile(lo, n), np.tile(hi, n), dtype=np.float32)
-        self.observation_space = spaces.Box(-np.inf, np.inf, (state_dim(n),), np.float32)
+        self.action_space = central_action_box(cfg)
+        self.observation_space = state_box(cfg)
         self._shape = (4 * n,)
         self._row = TaskRow(self.task)
         self._done = True

@@ -24,7 +24,8 @@ from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
 from . import task as _task
 from .config import EnvConfig
-from .task import HoverTask, obs_dim, state_dim
+from .spaces import action_box, observation_box, state_box
+from .task import HoverTask
 
 #: The keys ``reset(options=...)`` understands.
 RESET_OPTIONS = ("state", "perturb")
@@ -33,19 +34,6 @@ RESET_OPTIONS = ("state", "perturb")
 def _fps(config: EnvConfig):
     hz = config.control_hz
     return int(hz) if float(hz).is_integer() else float(hz)
-
-
-def action_bounds(config: EnvConfig) -> tuple[np.ndarray, np.ndarray]:
-    """Lower and upper bounds (4,) float32 of one quad's action in ``config.action_mode``
-    (physical limits beyond float32's range are capped at its largest finite value)."""
-    if config.action_mode == "physical":
-        m = config.moment_limits
-        lo = np.array([0.0, -m[0], -m[1], -m[2]])
-        hi = np.array([config.thrust_limit, m[0], m[1], m[2]])
-        big = float(np.finfo(np.float32).max)
-        return (np.clip(lo, -big, big).astype(np.float32),
-                np.clip(hi, -big, big).astype(np.float32))
-    return -np.ones(4, dtype=np.float32), np.ones(4, dtype=np.float32)
 
 
 def check_reset_options(options, strict: bool) -> dict:
@@ -235,12 +223,9 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         self.possible_agents = [f"quad_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._pairs = tuple(enumerate(self.possible_agents))
-        lo, hi = action_bounds(cfg)
-        self.observation_spaces = {a: spaces.Box(-np.inf, np.inf, (obs_dim(n),), np.float32)
-                                   for a in self.possible_agents}
-        self.action_spaces = {a: spaces.Box(lo, hi, dtype=np.float32)
-                              for a in self.possible_agents}
-        self.state_space = spaces.Box(-np.inf, np.inf, (state_dim(n),), np.float32)
+        self.observation_spaces = {a: observation_box(cfg) for a in self.possible_agents}
+        self.action_spaces = {a: action_box(cfg) for a in self.possible_agents}
+        self.state_space = state_box(cfg)
         self._A = np.zeros((1, n, 4))
         self._row = TaskRow(self.task)
 

@@ -45,13 +45,13 @@ from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
-from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .config import EnvConfig
-from .task import NON_FINITE, OK, REASONS, HoverTask, obs_dim, state_dim
+from .spaces import action_box, central_action_box, observation_box, state_box
+from .task import NON_FINITE, OK, REASONS, HoverTask
 
 #: ``REASONS`` plus "time_limit", indexed by termination code (time limit: the last entry).
 _REASON_TABLE = np.array(list(REASONS) + ["time_limit"], dtype=object)
@@ -61,29 +61,6 @@ INFO_KEYS = ("reason", "tensions", "thrusts", "moments", "quad_positions", "payl
 
 
 # --------------------------------------------------------------------------- spaces
-def action_box(config: EnvConfig) -> spaces.Box:
-    """One quad's action space: normalized Box(-1, 1, (4,)) or the physical limits."""
-    if config.action_mode == "physical":
-        m = config.moment_limits
-        return spaces.Box(np.array([0.0, *-m], dtype=np.float32),
-                          np.array([config.thrust_limit, *m], dtype=np.float32), dtype=np.float32)
-    return spaces.Box(-1.0, 1.0, (4,), dtype=np.float32)
-
-
-def central_action_box(config: EnvConfig) -> spaces.Box:
-    """All quads' actions concatenated: (4 n,), quad i at ``[4 i, 4 i + 4)``."""
-    a = action_box(config)
-    return spaces.Box(np.tile(a.low, config.n), np.tile(a.high, config.n), dtype=np.float32)
-
-
-def observation_box(config: EnvConfig) -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, (obs_dim(config.n),), dtype=np.float32)
-
-
-def state_box(config: EnvConfig) -> spaces.Box:
-    return spaces.Box(-np.inf, np.inf, (state_dim(config.n),), dtype=np.float32)
-
-
 # --------------------------------------------------------------------------- shared plumbing
 def _seeds_for(seed, B: int) -> list:
     """Per-system seeds: None -> keep the streams; int s -> s + b; a list -> as given."""
