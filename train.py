@@ -571,6 +571,8 @@ def make_callback(out, config, train_config, mode, hp, args, history, timed):
 
 
 def _write_json(path, obj):
+    path = str(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     tmp = path + ".tmp"
     with open(tmp, "w") as fh:
         json.dump(obj, fh, indent=2, default=_json_default)

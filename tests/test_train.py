@@ -102,7 +102,7 @@ def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path
     for f in train.PERTURB_FIELDS:
         assert getattr(cfg, f) == getattr(d, f), f
 
-    path = tmp_path / "eval10.json"
+    path = tmp_path / "not_yet_made" / "eval10.json"   # --json creates its folder
     assert train.main(["eval", directory, "--episodes", "10", "--json", str(path)]) == 0
     res = json.loads(path.read_text())
     name = f"ppo_{meta['mode']}"
