@@ -215,10 +215,8 @@ def equilibrium_gate(config: EnvConfig, duration: float | None = None, tol: floa
        attitudes (rad) from the start; it must stay below ``task_tol`` and not terminate.
     Returns the drifts.
     """
-    from agents.constant_thrust import (HOVER_TOL, ConstantThrustPolicy,
-                                        _angle_between_rotations, _angle_between_vectors,
-                                        hover_check)
-    from slung_env.dynamics import SlungState
+    from agents.constant_thrust import HOVER_TOL, ConstantThrustPolicy, hover_check
+    from slung_env.dynamics import SlungState, rotation_angle, vector_angle
     from slung_env.task import HoverTask
 
     duration = config.episode_seconds if duration is None else float(duration)
@@ -251,9 +249,9 @@ def equilibrium_gate(config: EnvConfig, duration: float | None = None, tol: floa
     s0 = st[0]
     drift = {
         "payload_position": float(np.max(np.linalg.norm(st.x0 - s0.x0, axis=-1))),
-        "payload_attitude": float(np.max(_angle_between_rotations(st.R0, s0.R0))),
-        "link_direction": float(np.max(_angle_between_vectors(st.q, s0.q))),
-        "quad_attitude": float(np.max(_angle_between_rotations(st.R, s0.R))),
+        "payload_attitude": float(np.max(rotation_angle(st.R0, s0.R0))),
+        "link_direction": float(np.max(vector_angle(st.q, s0.q))),
+        "quad_attitude": float(np.max(rotation_angle(st.R, s0.R))),
     }
     passed = not reason and all(np.isfinite(v) and v < task_tol for v in drift.values())
     if verbose:

@@ -13,13 +13,13 @@ CLI::
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from slung_env.dynamics import DEFAULT_DT, SlungState, hover_state, hover_thrusts, step_packed
+from slung_env.dynamics import (DEFAULT_DT, SlungState, hover_state, hover_thrusts,
+                                rotation_angle, step_packed, vector_angle)
 from slung_env.params import SystemParams
 
 from .base import Policy
@@ -58,17 +58,6 @@ class ConstantThrustPolicy(Policy):
         U = np.zeros((batch, self.params.n, 4))
         U[..., 0] = self.f
         return U
-
-
-def _angle_between_rotations(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
-    """Rotation angle (rad) of Ra^T Rb, accurate near zero: |Ra - Rb|_F = 2 sqrt2 sin(a/2)."""
-    d = np.linalg.norm((Ra - Rb).reshape(Ra.shape[:-2] + (9,)), axis=-1)
-    return 2.0 * np.arcsin(np.minimum(d / (2.0 * math.sqrt(2.0)), 1.0))
-
-
-def _angle_between_vectors(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Angle (rad) between unit vectors, accurate near zero: |a - b| = 2 sin(a/2)."""
-    return 2.0 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=-1) / 2.0, 1.0))
 
 
 @dataclass
@@ -123,9 +112,9 @@ def hover_check(params: SystemParams, duration: float = 10.0, dt: float = DEFAUL
     st = SlungState.from_array(states)
     drift = {
         "payload_position": float(np.max(np.linalg.norm(st.x0 - start.x0, axis=-1))),
-        "payload_attitude": float(np.max(_angle_between_rotations(st.R0, start.R0))),
-        "link_direction": float(np.max(_angle_between_vectors(st.q, start.q))),
-        "quad_attitude": float(np.max(_angle_between_rotations(st.R, start.R))),
+        "payload_attitude": float(np.max(rotation_angle(st.R0, start.R0))),
+        "link_direction": float(np.max(vector_angle(st.q, start.q))),
+        "quad_attitude": float(np.max(rotation_angle(st.R, start.R))),
     }
     passed = bool(all(np.isfinite(v) and v < tol for v in drift.values()))
     return HoverCheckResult(passed, drift, tol, duration, dt, params.n,

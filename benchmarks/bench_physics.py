@@ -202,18 +202,9 @@ def bench_compile() -> dict:
 
 
 # ----------------------------------------------------------------------------- accuracy
-def _angle_R(Ra, Rb):
-    d = np.linalg.norm((Ra - Rb).reshape(Ra.shape[:-2] + (9,)), axis=-1)
-    return 2.0 * np.arcsin(np.minimum(d / (2.0 * math.sqrt(2.0)), 1.0))
-
-
-def _angle_v(a, b):
-    return 2.0 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=-1) / 2.0, 1.0))
-
-
 def bench_accuracy(duration=5.0, seeds=8, refine=16) -> dict:
     from slung_env import dynamics as dyn
-    from slung_env.dynamics import SlungState
+    from slung_env.dynamics import SlungState, rotation_angle, vector_angle
     from slung_env.params import SystemParams
 
     p = SystemParams.paper_example(N_QUADS)
@@ -231,9 +222,9 @@ def bench_accuracy(duration=5.0, seeds=8, refine=16) -> dict:
         dyn.step_packed(p, Bref, U, dt / refine, refine)
         a, b = SlungState.from_array(A), SlungState.from_array(Bref)
         err["payload_position_m"] = max(err["payload_position_m"], float(np.max(np.linalg.norm(a.x0 - b.x0, axis=-1))))
-        err["payload_attitude_rad"] = max(err["payload_attitude_rad"], float(np.max(_angle_R(a.R0, b.R0))))
-        err["link_direction_rad"] = max(err["link_direction_rad"], float(np.max(_angle_v(a.q, b.q))))
-        err["quad_attitude_rad"] = max(err["quad_attitude_rad"], float(np.max(_angle_R(a.R, b.R))))
+        err["payload_attitude_rad"] = max(err["payload_attitude_rad"], float(np.max(rotation_angle(a.R0, b.R0))))
+        err["link_direction_rad"] = max(err["link_direction_rad"], float(np.max(vector_angle(a.q, b.q))))
+        err["quad_attitude_rad"] = max(err["quad_attitude_rad"], float(np.max(rotation_angle(a.R, b.R))))
     b = SlungState.from_array(Bref)
     excursion = {"payload_offset_m": float(np.max(np.linalg.norm(b.x0 - s0.x0, axis=-1))),
                  "link_angle_from_vertical_rad": float(np.max(np.arccos(np.clip(b.q[..., 2], -1, 1))))}

@@ -312,6 +312,19 @@ def constraint_errors(state: SlungState) -> dict:
     }
 
 
+def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
+    """Angle (rad) of the rotation Ra^T Rb, over any leading axes; accurate near zero
+    (uses ``|Ra - Rb|_F = 2 sqrt(2) sin(angle / 2)`` rather than an arccos of the trace)."""
+    d = np.linalg.norm((Ra - Rb).reshape(Ra.shape[:-2] + (9,)), axis=-1)
+    return 2.0 * np.arcsin(np.minimum(d / (2.0 * np.sqrt(2.0)), 1.0))
+
+
+def vector_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle (rad) between unit vectors a and b (last axis); accurate near zero
+    (``|a - b| = 2 sin(angle / 2)``)."""
+    return 2.0 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=-1) / 2.0, 1.0))
+
+
 # --------------------------------------------------------------------------- hover
 def hover_state(params: SystemParams, x0=(0.0, 0.0, 0.0)) -> SlungState:
     """The hover configuration: payload at ``x0`` (m), identity attitudes, links vertical

@@ -21,7 +21,7 @@ import mujoco_model as mm  # noqa: E402  (tests/ helper)
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from slung_env import dynamics as dyn  # noqa: E402
-from slung_env.dynamics import SlungState  # noqa: E402
+from slung_env.dynamics import SlungState, rotation_angle, vector_angle  # noqa: E402
 from slung_env.params import SystemParams, box_inertia  # noqa: E402
 
 E3 = np.array([0.0, 0.0, 1.0])
@@ -77,15 +77,6 @@ def ours(p, s: SlungState, f, M, dt, duration=DURATION, sample=SAMPLE):
     return out
 
 
-def _angle_R(Ra, Rb):
-    d = np.linalg.norm((Ra - Rb).reshape(Ra.shape[:-2] + (9,)), axis=-1)
-    return 2.0 * np.arcsin(np.minimum(d / (2.0 * np.sqrt(2.0)), 1.0))
-
-
-def _angle_v(a, b):
-    return 2.0 * np.arcsin(np.minimum(np.linalg.norm(a - b, axis=-1) / 2.0, 1.0))
-
-
 CONFIG = ("x0", "R0", "q", "R")
 RATES = ("v0", "Omega0", "omega", "Omega")
 
@@ -96,9 +87,9 @@ def errors(A, B) -> dict:
     a, b = SlungState.from_array(A), SlungState.from_array(B)
     return {
         "x0": float(np.max(np.linalg.norm(a.x0 - b.x0, axis=-1))),
-        "R0": float(np.max(_angle_R(a.R0, b.R0))),
-        "q": float(np.max(_angle_v(a.q, b.q))),
-        "R": float(np.max(_angle_R(a.R, b.R))),
+        "R0": float(np.max(rotation_angle(a.R0, b.R0))),
+        "q": float(np.max(vector_angle(a.q, b.q))),
+        "R": float(np.max(rotation_angle(a.R, b.R))),
         "v0": float(np.max(np.linalg.norm(a.v0 - b.v0, axis=-1))),
         "Omega0": float(np.max(np.linalg.norm(a.Omega0 - b.Omega0, axis=-1))),
         "omega": float(np.max(np.linalg.norm(a.omega - b.omega, axis=-1))),
@@ -223,7 +214,7 @@ def test_trajectories_agree_with_mujoco(n, seed):
           f"\n  n={n} seed={seed} dt=5e-3 : {_fmt(e_default)}")
     # the motion is far from hover and violent (not a trivial agreement)
     st = SlungState.from_array(mj)
-    assert np.max(np.abs(st.omega)) > 2.0 and np.max(_angle_v(st.q, s.q[None])) > 0.5
+    assert np.max(np.abs(st.omega)) > 2.0 and np.max(vector_angle(st.q, s.q[None])) > 0.5
     # dt = 1e-3: everything within 1e-4
     assert all(v < TOL for v in e_fine.values()), _fmt(e_fine)
     # default dt = 5e-3: configuration within 1e-4; velocities within 1e-3 (RK4 truncation
