@@ -240,11 +240,10 @@ def bench_mujoco() -> dict | None:
         import mujoco  # noqa: F401
     except ImportError:
         return None
-    sys.path.insert(0, str(ROOT / "tests"))
-    import test_mujoco_reference as T
-
     from slung_env import dynamics as dyn
     from slung_env.params import SystemParams
+    from tests import mujoco_model as mm
+    from tests import test_mujoco_reference as T
 
     rows = []
     for n, seed in T.CASES:
@@ -256,7 +255,6 @@ def bench_mujoco() -> dict | None:
             e = T.errors(T.ours(p, s, f, M, dt), mj)
             rows.append({"n": n, "seed": seed, "params": "paper" if seed == 0 else "unequal",
                          "dt": dt, "errors": e, "mujoco_s": t_mj})
-    import mujoco_model as mm
     return {"duration_s": T.DURATION, "sample_s": T.SAMPLE, "mujoco_timestep": mm.TIMESTEP,
             "link_mass_kg": mm.LINK_MASS, "link_inertia": mm.LINK_INERTIA, "rows": rows}
 

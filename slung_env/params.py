@@ -16,6 +16,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .design.layouts import attachment_points
+
 #: Standard gravity (m/s^2), the paper's value.
 G = 9.81
 
@@ -217,13 +219,11 @@ class SystemParams:
     def from_layout(cls, n: int, dims: Sequence[float] = PAPER_DIMS, m0: float = 1.5,
                     quad: QuadParams | None = None, l: float = 1.0, layout: str = "paper",
                     g: float = G) -> "SystemParams":
-        """The geometric hover layout (``configuration.attachment_points``) for any n.
+        """The geometric hover layout (``design.layouts.attachment_points``) for any n.
 
         ``dims`` are the payload box sides (x, y, z) in metres, ``m0`` its mass (kg),
         ``quad`` the (identical) quadrotors, ``l`` the link length (m).
         """
-        from .configuration import attachment_points
-
         quad = QuadParams.paper() if quad is None else quad
         payload = PayloadParams.box(m0, dims)
         rho = attachment_points(n, dims, layout=layout)

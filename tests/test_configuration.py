@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from slung_env.configuration import LAYOUTS, attachment_points, side_length
+from slung_env.design.layouts import LAYOUTS, attachment_points, side_length
 from slung_env.params import SystemParams
 
 DIMS = (1.0, 0.8, 0.2)

@@ -17,12 +17,12 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-import mujoco_model as mm  # noqa: E402  (tests/ helper)
 from scipy.spatial.transform import Rotation  # noqa: E402
 
 from slung_env import dynamics as dyn  # noqa: E402
 from slung_env.dynamics import SlungState, rotation_angle, vector_angle  # noqa: E402
 from slung_env.params import SystemParams, box_inertia  # noqa: E402
+from tests import mujoco_model as mm  # noqa: E402  (tests/ helper)
 
 E3 = np.array([0.0, 0.0, 1.0])
 XBODY = mujoco.mjtObj.mjOBJ_XBODY   # the body frame (mjOBJ_BODY is the principal-axes frame)

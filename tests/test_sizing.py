@@ -17,9 +17,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from slung_env.configuration import (LAYOUTS, MAX_COUNT, SCENARIOS, attachment_points,
-                                     engine_out, main, n_min_count, n_safety_count,
-                                     round_half_up, side_length, size_swarm)
+from slung_env.design.cli import main
+from slung_env.design.engine_out import engine_out
+from slung_env.design.layouts import LAYOUTS, attachment_points, side_length
+from slung_env.design.sizing import (MAX_COUNT, SCENARIOS, n_min_count, n_safety_count,
+                                     round_half_up, size_swarm)
 from slung_env.params import G
 
 P, W_Q, DIMS = 14.715, 7.4066, (1.0, 0.8, 0.2)
@@ -517,12 +519,12 @@ def test_cli_bad_csv_row_names_the_line(tmp_path, capsys):
 
 
 def test_python_dash_m_help_states_units(capsys, monkeypatch):
-    # ``python -m slung_env.configuration --help``, run in-process (a subprocess would pay
+    # ``python -m slung_env.design --help``, run in-process (a subprocess would pay
     # for importing the whole package again)
     monkeypatch.setattr(sys, "argv", ["slung-size", "--help"])
     with warnings.catch_warnings(), pytest.raises(SystemExit) as exc:
         warnings.simplefilter("ignore", RuntimeWarning)  # "found in sys.modules": expected
-        runpy.run_module("slung_env.configuration", run_name="__main__")
+        runpy.run_module("slung_env.design", run_name="__main__")
     assert exc.value.code == 0
     out = capsys.readouterr().out
     for unit in ("(N", "(m)", "(kg)", "m/s^2"):

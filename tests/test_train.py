@@ -1,26 +1,32 @@
-"""Acceptance tests of train.py (issue 6): smoke training in both modes, the pretrained
-reference policy, and the equilibrium gate. About a minute on 2 cores."""
+"""Acceptance tests of train.py / agents.training (issue 6): smoke training in both modes,
+the pretrained reference policy, the equilibrium gate, the baseline registry and the
+hyperparameter tables. About a minute on 2 cores."""
 
 from __future__ import annotations
 
 import json
 import math
 import os
+import subprocess
 import sys
 
 import numpy as np
 import pytest
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
+from agents.base import Policy
+from agents.constant_thrust import ConstantThrustPolicy
+from agents.ppo import PPOPolicy
+from agents.registry import BASELINES, baseline_names, make_baseline
+from agents.training import (PERTURB_FIELDS, TASK_HOVER_TOL, GateError, equilibrium_gate,
+                             latest_checkpoint)
+from agents.training.cli import main
+from agents.training.hyperparams import hyperparams, load, validate
+from slung_env.config import EnvConfig
+from slung_env.evaluation import evaluate
+from slung_env.params import SystemParams
+from slung_env.task import HoverTask
 
-import train  # noqa: E402
-from agents.base import Policy  # noqa: E402
-from agents.constant_thrust import ConstantThrustPolicy  # noqa: E402
-from agents.ppo import PPOPolicy  # noqa: E402
-from slung_env.config import EnvConfig  # noqa: E402
-from slung_env.evaluation import evaluate  # noqa: E402
-from slung_env.params import SystemParams  # noqa: E402
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 PRETRAINED = os.path.join(ROOT, "agents", "pretrained")
 OUTPUTS = ("model.zip", "vecnormalize.pkl", "config.json", "eval.json", "learning_curve.png",
@@ -38,7 +44,7 @@ def _pretrained_dirs():
 @pytest.mark.parametrize("mode", ["shared", "central"])
 def test_smoke_training_writes_outputs_and_eval_reads_them(tmp_path, mode, capsys):
     out = tmp_path / mode
-    rc = train.main([
+    rc = main([
         "--mode", mode, "--total-timesteps", "3000", "--num-envs", "8", "--n-steps", "32",
         "--batch-size", "256", "--n-epochs", "1", "--net", "16,16", "--episode-seconds", "2",
         "--eval-freq", "100000", "--eval-episodes", "2", "--final-episodes", "3",
@@ -53,7 +59,7 @@ def test_smoke_training_writes_outputs_and_eval_reads_them(tmp_path, mode, capsy
     assert cfg.episode_seconds == 2.0 and cfg.payload_offset == 0.3   # rebuilt exactly
     assert meta["train_env"]["payload_offset"] == pytest.approx(0.15)  # training-only scale
     res = json.loads((out / "eval.json").read_text())
-    assert f"ppo_{mode}" in res and "constant_thrust" in res
+    assert list(res) == [f"ppo_{mode}", *baseline_names()]      # the published eval.json keys
     for m in res.values():
         assert 0.0 <= m["success_rate"] <= 1.0 and m["episodes"] == 3
     thr = json.loads((out / "throughput.json").read_text())
@@ -61,7 +67,7 @@ def test_smoke_training_writes_outputs_and_eval_reads_them(tmp_path, mode, capsy
 
     # eval reads the directory back (in-process CLI), json elsewhere
     path = tmp_path / f"{mode}_eval.json"
-    assert train.main(["eval", str(out), "--episodes", "2", "--seed", "5",
+    assert main(["eval", str(out), "--episodes", "2", "--seed", "5",
                        "--json", str(path), "--no-baselines"]) == 0
     again = json.loads(path.read_text())
     assert list(again) == [f"ppo_{mode}"] and again[f"ppo_{mode}"]["seed"] == 5
@@ -79,12 +85,12 @@ def test_resume_continues_from_latest_checkpoint(tmp_path):
               "--batch-size", "256", "--n-epochs", "1", "--net", "16,16", "--episode-seconds",
               "1", "--eval-freq", "100000", "--eval-episodes", "2", "--final-episodes", "2",
               "--checkpoint-freq", "768", "--out", str(out), "--no-progress", "--no-gif"]
-    assert train.main(common) == 0
-    ck = train.latest_checkpoint(str(out))
+    assert main(common) == 0
+    ck = latest_checkpoint(str(out))
     assert ck is not None and ck[1] is not None and ck[2] >= 1536
     common[1] = "3072"
-    assert train.main(common + ["--resume"]) == 0
-    assert train.latest_checkpoint(str(out))[2] > ck[2]
+    assert main(common + ["--resume"]) == 0
+    assert latest_checkpoint(str(out))[2] > ck[2]
 
 
 # ---------------------------------------------------------------------------- pretrained
@@ -99,11 +105,11 @@ def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path
     cfg = EnvConfig.from_dict(meta["env"])
     # the evaluation perturbations are the protocol's defaults, not shrunk
     d = EnvConfig(n=cfg.n)
-    for f in train.PERTURB_FIELDS:
+    for f in PERTURB_FIELDS:
         assert getattr(cfg, f) == getattr(d, f), f
 
     path = tmp_path / "not_yet_made" / "eval10.json"   # --json creates its folder
-    assert train.main(["eval", directory, "--episodes", "10", "--json", str(path)]) == 0
+    assert main(["eval", directory, "--episodes", "10", "--json", str(path)]) == 0
     res = json.loads(path.read_text())
     name = f"ppo_{meta['mode']}"
     ppo, ct = res[name], res["constant_thrust"]
@@ -124,7 +130,7 @@ def test_gate_refuses_payload_outside_attachment_hull(tmp_path, capsys):
     cfg_file = tmp_path / "unbalanced.json"
     cfg_file.write_text(json.dumps({"n": 3, "params": p}))
     out = tmp_path / "run"
-    rc = train.main(["--config", str(cfg_file), "--out", str(out), "--total-timesteps", "1000",
+    rc = main(["--config", str(cfg_file), "--out", str(out), "--total-timesteps", "1000",
                      "--no-progress"])
     assert rc == 2
     err = capsys.readouterr().err
@@ -142,20 +148,57 @@ def test_gate_refuses_drifting_hover_action():
             return a
 
     cfg = EnvConfig()
-    drift = train.equilibrium_gate(cfg, duration=1.0, verbose=False)
-    assert max(drift["task"].values()) < train.TASK_HOVER_TOL
-    with pytest.raises(train.GateError, match="drift"):
-        train.equilibrium_gate(cfg, duration=1.0, policy=Biased(), verbose=False)
-    assert max(train.equilibrium_gate(cfg, duration=1.0, policy=ConstantThrustPolicy(),
+    drift = equilibrium_gate(cfg, duration=1.0, verbose=False)
+    assert max(drift["task"].values()) < TASK_HOVER_TOL
+    with pytest.raises(GateError, match="drift"):
+        equilibrium_gate(cfg, duration=1.0, policy=Biased(), verbose=False)
+    assert max(equilibrium_gate(cfg, duration=1.0, policy=ConstantThrustPolicy(),
                                       verbose=False)["physics"].values()) < 1e-10
 
 
 def test_gate_refuses_invalid_set_value(tmp_path, capsys):
-    rc = train.main(["--set", "thrust_ratio=0.5", "--out", str(tmp_path / "x"), "--no-progress"])
+    rc = main(["--set", "thrust_ratio=0.5", "--out", str(tmp_path / "x"), "--no-progress"])
     assert rc == 2 and "thrust_ratio" in capsys.readouterr().err
 
 
-def test_baselines_are_discovered():
-    found = train.discover_baselines(EnvConfig())
-    assert "constant_thrust" in found
-    assert not any(isinstance(p, PPOPolicy) for p in found.values())
+def test_registry_lists_exactly_the_baselines_and_each_builds():
+    assert baseline_names() == ("constant_thrust", "geometric") == tuple(BASELINES)
+    cfg = EnvConfig()
+    task = HoverTask(cfg, 2)
+    task.reset(seeds=[0, 1])
+    for name in baseline_names():
+        pol = make_baseline(name, cfg)
+        assert isinstance(pol, Policy) and not isinstance(pol, PPOPolicy)
+        assert pol.name == name                       # the key of its results in eval.json
+        pol.reset(task)
+        a = pol.act_task(task)
+        assert a.shape == (2, cfg.n, 4) and np.all(np.isfinite(a))
+    with pytest.raises(ValueError, match="unknown baseline"):
+        make_baseline("ppo_shared", cfg)
+
+
+# ---------------------------------------------------------------------------- hyperparameters
+def test_hyperparams_tables_are_valid_and_copied():
+    hp = hyperparams("shared")
+    assert hp["net_arch"] == (128, 128) and hp["num_envs"] == 64
+    assert hyperparams("central")["net_arch"] == (256, 256)
+    hp["reward"]["w_position"] = -1.0                 # a copy: the table is unchanged
+    assert hyperparams("shared")["reward"]["w_position"] == 8.0
+    with pytest.raises(ValueError, match="unknown mode"):
+        hyperparams("decentral")
+    tables = json.loads(json.dumps(load()))
+    tables["shared"]["n_step"] = 64                   # a typo must not pass silently
+    with pytest.raises(ValueError, match="unknown"):
+        validate(tables)
+    tables = json.loads(json.dumps(load()))
+    tables["central"]["reward"]["position"] = 1.0
+    with pytest.raises(ValueError, match="w_"):
+        validate(tables)
+
+
+def test_training_package_and_cli_import_without_torch():
+    code = ("import sys, agents.training, agents.training.cli, agents.registry, slung_env; "
+            "print(sorted(m for m in ('torch', 'stable_baselines3') if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                         text=True, check=True).stdout
+    assert out.strip() == "[]"

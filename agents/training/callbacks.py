@@ -1,0 +1,128 @@
+"""``TrainingMonitor``: the one SB3 callback of a training run (timing, periodic
+validation and the best model, the perturbation curriculum, the wall-time limit)."""
+
+from __future__ import annotations
+
+import os
+import time
+
+from stable_baselines3.common.callbacks import BaseCallback
+
+from agents.ppo import ObsNormalizer, PPOPolicy
+from slung_env.evaluation import evaluate
+
+from .config_io import write_json
+from .evaluate import VALIDATION_SEED
+from .task_layer import set_reset_scale
+
+
+class TrainingMonitor(BaseCallback):
+    """Timing, validation every ``eval_freq`` timesteps, curriculum and time limit.
+
+    ``out``: the run directory (``best/``, ``eval_log.json``); ``config``: the evaluation
+    EnvConfig (validation episodes, full reset perturbations); ``mode``: shared / central;
+    ``history``: the eval log dict, updated in place (``evals``, ``best``, ``wall_offset``);
+    ``timed``: the ``TimedVecEnv`` of the run; ``env``: the slung_env vector env whose
+    resets the curriculum scales (up from ``perturb_scale`` to 1 over the first
+    ``curriculum`` fraction of ``total_timesteps``; off if ``curriculum`` is 0 or
+    ``perturb_scale`` >= 1); ``max_minutes``: stop after this wall time (0: never).
+    """
+
+    def __init__(self, out: str, config, mode: str, history: dict, timed, env, *,
+                 eval_freq: int, eval_episodes: int, total_timesteps: int,
+                 perturb_scale: float = 1.0, curriculum: float = 0.0, max_minutes: float = 0.0):
+        super().__init__()
+        self.out, self.config, self.mode = out, config, mode
+        self.history, self.timed, self.env = history, timed, env
+        self.eval_freq, self.eval_episodes = eval_freq, eval_episodes
+        self.total_timesteps = total_timesteps
+        self.perturb_scale, self.curriculum, self.max_minutes = perturb_scale, curriculum, max_minutes
+        self.next_eval = 0
+        self.eval_seconds = 0.0
+        self.rollout_seconds = 0.0
+        self.best = history.get("best", None)
+
+    def _on_training_start(self):
+        self.t0 = time.perf_counter()
+        self.env0 = self.timed.env_seconds
+        self.steps0 = self.num_timesteps
+        self.next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
+        self._apply_curriculum()
+
+    def _on_rollout_start(self):
+        self._r0 = time.perf_counter()
+
+    def _on_step(self):
+        if self.max_minutes and time.perf_counter() - self.t0 > 60.0 * self.max_minutes:
+            print(f"\ntime limit of {self.max_minutes:g} min reached at "
+                  f"{self.num_timesteps} steps: stopping")
+            return False
+        return True
+
+    def _apply_curriculum(self):
+        if not self.curriculum or self.perturb_scale >= 1.0:
+            return
+        frac = min(1.0, self.num_timesteps / (self.curriculum * self.total_timesteps))
+        scale = self.perturb_scale + (1.0 - self.perturb_scale) * frac
+        set_reset_scale(self.env, self.config, scale)
+        self.logger.record("train/perturb_scale", scale)
+
+    def _on_rollout_end(self):
+        self.rollout_seconds += time.perf_counter() - self._r0
+        self._apply_curriculum()
+        if self.num_timesteps >= self.next_eval:
+            self.next_eval += self.eval_freq
+            self.validate()
+
+    def validate(self, tag="periodic"):
+        out, history = self.out, self.history
+        t = time.perf_counter()
+        vn = self.model.get_vec_normalize_env()
+        pol = PPOPolicy(self.model.policy, ObsNormalizer.from_vecnormalize(vn) if vn else None,
+                        self.mode)
+        m = evaluate(pol, self.config, episodes=self.eval_episodes, seed=VALIDATION_SEED)
+        dt = time.perf_counter() - t
+        self.eval_seconds += dt
+        row = {"timesteps": int(self.num_timesteps),
+               "wall_s": round(history.get("wall_offset", 0.0) + time.perf_counter() - self.t0, 1),
+               "success_rate": m["success_rate"], "mean_return": m["mean_return"],
+               "mean_survival_time": m["mean_survival_time"],
+               "mean_final_position_error": m["mean_final_position_error"],
+               "terminations": m["terminations"]}
+        history["evals"].append(row)
+        for k in ("success_rate", "mean_return", "mean_survival_time"):
+            self.logger.record(f"eval/{k}", m[k])
+        key = (m["success_rate"], m["mean_return"])
+        improved = self.best is None or key > tuple(self.best["key"])
+        if improved:
+            self.best = {"key": list(key), "timesteps": int(self.num_timesteps)}
+            history["best"] = self.best
+            os.makedirs(os.path.join(out, "best"), exist_ok=True)
+            self.model.save(os.path.join(out, "best", "model.zip"))
+            if vn is not None:
+                vn.save(os.path.join(out, "best", "vecnormalize.pkl"))
+        write_json(os.path.join(out, "eval_log.json"), history)
+        print(f"[{row['wall_s']:7.1f} s] {self.num_timesteps:>10d} steps  validation "
+              f"success {m['success_rate']:5.0%}  return {m['mean_return']:7.1f}  "
+              f"survival {m['mean_survival_time']:5.2f} s  ({dt:.1f} s)"
+              + ("  *best*" if improved else ""), flush=True)
+        return m
+
+    def stats(self) -> dict:
+        """Throughput of the run so far (what throughput.json holds, before the extras)."""
+        per_system = self.config.n if self.mode == "shared" else 1
+        wall = time.perf_counter() - self.t0
+        steps = self.num_timesteps - self.steps0
+        env_s = self.timed.env_seconds - self.env0
+        collect = self.rollout_seconds
+        return {"timesteps": int(steps), "system_steps": int(steps // per_system),
+                "wall_s": round(wall, 1),
+                "steps_per_s": round(steps / wall, 1) if wall > 0 else None,
+                "system_steps_per_s": round(steps / wall / per_system, 1),
+                "env_step_wait_s": round(env_s, 1),
+                "env_share": round(env_s / wall, 4),
+                "collect_s": round(collect, 1), "collect_share": round(collect / wall, 4),
+                "validation_s": round(self.eval_seconds, 1),
+                "validation_share": round(self.eval_seconds / wall, 4),
+                "update_s": round(wall - collect - self.eval_seconds, 1),
+                "update_share": round((wall - collect - self.eval_seconds) / wall, 4)}

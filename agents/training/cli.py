@@ -1,0 +1,139 @@
+"""The ``train.py`` command line: ``main(argv)`` dispatches to train / eval / export.
+
+Importing this module sets the thread environment (before numpy / numba / torch are
+imported, which happens only inside the commands): see ``configure_threads``.
+"""
+
+from __future__ import annotations
+
+import os
+
+
+def configure_threads() -> None:
+    """Thread settings, before numpy / numba / torch are imported. The physics kernels
+    (numba) and torch both use thread pools; with numba's OpenMP layer, its spinning worker
+    threads and torch's fight for the 2 cores (measured: a 192 x 128 tanh layer went from
+    0.1 ms to ~8 ms after the first parallel env step). The workqueue layer does not spin.
+    Explicit settings in the environment win."""
+    os.environ.setdefault("NUMBA_THREADING_LAYER", "workqueue")
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+
+configure_threads()
+
+import argparse  # noqa: E402
+import sys  # noqa: E402
+
+#: The train parser's description (the first line of train.py's usage text).
+DESCRIPTION = "Train and evaluate PPO policies for the slung-payload hover task (issue 6)."
+
+
+def _train_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="train.py", description=DESCRIPTION,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter,
+                                 epilog="Evaluate: python train.py eval DIR [--episodes N] "
+                                        "[--seed S] [--json PATH]")
+    g = ap.add_argument_group("run")
+    g.add_argument("--mode", choices=("shared", "central"), default="shared",
+                   help="shared: one policy per quad on its own obs (parameter sharing); "
+                        "central: one policy on the global state, 4n actions")
+    g.add_argument("--n-quads", type=int, default=None, help="number of quads (default 3)")
+    g.add_argument("--total-timesteps", type=int, default=None,
+                   help="SB3 timesteps (shared: n per system step); default per mode")
+    g.add_argument("--num-envs", type=int, default=None, help="number of parallel systems B")
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--out", default=None, help="output directory (default runs/<mode>_n<n>)")
+    g.add_argument("--device", default="cpu", help="torch device: cpu (default) or auto")
+    g.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
+    g.add_argument("--max-minutes", type=float, default=28.0,
+                   help="stop training after this wall time, default 28 (the final "
+                        "evaluation still runs); 0 = no limit")
+    g.add_argument("--torch-threads", type=int, default=1,
+                   help="torch threads (default 1: measured faster than 2 on the shared 2-core box)")
+    g.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
+    g.add_argument("--no-gif", action="store_true")
+    g = ap.add_argument_group("environment")
+    g.add_argument("--config", default=None, help="JSON of EnvConfig fields (or a run's config.json)")
+    g.add_argument("--control-hz", type=float, default=None)
+    g.add_argument("--episode-seconds", type=float, default=None)
+    g.add_argument("--perturb-scale", type=float, default=1.0,
+                   help="scale of the TRAINING reset perturbations (evaluation always uses the "
+                        "config's own); with --curriculum it is the starting scale")
+    g.add_argument("--curriculum", type=float, default=0.0,
+                   help="ramp the perturbation scale linearly to 1 over this fraction of training")
+    g.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                   help="any EnvConfig field, e.g. --set w_position=4 (repeatable; JSON values)")
+    g.add_argument("--reward", action="append", metavar="W_FIELD=VALUE",
+                   help="TRAINING-only reward weight (shaping), e.g. --reward w_position=8; "
+                        "evaluation returns use the config's weights")
+    g.add_argument("--heading-weight", type=float, default=None,
+                   help="TRAINING-only cost w (1 - cos quad yaw rel. payload) (see HeadingShaping)")
+    g.add_argument("--precision-bonus", type=float, default=None,
+                   help="TRAINING-only additive bonus b exp(-|x0 - target|^2 / (0.1 m)^2)")
+    g = ap.add_argument_group("PPO (defaults: agents/training/hyperparams.json)")
+    for name, typ in (("n-steps", int), ("batch-size", int), ("n-epochs", int),
+                      ("learning-rate", float), ("gamma", float), ("gae-lambda", float),
+                      ("clip-range", float), ("ent-coef", float), ("log-std-init", float)):
+        g.add_argument(f"--{name}", type=typ, default=None)
+    g.add_argument("--lr-schedule", choices=("linear", "constant"), default=None)
+    g.add_argument("--net", default=None, help="hidden sizes, e.g. 128,128")
+    g.add_argument("--norm-reward", dest="norm_reward", action="store_true", default=None)
+    g.add_argument("--no-norm-reward", dest="norm_reward", action="store_false")
+    g = ap.add_argument_group("evaluation")
+    g.add_argument("--eval-freq", type=int, default=None,
+                   help="validation every this many timesteps (default total / 20)")
+    g.add_argument("--eval-episodes", type=int, default=50, help="validation episodes (default 50)")
+    g.add_argument("--final-episodes", type=int, default=100, help="final evaluation episodes")
+    g.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints")
+    return ap
+
+
+def _eval_parser() -> argparse.ArgumentParser:
+    from slung_env.evaluation import EVAL_SEED
+
+    ap = argparse.ArgumentParser(prog="train.py eval",
+                                 description="Evaluate a run directory: the PPO policy and every "
+                                             "registered baseline (agents/registry.py), on "
+                                             "seeded perturbed hovers.")
+    ap.add_argument("dir", help="run directory (model.zip, vecnormalize.pkl, config.json)")
+    ap.add_argument("--episodes", type=int, default=100)
+    ap.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first seed (default {EVAL_SEED})")
+    ap.add_argument("--json", default=None, help="where to write the results (default DIR/eval.json)")
+    ap.add_argument("--gif", action="store_true", help="also write DIR/episode.gif")
+    ap.add_argument("--no-baselines", action="store_true")
+    return ap
+
+
+def _export_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="train.py export",
+                                 description="Ship a run's policy (slim model.zip + stats).")
+    ap.add_argument("src")
+    ap.add_argument("dst")
+    return ap
+
+
+def main(argv=None) -> int:
+    """``train.py [train flags]``, ``train.py eval DIR ...`` or ``train.py export SRC DST``;
+    returns the exit status."""
+    configure_threads()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] == "eval":
+        a = _eval_parser().parse_args(argv[1:])
+        if a.episodes < 1:
+            print("--episodes must be >= 1", file=sys.stderr)
+            return 2
+        import torch
+
+        from .evaluate import run_eval
+
+        torch.set_num_threads(1)
+        return run_eval(a.dir, a.episodes, a.seed, a.json, gif=a.gif, baselines=not a.no_baselines)
+    if argv and argv[0] == "export":
+        a = _export_parser().parse_args(argv[1:])
+        from .export import export_run
+
+        return export_run(a.src, a.dst)
+    args = _train_parser().parse_args(argv)
+    from .run import train
+
+    return train(args)

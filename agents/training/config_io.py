@@ -1,0 +1,87 @@
+"""The training run's EnvConfig (from --config / CLI flags) and its JSON outputs."""
+
+from __future__ import annotations
+
+import json
+import os
+
+import numpy as np
+
+from slung_env.config import EnvConfig
+
+from .gate import GateError
+from .task_layer import PERTURB_FIELDS
+
+
+def _parse_value(text: str):
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def load_config_file(path: str) -> dict:
+    """An EnvConfig dict from a JSON file: ``EnvConfig.to_dict()`` or a run's config.json."""
+    with open(path) as fh:
+        d = json.load(fh)
+    if isinstance(d, dict) and "env" in d and isinstance(d["env"], dict):
+        d = d["env"]
+    if not isinstance(d, dict):
+        raise GateError(f"{path}: expected a JSON object of EnvConfig fields")
+    return d
+
+
+def build_config(args) -> EnvConfig:
+    """The evaluation EnvConfig of a training run (full perturbations), validated."""
+    base = load_config_file(args.config) if args.config else {}
+    over = {}
+    if args.n_quads is not None:
+        over["n"] = args.n_quads
+    if args.control_hz is not None:
+        over["control_hz"] = args.control_hz
+    if args.episode_seconds is not None:
+        over["episode_seconds"] = args.episode_seconds
+    for item in args.set or []:
+        if "=" not in item:
+            raise GateError(f"--set expects FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        over[k.strip()] = _parse_value(v)
+    d = dict(base)
+    d.update(over)
+    if d.get("params") is not None and "n" not in over and "n" not in base:
+        d["n"] = len(d["params"]["rho"])
+    try:
+        if d.get("params") is not None:
+            from slung_env.params import SystemParams
+
+            d["params"] = SystemParams.from_dict(d["params"])
+        return EnvConfig.make(d)
+    except (ValueError, TypeError, KeyError) as exc:
+        raise GateError(f"invalid configuration: {exc}") from exc
+
+
+def scaled_perturbations(config: EnvConfig, scale: float) -> EnvConfig:
+    """The config with every reset perturbation multiplied by ``scale``."""
+    return config.replace(**{f: getattr(config, f) * scale for f in PERTURB_FIELDS})
+
+
+def write_json(path, obj) -> None:
+    """Write ``obj`` as indented JSON (numpy values allowed), atomically; make the folder."""
+    path = str(path)
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = path + ".tmp"
+    with open(tmp, "w") as fh:
+        json.dump(obj, fh, indent=2, default=_json_default)
+    os.replace(tmp, path)
+
+
+def _json_default(o):
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")

@@ -1,0 +1,213 @@
+"""``train(args)``: one PPO training run, from the parsed CLI arguments to the evaluated
+run directory (see ``train.py`` for what it holds)."""
+
+from __future__ import annotations
+
+import glob
+import importlib.util
+import json
+import os
+import re
+import shutil
+import sys
+import time
+
+import numpy as np
+
+from slung_env.evaluation import EVAL_SEED
+
+from .config_io import build_config, scaled_perturbations, write_json
+from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
+from .gate import GateError, equilibrium_gate
+from .hyperparams import hyperparams
+from .task_layer import is_reward_weight
+
+#: Hyperparameters the CLI flag of the same name overrides (when given).
+CLI_OVERRIDES = ("num_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
+                 "gae_lambda", "clip_range", "ent_coef", "log_std_init", "total_timesteps",
+                 "lr_schedule")
+
+
+def _net(text: str) -> tuple:
+    return tuple(int(x) for x in str(text).split(",") if x.strip())
+
+
+def _schedule(hp):
+    lr = float(hp["learning_rate"])
+    if hp.get("lr_schedule") == "linear":
+        return lambda progress: lr * max(progress, 0.05)
+    return lr
+
+
+def latest_checkpoint(out: str):
+    """(model.zip, vecnormalize.pkl or None, steps) of the newest checkpoint, or None."""
+    best = None
+    for path in glob.glob(os.path.join(out, "checkpoints", "rl_model_*_steps.zip")):
+        m = re.search(r"rl_model_(\d+)_steps\.zip$", path)
+        if m and (best is None or int(m.group(1)) > best[2]):
+            stats = os.path.join(out, "checkpoints", f"rl_model_vecnormalize_{m.group(1)}_steps.pkl")
+            best = (path, stats if os.path.exists(stats) else None, int(m.group(1)))
+    return best
+
+
+def train(args) -> int:
+    """Train PPO as ``args`` (the ``train.py`` parser's namespace) say; exit status."""
+    import torch
+
+    from .callbacks import TrainingMonitor
+    from .wrappers import make_venv
+
+    torch.set_num_threads(args.torch_threads)
+    mode = args.mode
+    hp = hyperparams(mode)
+    for k in CLI_OVERRIDES:
+        v = getattr(args, k, None)
+        if v is not None:
+            hp[k] = v
+    if args.net is not None:
+        hp["net_arch"] = _net(args.net)
+    if args.norm_reward is not None:
+        hp["norm_reward"] = args.norm_reward
+    args.total_timesteps = int(hp["total_timesteps"])
+    args.num_envs = int(hp["num_envs"])
+    out = args.out or os.path.join("runs", f"{mode}_n{args.n_quads or 3}")
+    os.makedirs(out, exist_ok=True)
+
+    # --- configuration and the equilibrium gate
+    try:
+        if args.resume and not args.config and os.path.exists(os.path.join(out, "config.json")):
+            args.config = os.path.join(out, "config.json")
+        config = build_config(args)
+        if not 0.0 < args.perturb_scale <= 1.0:
+            raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
+        print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
+              f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
+        drift = equilibrium_gate(config)
+    except GateError as exc:
+        print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
+        return 2
+    # training-only changes: reward shaping and smaller perturbations (curriculum). The
+    # evaluation config (config.json "env") keeps the protocol's reward and perturbations.
+    reward = dict(hp.get("reward", {}))
+    for item in args.reward or []:
+        k, _, v = item.partition("=")
+        reward[k.strip()] = float(v)
+    try:
+        bad = [k for k in reward if not is_reward_weight(k)]
+        if bad:
+            raise GateError(f"--reward takes reward weights w_*, got {bad}")
+        train_config = config.replace(**reward) if reward else config
+    except (ValueError, TypeError) as exc:
+        print(f"\nREFUSING TO TRAIN: invalid reward weights: {exc}", file=sys.stderr)
+        return 2
+    except GateError as exc:
+        print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
+        return 2
+    hp["reward"] = reward
+    if args.perturb_scale < 1:
+        train_config = scaled_perturbations(train_config, args.perturb_scale)
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.logger import configure
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    if args.heading_weight is not None:
+        hp["heading_weight"] = args.heading_weight
+    if args.precision_bonus is not None:
+        hp["precision_bonus"] = args.precision_bonus
+    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed,
+                                 hp.get("heading_weight", 0.0), hp.get("precision_bonus", 0.0),
+                                 hp.get("precision_sigma", 0.1))
+    tb = importlib.util.find_spec("tensorboard") is not None
+    tb_dir = os.path.join(out, "tb") if tb else None
+    ckpt = latest_checkpoint(out) if args.resume else None
+    history = {"evals": [], "eval_episodes": args.eval_episodes, "validation_seed": VALIDATION_SEED}
+    if ckpt:
+        print(f"resuming from {ckpt[0]} ({ckpt[2]} steps)")
+        venv = VecNormalize.load(ckpt[1], venv) if ckpt[1] else VecNormalize(venv)
+        venv.training = True
+        model = PPO.load(ckpt[0], env=venv, device=args.device, tensorboard_log=tb_dir)
+        if os.path.exists(os.path.join(out, "eval_log.json")):
+            with open(os.path.join(out, "eval_log.json")) as fh:
+                history = json.load(fh)
+            history["evals"] = [e for e in history["evals"] if e["timesteps"] <= ckpt[2]]
+            history["wall_offset"] = history["evals"][-1]["wall_s"] if history["evals"] else 0.0
+    else:
+        if args.resume:
+            print(f"--resume: no checkpoint in {out}/checkpoints, starting afresh")
+        for stale in ("checkpoints", "best"):   # a fresh run must not mix with an old one
+            if os.path.isdir(os.path.join(out, stale)):
+                shutil.rmtree(os.path.join(out, stale))
+        venv = VecNormalize(venv, norm_obs=hp["norm_obs"], norm_reward=hp["norm_reward"],
+                            clip_obs=10.0, gamma=hp["gamma"])
+        act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[hp["activation"]]
+        model = PPO("MlpPolicy", venv, learning_rate=_schedule(hp), n_steps=hp["n_steps"],
+                    batch_size=hp["batch_size"], n_epochs=hp["n_epochs"], gamma=hp["gamma"],
+                    gae_lambda=hp["gae_lambda"], clip_range=hp["clip_range"],
+                    ent_coef=hp["ent_coef"], vf_coef=hp["vf_coef"],
+                    max_grad_norm=hp["max_grad_norm"],
+                    policy_kwargs=dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])),
+                                       activation_fn=act, log_std_init=hp["log_std_init"]),
+                    tensorboard_log=tb_dir, seed=args.seed, device=args.device, verbose=0)
+    model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
+
+    meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,
+            "train_env": train_config.to_dict() if train_config is not config else None,
+            "hyperparameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
+            "train_args": {k: v for k, v in vars(args).items() if k != "func"},
+            "hover_drift": drift, "torch": torch.__version__}
+    write_json(os.path.join(out, "config.json"), meta)
+
+    samples = hp["n_steps"] * venv.num_envs
+    if args.eval_freq is None:
+        args.eval_freq = max(samples, args.total_timesteps // 20)
+    monitor = TrainingMonitor(out, config, mode, history, timed, raw,
+                              eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
+                              total_timesteps=args.total_timesteps,
+                              perturb_scale=args.perturb_scale, curriculum=args.curriculum,
+                              max_minutes=args.max_minutes)
+    ckpt_freq = max(1, (args.checkpoint_freq or max(samples, args.total_timesteps // 10)) // venv.num_envs)
+    callbacks = CallbackList([
+        CheckpointCallback(ckpt_freq, os.path.join(out, "checkpoints"), save_vecnormalize=True),
+        monitor])
+    remaining = args.total_timesteps - model.num_timesteps
+    print(f"\nPPO ({mode}): {args.num_envs} systems -> {venv.num_envs} SB3 envs, {samples} samples "
+          f"per update, {args.total_timesteps} timesteps ({remaining} to go); output in {out}"
+          + ("" if tb else "  [tensorboard not installed: no TB logs]"), flush=True)
+    t_train = time.perf_counter()
+    if remaining > 0:
+        model.learn(remaining, callback=callbacks, progress_bar=args.progress,
+                    reset_num_timesteps=not ckpt)
+    monitor.validate("final")
+    train_seconds = time.perf_counter() - t_train
+    thr = monitor.stats()
+    thr["train_call_s"] = round(train_seconds, 1)
+    thr["torch_threads"] = args.torch_threads
+    thr["loadavg_1min_at_end"] = round(os.getloadavg()[0], 2)
+    write_json(os.path.join(out, "throughput.json"), thr)
+    print(f"\ntraining: {thr['timesteps']} timesteps in {thr['wall_s']} s = {thr['steps_per_s']} "
+          f"steps/s ({thr['system_steps_per_s']} system steps/s); env step_wait "
+          f"{thr['env_share']:.1%}, rollout collection {thr['collect_share']:.1%}, PPO update "
+          f"{thr['update_share']:.1%}, validation {thr['validation_share']:.1%} "
+          f"(load average {thr['loadavg_1min_at_end']})")
+
+    # --- final model: the best of (last, best validated)
+    model.save(os.path.join(out, "last_model.zip"))
+    venv.save(os.path.join(out, "last_vecnormalize.pkl"))
+    best = history.get("best")
+    use_best = best is not None and os.path.exists(os.path.join(out, "best", "model.zip")) \
+        and best["timesteps"] != int(model.num_timesteps)
+    src = (os.path.join(out, "best", "model.zip"), os.path.join(out, "best", "vecnormalize.pkl")) \
+        if use_best else (os.path.join(out, "last_model.zip"), os.path.join(out, "last_vecnormalize.pkl"))
+    shutil.copyfile(src[0], os.path.join(out, "model.zip"))
+    shutil.copyfile(src[1], os.path.join(out, "vecnormalize.pkl"))
+    meta["selected"] = {"from": "best" if use_best else "last",
+                        "timesteps": best["timesteps"] if use_best else int(model.num_timesteps),
+                        "validation": best["key"] if use_best else history["evals"][-1]["success_rate"]}
+    meta["throughput"] = thr
+    write_json(os.path.join(out, "config.json"), meta)
+    print(f"model.zip <- {meta['selected']['from']} model ({meta['selected']['timesteps']} steps)")
+    plot_learning_curve(out, history, os.path.join(out, "learning_curve.png"))
+    venv.close()
+    return run_eval(out, args.final_episodes, EVAL_SEED, None, gif=not args.no_gif)

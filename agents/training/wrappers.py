@@ -1,0 +1,108 @@
+"""The SB3 vector env of a training run: ``make_venv`` and its two wrappers.
+
+``TimedVecEnv`` measures the env's share of the wall time; ``HeadingShaping`` is the
+TRAINING-only reward shaping (evaluation uses the env's reward, unchanged).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+
+
+class TimedVecEnv(VecEnvWrapper):
+    """Accumulates the wall time spent in the env's ``step_wait`` (and reset)."""
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self.env_seconds = 0.0
+        self.env_calls = 0
+
+    def reset(self):
+        t = time.perf_counter()
+        obs = self.venv.reset()
+        self.env_seconds += time.perf_counter() - t
+        return obs
+
+    def step_wait(self):
+        t = time.perf_counter()
+        out = self.venv.step_wait()
+        self.env_seconds += time.perf_counter() - t
+        self.env_calls += 1
+        return out
+
+
+class HeadingShaping(VecEnvWrapper):
+    """TRAINING-only reward shaping, read from the observations.
+
+    * heading: the team reward is multiplied by ``exp(-w (1/n) sum_i (1 - cos psi_i))``,
+      psi_i the heading (yaw) of quad i in the target frame, i.e. a cost term
+      ``w (1 - cos psi)`` inside the env's ``exp(-c)``. The env leaves quad yaw free;
+      the learnt policies let the quads (and the payload with them) drift in yaw by
+      10 deg/s (85-150 deg after 10 s), reach yaws never seen in training, and their
+      validation success collapsed (98% -> 0%). A relative-heading cost (quad vs
+      payload) at w = 0.5 did not stop the common drift; w = 2 in the target frame
+      worked on one seed of two, w = 5 (+ w_quad_rate 0.1) on both.
+    * precision bonus: ``+ b exp(-|x0 - target|^2 / sigma^2)`` (sigma = 0.1 m, the
+      success band), so the last centimetres pay: with the env's weights the learnt
+      hover sat at 0.07-0.1 m, on the success threshold.
+    """
+
+    def __init__(self, venv, mode: str, n: int, weight: float, bonus: float = 0.0,
+                 sigma: float = 0.1):
+        super().__init__(venv)
+        self.mode, self.n, self.weight = mode, n, float(weight)
+        self.bonus, self.sigma = float(bonus), float(sigma)
+
+    def reset(self):
+        return self.venv.reset()
+
+    def _cos_heading(self, o):
+        """cos of each quad's heading (B, n): (R_i[0,0] + R_i[1,1]) / 2, R_i inertial."""
+        o = np.asarray(o, dtype=np.float64)
+        if self.mode == "shared":       # R0 at 6:15, own R0^T R_i at 24:33 (row-major)
+            R0 = o[:, 6:15].reshape(-1, 3, 3)
+            Rr = o[:, 24:33].reshape(-1, 3, 3)
+            Ri = R0 @ Rr
+            return (0.5 * (Ri[:, 0, 0] + Ri[:, 1, 1])).reshape(-1, self.n)
+        out = np.empty((o.shape[0], self.n))
+        for i in range(self.n):         # global state: R_i at 18 + 22 i + 6
+            g = 18 + 22 * i + 6
+            out[:, i] = 0.5 * (o[:, g] + o[:, g + 4])
+        return out
+
+    def step_wait(self):
+        obs, rew, dones, infos = self.venv.step_wait()
+        o = obs
+        ended = np.flatnonzero(dones)
+        if ended.size:                   # the reward belongs to the final state
+            o = obs.copy()
+            for j in ended:
+                o[j] = infos[j]["terminal_observation"]
+        rew = rew.astype(np.float64)
+        if self.weight > 0:
+            cost = np.mean(1.0 - self._cos_heading(o), axis=1)
+            factor = np.exp(-self.weight * cost)
+            rew *= np.repeat(factor, self.n) if self.mode == "shared" else factor
+        if self.bonus > 0:               # position error at obs[0:3] in both modes
+            e2 = np.sum(np.asarray(o[:, 0:3], dtype=np.float64) ** 2, axis=1)
+            rew += self.bonus * np.exp(-e2 / self.sigma ** 2)
+        return obs, rew.astype(np.float32), dones, infos
+
+
+def make_venv(config, mode: str, num_systems: int, seed: int,
+              heading_weight: float = 0.0, bonus: float = 0.0, sigma: float = 0.1):
+    """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv -> timing -> heading shaping
+    -> VecMonitor. Returns ``(venv, timed, env)``: the outermost wrapper, the
+    ``TimedVecEnv`` and the slung_env vector env itself."""
+    from slung_env.vector import SB3CentralVecEnv, SB3SharedVecEnv
+
+    cls = SB3SharedVecEnv if mode == "shared" else SB3CentralVecEnv
+    env = cls(num_systems, config)
+    env.seed(seed)
+    timed = TimedVecEnv(env)
+    inner = HeadingShaping(timed, mode, config.n, heading_weight, bonus, sigma) \
+        if heading_weight > 0 or bonus > 0 else timed
+    return VecMonitor(inner), timed, env

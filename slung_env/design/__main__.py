@@ -1,0 +1,8 @@
+"""``python -m slung_env.design``: the ``slung-size`` command line."""
+
+import sys
+
+from .cli import main
+
+if __name__ == "__main__":
+    sys.exit(main())

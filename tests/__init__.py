@@ -1,0 +1,1 @@
+"""The unit suite (a package, so its helpers import as ``tests.<module>``)."""
