@@ -1,6 +1,6 @@
 """The policy interface shared by every baseline, controller and trained agent.
 
-A policy acts on a ``slung_env.task.HoverTask`` (B systems) and returns actions of shape
+A policy acts on a task (``slung_env.tasks``, B systems) and returns actions of shape
 (B, n, 4) in the task's action mode (``config.action_mode``: normalized or physical).
 Classical controllers read the full state ``task.S``; learned ones read ``task.obs`` or
 ``task.global_state``. ``act_parallel`` and ``act_gym`` adapt it to the PettingZoo and

@@ -104,7 +104,8 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from slung_env.task import physical_to_normalized
+from slung_env.actions import physical_to_normalized
+from slung_env.dynamics import SlungState
 
 from .base import Policy
 
@@ -275,10 +276,12 @@ def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None) -> All
 
 # ----------------------------------------------------------------------------- controller
 class GeometricController(Policy):
-    """Hierarchical geometric controller for ``HoverTask`` (see the module docstring).
+    """Hierarchical geometric controller for the hover family of tasks (see the module
+    docstring).
 
     ``GeometricController(config, gains=None, setpoint=None, trajectory=None)``:
-    ``setpoint`` (3,) or (B, 3) payload position (m, inertial; default ``config.target``),
+    ``setpoint`` (3,) or (B, 3) payload position (m, inertial; default: the task's
+    per-system ``task.target``, which a task may draw or move),
     ``trajectory(t) -> (x_d, v_d, a_d)`` overrides it (t in s since reset).
     ``act_task(task)`` returns (B, n, 4) actions in ``task.config.action_mode``;
     ``physical_inputs(task)`` the saturated physical ``(f, M1, M2, M3)``.
@@ -293,7 +296,9 @@ class GeometricController(Policy):
         if not isinstance(self.gains, GeometricGains):
             raise TypeError(f"gains must be a GeometricGains, got {type(self.gains).__name__}")
         self.trajectory = trajectory
-        self.set_setpoint(config.target if setpoint is None else setpoint)
+        self.setpoint = None
+        if setpoint is not None:
+            self.set_setpoint(setpoint)
         self._cache = {}
         self._mem = None
 
@@ -309,7 +314,7 @@ class GeometricController(Policy):
         """(x_d, v_d, a_d), each (B, 3), at the task's current times."""
         B = task.B
         if self.trajectory is None:
-            xd = np.broadcast_to(self.setpoint, (B, 3))
+            xd = task.target if self.setpoint is None else np.broadcast_to(self.setpoint, (B, 3))
             return xd, np.zeros((B, 3)), np.zeros((B, 3))
         t = np.asarray(task.t) / task.config.control_hz
         xd, vd, ad = (np.empty((B, 3)) for _ in range(3))
@@ -351,17 +356,12 @@ class GeometricController(Policy):
         k = self.gains
         c = self._constants(task)
         cfg = task.config
-        S = task.S
-        B, n = S.shape[0], c["rho"].shape[0]
+        st = SlungState.from_array(task.S)
+        B, n = task.B, c["rho"].shape[0]
         m0, g, J0, rho = c["m0"], c["g"], c["J0"], c["rho"]
         m, l = c["m"][None, :, None], c["l"][None, :, None]
-        x0, v0 = S[:, 0:3], S[:, 3:6]
-        R0 = S[:, 6:15].reshape(B, 3, 3)
-        Om0 = S[:, 15:18]
-        Qs = S[:, 18:].reshape(B, n, 18)
-        q, w = Qs[..., 0:3], Qs[..., 3:6]
-        R = Qs[..., 6:15].reshape(B, n, 3, 3)
-        Om = Qs[..., 15:18]
+        x0, v0, R0, Om0 = st.x0, st.v0, st.R0, st.Omega0
+        q, w, R, Om = st.q, st.omega, st.R, st.Omega
 
         # 1. payload loop
         xd, vd, ad = self.reference(task)

@@ -99,7 +99,7 @@ def slim_model_zip(src: str, dst: str) -> str:
 
 
 class PPOPolicy(Policy):
-    """A PPO actor acting on a ``HoverTask`` (see the module docstring).
+    """A PPO actor acting on a task (see the module docstring).
 
     ``policy``: an SB3 ``ActorCriticPolicy`` (``model.policy`` during training, or
     ``load_sb3_policy``); ``normalizer``: the frozen observation normalisation."""

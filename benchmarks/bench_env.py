@@ -13,7 +13,7 @@ processes hits all parts alike), and the best round of each part is reported wit
 median. The parts:
 
 * ``HoverTask.step`` (the task; B = 1) and inside it ``apply_actions`` (checks + the
-  compiled clip/map kernel), the physics (``step_packed``: RK4 substeps), ``_observe``
+  compiled clip/map kernel), the physics (``advance``: RK4 substeps), ``update``
   (the compiled observation/reward/termination kernel plus its Python wrapper),
 * the ParallelEnv adapter: reading the actions dict, the observation dict, the
   reward/termination/truncation dicts, the infos.
@@ -34,10 +34,10 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
-from slung_env.dynamics import step_packed  # noqa: E402
 from slung_env.gym_env import SlungGymEnv  # noqa: E402
 from slung_env.parallel_env import SlungParallelEnv  # noqa: E402
-from slung_env.task import map_actions, observe_serial  # noqa: E402
+from slung_env.dynamics import advance  # noqa: E402
+from slung_env.tasks.base import measure_rows, run_rows  # noqa: E402
 
 
 def timed_rounds(parts: dict, calls: int, rounds: int) -> dict:
@@ -86,10 +86,8 @@ def main(argv=None) -> int:
     A = np.zeros((1, cfg.n, 4))
     env.reset(seed=0, options=opts)
     genv.reset(seed=0, options=opts)
-    rows = slice(None)
-    obs_args = (task.S[rows], task.inputs[rows], task.last_action[rows], task.P, task.C,
-                task.obs[rows], task.global_state[rows], task.tensions[rows],
-                task.quad_pos[rows], task.quad_vel[rows], task.reward[rows], task.code[rows])
+    measure_args = (task.S, task.inputs, task.P, task.wrench, task.attached, task.code,
+                    task.tensions, task.quad_pos, task.quad_vel)
     agents = env.possible_agents
     row = env._row
 
@@ -121,12 +119,14 @@ def main(argv=None) -> int:
         "ParallelEnv loop with resets": env_episodes,
         "HoverTask.step": task_step,
         "  apply_actions": lambda: task.apply_actions(A),
-        "    map_actions kernel alone": lambda: map_actions(A, task.C, task.physical,
-                                                            task.inputs, task.last_action),
-        "  physics step_packed": lambda: step_packed(task.params, task.S, task.inputs,
-                                                     cfg.physics_dt, cfg.substeps),
-        "  _observe (wrapper + kernel)": lambda: task._observe(rows),
-        "    observe kernel alone": lambda: observe_serial(*obs_args),
+        "    action map alone": lambda: task.action_map.apply(A, task),
+        "  physics advance": lambda: advance(task.S, task.inputs, task.P, cfg.physics_dt,
+                                             cfg.timing.substeps),
+        "  update (measure + hooks)": lambda: task.update(None),
+        "    measure kernel": lambda: run_rows(measure_rows, 1, measure_args),
+        "    observe hook": lambda: task.observe(task),
+        "    reward hook": lambda: task.compute_reward(task),
+        "    terminate hook": lambda: task.terminate(task),
         "adapter: read actions dict": lambda: env._read_actions(zero),
         "adapter: observation dict": lambda: dict(zip(agents, row.obs.copy())),
         "adapter: reward/term/trunc dicts": dicts,
@@ -151,18 +151,17 @@ def main(argv=None) -> int:
         if not name.startswith(("ParallelEnv", "SlungGymEnv")):
             print(line(name))
     task_b = res["HoverTask.step"][0]
-    inner = sum(res[k][0] for k in ("  apply_actions", "  physics step_packed",
-                                    "  _observe (wrapper + kernel)"))
+    inner = sum(res[k][0] for k in ("  apply_actions", "  physics advance",
+                                    "  update (measure + hooks)"))
     adapter = sum(v[0] for k, v in res.items() if k.startswith("adapter"))
     print(f"  {'HoverTask.step Python glue (t, ends)':36s} {task_b - inner:7.2f}")
-    print(f"  {'_observe Python wrapper':36s} "
-          f"{res['  _observe (wrapper + kernel)'][0] - res['    observe kernel alone'][0]:7.2f}")
     print(f"\n  ParallelEnv.step {b_env:.2f} us = HoverTask.step {task_b:.2f} "
           f"({100 * task_b / b_env:.0f} %) + adapter {b_env - task_b:.2f} "
           f"(its parts alone: {adapter:.2f})")
-    kernels = sum(res[k][0] for k in ("    map_actions kernel alone", "  physics step_packed",
-                                      "    observe kernel alone"))
-    print(f"  compiled kernels (map + physics + observe): {kernels:.2f} us")
+    kernels = sum(res[k][0] for k in ("    action map alone", "  physics advance",
+                                      "    measure kernel", "    observe hook",
+                                      "    reward hook", "    terminate hook"))
+    print(f"  action map + physics + measure + hooks: {kernels:.2f} us")
 
     if args.profile:
         import cProfile

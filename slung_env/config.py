@@ -1,25 +1,39 @@
-"""``EnvConfig``: every setting of the environments, validated in one place.
+"""``EnvConfig``: every setting of an environment, validated in one place, grouped by concern.
+
+Groups (each a frozen, validated dataclass)
+    ``system``       the physical system: n, payload box and mass, quads, links, layout
+    ``timing``       control rate, physics substeps, episode length
+    ``actuation``    thrust and moment limits, the action abstraction (``action_mode``)
+    ``reset``        the reset perturbation ranges (uniform, seeded)
+    ``termination``  the bounds that end an episode
+    ``reward``       the task's reward weights (``RewardConfig`` for the hover family)
+    ``options``      the task's own options (``TaskOptions`` subclasses; ``target`` for all)
+
+plus ``task``, the registered task name (``slung_env.task_names()``). Each task has a
+``default_config()``; ``EnvConfig.make(task="name", **fields)`` starts from it.
+
+The keyword form is flat: any field of any group by its name, e.g.
+``parallel_env(n=3, payload_mass=2.0, w_position=4.0, target=(0, 0, -1))``; field names are
+unique across the groups. Reading is flat too (``config.n`` is ``config.system.n``).
 
 Units: SI (m, s, kg, N, N m); angles in DEGREES in this config (``*_deg`` fields) for
 readability, converted once. The inertial frame has e3 DOWN (see ``slung_env.dynamics``).
-All envs (PettingZoo, Gymnasium, vector) take the same config, as keyword arguments or an
-``EnvConfig``.
+Validation is cheap and runs no physics: whatever needs the dynamics (the hover thrusts,
+the spacing of the quads at hover) is computed on first use and checked when a task is
+built (``EnvConfig.check()``). Errors name the field as ``EnvConfig.<field>``.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
-from .dynamics import hover_state, hover_thrusts, quad_positions
 from .params import PAPER_DIMS, QuadParams, SystemParams
-
-ACTION_MODES = ("normalized", "physical")
-
 
 def _require(cond: bool, name: str, rule: str, value) -> None:
     if not cond:
@@ -33,38 +47,34 @@ def _finite(x) -> bool:
         return False
 
 
+def _scalar(group, names, rule: str, ok) -> None:
+    for name in names:
+        v = getattr(group, name)
+        _require(_finite(v) and np.ndim(v) == 0 and ok(float(v)), name, rule, v)
+
+
+def _integer(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _vector(group, name: str) -> tuple:
+    """Store a flat tuple of floats for ``name`` (validated by the caller)."""
+    try:
+        value = tuple(float(x) for x in np.ravel(getattr(group, name)))
+    except (TypeError, ValueError):
+        value = getattr(group, name)
+    object.__setattr__(group, name, value)
+    return value
+
+
+# ---------------------------------------------------------------------------- the groups
 @dataclass(frozen=True)
-class EnvConfig:
-    """Configuration of the slung-payload environments (defaults: the paper's example).
+class SystemConfig:
+    """n quads; payload box ``dims`` (x, y, z; m) and ``payload_mass`` (kg); identical quads
+    of ``quad_mass`` (kg) and diagonal ``quad_inertia`` (kg m^2); ``link_length`` (m);
+    ``layout`` (``slung_env.design.layouts.LAYOUTS``). ``params`` (a ``SystemParams``)
+    overrides all of these (any layout, unequal masses); its n must equal ``n``."""
 
-    System
-        n, dims (payload box x, y, z; m), payload_mass (kg), quad_mass (kg),
-        quad_inertia (diagonal, kg m^2), link_length (m), layout ("paper" or another of
-        ``configuration.LAYOUTS``). ``params`` overrides all of these with an explicit
-        ``SystemParams`` (any layout, unequal masses); its n must equal ``n``.
-    Timing
-        control_hz (actions per second), substeps (RK4 steps per action; physics
-        dt = 1 / (control_hz * substeps)), episode_seconds (time limit -> truncated).
-    Actuation
-        max_thrust (N, per quad capability; default ``thrust_ratio`` x the largest hover
-        share), arm_length (m), yaw_coefficient (m, yaw torque per newton of thrust),
-        max_moment (N m per body axis; default from arm_length, see ``moment_limits``),
-        action_mode ("normalized": Box(-1, 1); "physical": f in N, M in N m).
-    Task
-        target (m, inertial; the payload hover point).
-    Reset perturbations (uniform, seeded)
-        payload_offset (m per axis), payload_velocity (m/s per axis), payload_tilt_deg,
-        payload_rate (rad/s per axis), link_tilt_deg, link_rate (rad/s per axis, kept
-        perpendicular to the link), quad_tilt_deg, quad_rate (rad/s per axis).
-    Termination
-        max_position_error (m), max_payload_tilt_deg, max_quad_tilt_deg, quad_radius (m,
-        rotor-tip radius), min_quad_distance (m; default 2 quad_radius: rotor discs touch),
-        terminate_on_slack and min_tension (N; a cable cannot push).
-    Reward weights
-        See ``slung_env.task`` for the formula.
-    """
-
-    # --- system
     n: int = 3
     dims: tuple = PAPER_DIMS
     payload_mass: float = 1.5
@@ -73,20 +83,114 @@ class EnvConfig:
     link_length: float = 1.0
     layout: str = "paper"
     params: Optional[SystemParams] = None
-    # --- timing
+
+    def __post_init__(self):
+        n = self.n
+        _require(_integer(n) and 1 <= n <= 64, "n", "an integer in [1, 64]", n)
+        object.__setattr__(self, "n", int(n))
+        dims = _vector(self, "dims")
+        _require(len(dims) == 3 and _finite(dims) and min(dims) > 0, "dims",
+                 "three finite sizes > 0 (m)", dims)
+        J = _vector(self, "quad_inertia")
+        _require(len(J) == 3 and _finite(J) and min(J) > 0, "quad_inertia",
+                 "three finite principal inertias > 0 (kg m^2)", J)
+        _scalar(self, ("payload_mass", "quad_mass", "link_length"), "a finite number > 0",
+                lambda v: v > 0)
+        from .design.layouts import LAYOUTS
+
+        _require(self.layout in LAYOUTS, "layout", f"one of {LAYOUTS}", self.layout)
+        if self.params is not None:
+            _require(isinstance(self.params, SystemParams), "params", "a SystemParams or None",
+                     self.params)
+            _require(self.params.n == n, "params", f"a SystemParams with n = {n} (EnvConfig.n)",
+                     f"n = {self.params.n}")
+
+    @property
+    def system_params(self) -> SystemParams:
+        """``params`` if given, else the layout built from the fields (geometry only;
+        built once)."""
+        if self.params is not None:
+            return self.params
+        cached = self.__dict__.get("_system_params")
+        if cached is None:
+            cached = self._build_params()
+            object.__setattr__(self, "_system_params", cached)
+        return cached
+
+    def _build_params(self) -> SystemParams:
+        try:
+            return SystemParams.from_layout(
+                self.n, self.dims, self.payload_mass,
+                QuadParams(self.quad_mass, np.diag(self.quad_inertia)), self.link_length,
+                self.layout)
+        except ValueError as exc:
+            raise ValueError(f"EnvConfig: {exc}") from exc
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    """``control_hz`` (actions per second), ``substeps`` (RK4 steps per action; physics
+    dt = 1 / (control_hz substeps)), ``episode_seconds`` (time limit -> truncated; a whole
+    number of control periods)."""
+
     control_hz: float = 100.0
     substeps: int = 2
     episode_seconds: float = 10.0
-    # --- actuation
+
+    def __post_init__(self):
+        _scalar(self, ("control_hz", "episode_seconds"), "a finite number > 0", lambda v: v > 0)
+        _require(_integer(self.substeps) and 1 <= self.substeps <= 1000, "substeps",
+                 "an integer in [1, 1000]", self.substeps)
+        steps = self.episode_seconds * self.control_hz
+        _require(abs(steps - round(steps)) < 1e-9 * max(1.0, steps) and round(steps) >= 1,
+                 "episode_seconds", "a whole number (>= 1) of control periods (1/control_hz)",
+                 self.episode_seconds)
+
+
+@dataclass(frozen=True)
+class ActuationConfig:
+    """``max_thrust`` (N, per quad capability; default ``thrust_ratio`` x the largest hover
+    share), ``arm_length`` (m), ``yaw_coefficient`` (m, yaw torque per newton of thrust),
+    ``max_moment`` (N m per body axis; default from arm_length, see
+    ``EnvConfig.moment_limits``), ``action_mode`` (the action map,
+    ``slung_env.actions.action_map_names()``)."""
+
     thrust_ratio: float = 2.0
     max_thrust: Optional[float] = None
     arm_length: float = 0.1
     yaw_coefficient: float = 0.0135
     max_moment: Optional[tuple] = None
     action_mode: str = "normalized"
-    # --- task
-    target: tuple = (0.0, 0.0, 0.0)
-    # --- reset perturbations
+
+    def __post_init__(self):
+        _scalar(self, ("thrust_ratio", "arm_length"), "a finite number > 0", lambda v: v > 0)
+        _scalar(self, ("yaw_coefficient",), "a finite number >= 0", lambda v: v >= 0)
+        _require(self.thrust_ratio > 1.0, "thrust_ratio", "> 1 (capability above the hover share)",
+                 self.thrust_ratio)
+        if self.max_thrust is not None:
+            _require(_finite(self.max_thrust) and np.ndim(self.max_thrust) == 0
+                     and float(self.max_thrust) > 0, "max_thrust", "a finite thrust > 0 (N)",
+                     self.max_thrust)
+        if self.max_moment is not None:
+            mm = np.asarray(self.max_moment, dtype=np.float64).ravel()
+            _require(mm.shape == (3,) and _finite(mm) and np.all(mm > 0), "max_moment",
+                     "three finite moments > 0 (N m)", self.max_moment)
+            object.__setattr__(self, "max_moment", tuple(float(x) for x in mm))
+        from .actions import action_map_names
+
+        _require(self.action_mode in action_map_names(), "action_mode",
+                 f"one of {action_map_names()}", self.action_mode)
+
+
+@dataclass(frozen=True)
+class ResetConfig:
+    """Ranges of the uniform, seeded reset perturbations around the hover at the target:
+    ``payload_offset`` (m per axis), ``payload_velocity`` (m/s per axis),
+    ``payload_tilt_deg``, ``payload_rate`` (rad/s per axis), ``link_tilt_deg``,
+    ``link_rate`` (rad/s per axis, kept perpendicular to the link), ``quad_tilt_deg``,
+    ``quad_rate`` (rad/s per axis). ``scaled(s)`` multiplies every range by s (curricula:
+    ``Task.set_reset_ranges``)."""
+
     payload_offset: float = 0.3
     payload_velocity: float = 0.1
     payload_tilt_deg: float = 0.0
@@ -95,7 +199,26 @@ class EnvConfig:
     link_rate: float = 0.1
     quad_tilt_deg: float = 5.0
     quad_rate: float = 0.1
-    # --- termination
+
+    def __post_init__(self):
+        names = [f.name for f in dataclasses.fields(self)]
+        _scalar(self, names, "a finite number >= 0", lambda v: v >= 0)
+        for name in ("payload_tilt_deg", "link_tilt_deg", "quad_tilt_deg"):
+            _require(getattr(self, name) < 90.0, name, "in [0, 90) degrees", getattr(self, name))
+
+    def scaled(self, scale: float) -> "ResetConfig":
+        """Every range multiplied by ``scale`` (>= 0)."""
+        _require(_finite(scale) and float(scale) >= 0, "reset scale", "a finite number >= 0", scale)
+        return ResetConfig(**{f.name: getattr(self, f.name) * float(scale)
+                              for f in dataclasses.fields(self)})
+
+
+@dataclass(frozen=True)
+class TerminationConfig:
+    """``max_position_error`` (m), ``max_payload_tilt_deg``, ``max_quad_tilt_deg``,
+    ``quad_radius`` (m, rotor-tip radius), ``min_quad_distance`` (m; default 2 quad_radius:
+    rotor discs touch), ``terminate_on_slack`` and ``min_tension`` (N; a cable cannot push)."""
+
     max_position_error: float = 2.0
     max_payload_tilt_deg: float = 60.0
     max_quad_tilt_deg: float = 80.0
@@ -103,7 +226,31 @@ class EnvConfig:
     min_quad_distance: Optional[float] = None
     terminate_on_slack: bool = True
     min_tension: float = 0.0
-    # --- reward weights (see slung_env.task)
+
+    def __post_init__(self):
+        _scalar(self, ("max_position_error", "quad_radius"), "a finite number > 0",
+                lambda v: v > 0)
+        _scalar(self, ("max_payload_tilt_deg", "max_quad_tilt_deg"), "in (0, 180] degrees",
+                lambda v: 0 < v <= 180.0)
+        _require(_finite(self.min_tension) and np.ndim(self.min_tension) == 0, "min_tension",
+                 "a finite number (N)", self.min_tension)
+        if self.min_quad_distance is not None:
+            v = self.min_quad_distance
+            _require(_finite(v) and np.ndim(v) == 0 and float(v) >= 0, "min_quad_distance",
+                     "a finite distance >= 0 (m)", v)
+
+    @property
+    def collision_distance(self) -> float:
+        if self.min_quad_distance is not None:
+            return float(self.min_quad_distance)
+        return 2.0 * float(self.quad_radius)
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights (>= 0) of the hover family's cost terms; the reward is ``exp(-sum of the
+    weighted terms)`` (``slung_env.tasks.hover``)."""
+
     w_position: float = 2.0
     w_attitude: float = 1.0
     w_velocity: float = 0.2
@@ -115,123 +262,125 @@ class EnvConfig:
     w_thrust: float = 0.05
     w_moment: float = 0.02
 
-    # ------------------------------------------------------------------ validation
     def __post_init__(self):
-        n = self.n
-        _require(isinstance(n, (int, np.integer)) and not isinstance(n, bool) and 1 <= n <= 64,
-                 "n", "an integer in [1, 64]", n)
-        object.__setattr__(self, "n", int(n))
-        object.__setattr__(self, "dims", tuple(float(x) for x in np.ravel(self.dims)))
-        object.__setattr__(self, "target", tuple(float(x) for x in np.ravel(self.target)))
-        object.__setattr__(self, "quad_inertia", tuple(float(x) for x in np.ravel(self.quad_inertia)))
-        _require(len(self.dims) == 3 and _finite(self.dims) and min(self.dims) > 0,
-                 "dims", "three finite sizes > 0 (m)", self.dims)
-        _require(len(self.target) == 3 and _finite(self.target), "target", "3 finite numbers (m)",
-                 self.target)
-        _require(len(self.quad_inertia) == 3 and _finite(self.quad_inertia)
-                 and min(self.quad_inertia) > 0, "quad_inertia",
-                 "three finite principal inertias > 0 (kg m^2)", self.quad_inertia)
-        positive = ("payload_mass", "quad_mass", "link_length", "control_hz", "episode_seconds",
-                    "thrust_ratio", "arm_length", "max_position_error", "quad_radius")
-        for name in positive:
-            v = getattr(self, name)
-            _require(_finite(v) and np.ndim(v) == 0 and float(v) > 0, name, "a finite number > 0", v)
-        nonneg = ("yaw_coefficient", "payload_offset", "payload_velocity", "payload_tilt_deg",
-                  "payload_rate", "link_tilt_deg", "link_rate", "quad_tilt_deg", "quad_rate",
-                  *(f.name for f in dataclasses.fields(self) if f.name.startswith("w_")))
-        for name in nonneg:
-            v = getattr(self, name)
-            _require(_finite(v) and np.ndim(v) == 0 and float(v) >= 0, name, "a finite number >= 0", v)
-        _require(isinstance(self.substeps, (int, np.integer)) and not isinstance(self.substeps, bool)
-                 and 1 <= self.substeps <= 1000, "substeps", "an integer in [1, 1000]", self.substeps)
-        _require(self.thrust_ratio > 1.0, "thrust_ratio", "> 1 (capability above the hover share)",
-                 self.thrust_ratio)
-        for name in ("payload_tilt_deg", "link_tilt_deg", "quad_tilt_deg"):
-            _require(getattr(self, name) < 90.0, name, "in [0, 90) degrees", getattr(self, name))
-        for name in ("max_payload_tilt_deg", "max_quad_tilt_deg"):
-            v = getattr(self, name)
-            _require(_finite(v) and 0 < v <= 180.0, name, "in (0, 180] degrees", v)
-        _require(_finite(self.min_tension) and np.ndim(self.min_tension) == 0, "min_tension",
-                 "a finite number (N)", self.min_tension)
-        _require(self.action_mode in ACTION_MODES, "action_mode", f"one of {ACTION_MODES}",
-                 self.action_mode)
-        steps = self.episode_seconds * self.control_hz
-        _require(abs(steps - round(steps)) < 1e-9 * max(1.0, steps) and round(steps) >= 1,
-                 "episode_seconds", "a whole number (>= 1) of control periods (1/control_hz)",
-                 self.episode_seconds)
+        _scalar(self, [f.name for f in dataclasses.fields(self)], "a finite number >= 0",
+                lambda v: v >= 0)
 
-        from .configuration import LAYOUTS
+    def weights(self) -> np.ndarray:
+        """The weights in field order (float64)."""
+        return np.array([getattr(self, f.name) for f in dataclasses.fields(self)], dtype=np.float64)
 
-        _require(self.layout in LAYOUTS, "layout", f"one of {LAYOUTS}", self.layout)
-        params = self.params
-        if params is None:
-            try:
-                params = SystemParams.from_layout(
-                    n, self.dims, self.payload_mass,
-                    QuadParams(self.quad_mass, np.diag(self.quad_inertia)), self.link_length,
-                    self.layout)
-            except ValueError as exc:
-                raise ValueError(f"EnvConfig: {exc}") from exc
-        else:
-            _require(isinstance(params, SystemParams), "params", "a SystemParams or None", params)
-            _require(params.n == n, "params", f"a SystemParams with n = {n} (EnvConfig.n)",
-                     f"n = {params.n}")
-        object.__setattr__(self, "_system", params)
-        try:
-            f_hover = hover_thrusts(params)
-        except ValueError as exc:
-            raise ValueError(f"EnvConfig.params: {exc}") from exc
 
-        if self.max_thrust is not None:
-            _require(_finite(self.max_thrust) and float(self.max_thrust) > float(np.max(f_hover)),
-                     "max_thrust", f"a finite thrust (N) above the largest hover share "
-                     f"{np.max(f_hover):.4f} N", self.max_thrust)
-        if self.max_moment is not None:
-            mm = np.asarray(self.max_moment, dtype=np.float64).ravel()
-            _require(mm.shape == (3,) and _finite(mm) and np.all(mm > 0), "max_moment",
-                     "three finite moments > 0 (N m)", self.max_moment)
-            object.__setattr__(self, "max_moment", tuple(float(x) for x in mm))
-        if self.min_quad_distance is not None:
-            v = self.min_quad_distance
-            _require(_finite(v) and np.ndim(v) == 0 and float(v) >= 0, "min_quad_distance",
-                     "a finite distance >= 0 (m)", v)
-        # the hover configuration itself must not be terminal
-        if n >= 2:
-            x = quad_positions(params, hover_state(params))
-            d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(n, 1)].min()
-            _require(d >= self.collision_distance, "min_quad_distance",
-                     f"at most the closest quad spacing at hover, {d:.4f} m (lower quad_radius, "
-                     "min_quad_distance, or n)", self.collision_distance)
+@dataclass(frozen=True)
+class TaskOptions:
+    """Options every task has: ``target`` (m, inertial; the payload's nominal hover point).
+    A task with options of its own subclasses this (field names unique across groups)."""
+
+    target: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        t = _vector(self, "target")
+        _require(len(t) == 3 and _finite(t), "target", "3 finite numbers (m)", t)
+
+
+#: The groups other than the task-dependent ``reward`` and ``options``.
+_FIXED_GROUPS = {"system": SystemConfig, "timing": TimingConfig, "actuation": ActuationConfig,
+                 "reset": ResetConfig, "termination": TerminationConfig}
+
+
+# ---------------------------------------------------------------------------- EnvConfig
+@dataclass(frozen=True)
+class EnvConfig:
+    """The configuration of one environment: a task name and its groups (see the module
+    docstring). Build it with ``EnvConfig.make(...)`` (flat keywords) or from groups;
+    ``EnvConfig()`` is the hover task with the paper's example."""
+
+    task: str = "hover"
+    system: SystemConfig = dataclasses.field(default_factory=SystemConfig)
+    timing: TimingConfig = dataclasses.field(default_factory=TimingConfig)
+    actuation: ActuationConfig = dataclasses.field(default_factory=ActuationConfig)
+    reset: ResetConfig = dataclasses.field(default_factory=ResetConfig)
+    termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
+    reward: RewardConfig = None
+    options: TaskOptions = None
+
+    def __init__(self, task: str = "hover", system=None, timing=None, actuation=None,
+                 reset=None, termination=None, reward=None, options=None, **fields):
+        cls = _task_class(task)
+        groups = {"system": system, "timing": timing, "actuation": actuation, "reset": reset,
+                  "termination": termination, "reward": reward, "options": options}
+        types = _group_types(cls)
+        defaults = cls.default_groups()
+        for name, value in groups.items():
+            if value is None:
+                value = defaults[name] if name in defaults else types[name]()
+            _require(isinstance(value, types[name]), name,
+                     f"a {types[name].__name__} (task {task!r})", value)
+            groups[name] = value
+        if fields:
+            groups = _apply_flat(groups, fields, types, task)
+        object.__setattr__(self, "task", task)
+        for name, value in groups.items():
+            object.__setattr__(self, name, value)
+
+    # ------------------------------------------------------------------ flat access
+    def __getattr__(self, name):
+        # only reached for names that are not attributes: a field of one of the groups
+        if name.startswith("_"):
+            raise AttributeError(name)
+        for group in ("system", "timing", "actuation", "reset", "termination", "reward",
+                      "options"):
+            g = self.__dict__.get(group)
+            if g is not None and name in _field_names(type(g)):
+                return getattr(g, name)
+        raise AttributeError(f"'EnvConfig' has no attribute or field {name!r}")
 
     # ------------------------------------------------------------------ derived
     @property
-    def system(self) -> SystemParams:
-        """The physical parameters: ``params`` if given, else built from the fields above."""
-        return self._system
+    def n(self) -> int:
+        return self.system.n
+
+    @property
+    def system_params(self) -> SystemParams:
+        """The physical parameters: ``params`` if given, else built from the fields."""
+        return self.system.system_params
+
+    #: the historical name of ``system_params``
+    @property
+    def params(self):
+        return self.system.params
+
+    @property
+    def target(self) -> tuple:
+        return self.options.target
+
+    @property
+    def action_mode(self) -> str:
+        return self.actuation.action_mode
 
     @property
     def physics_dt(self) -> float:
-        return 1.0 / (self.control_hz * self.substeps)
+        return 1.0 / (self.timing.control_hz * self.timing.substeps)
 
     @property
     def control_dt(self) -> float:
-        return 1.0 / self.control_hz
+        return 1.0 / self.timing.control_hz
 
     @property
     def max_steps(self) -> int:
-        return int(round(self.episode_seconds * self.control_hz))
+        return int(round(self.timing.episode_seconds * self.timing.control_hz))
 
     @property
     def hover_thrusts(self) -> np.ndarray:
-        """Hover share f_i (N) of each quad (``dynamics.hover_thrusts``)."""
-        return hover_thrusts(self.system)
+        """Hover share f_i (N) of each quad (``dynamics.hover_thrusts``; computed once)."""
+        return _hover_thrusts(self.system).copy()
 
     @property
     def thrust_limit(self) -> float:
         """Thrust capability per quad (N)."""
-        if self.max_thrust is not None:
-            return float(self.max_thrust)
-        return float(self.thrust_ratio * np.max(self.hover_thrusts))
+        if self.actuation.max_thrust is not None:
+            return float(self.actuation.max_thrust)
+        return float(self.actuation.thrust_ratio * np.max(_hover_thrusts(self.system)))
 
     @property
     def moment_limits(self) -> np.ndarray:
@@ -241,49 +390,154 @@ class EnvConfig:
         rotors of one side give full thrust (f_max / 4 each, lever arm_length / sqrt 2) and
         the other two none: ``arm_length f_max / (2 sqrt 2)``. Yaw: ``yaw_coefficient f_max``.
         """
-        if self.max_moment is not None:
-            return np.array(self.max_moment, dtype=np.float64)
+        a = self.actuation
+        if a.max_moment is not None:
+            return np.array(a.max_moment, dtype=np.float64)
         fmax = self.thrust_limit
-        mxy = self.arm_length * fmax / (2.0 * math.sqrt(2.0))
-        return np.array([mxy, mxy, self.yaw_coefficient * fmax])
+        mxy = a.arm_length * fmax / (2.0 * math.sqrt(2.0))
+        return np.array([mxy, mxy, a.yaw_coefficient * fmax])
 
     @property
     def collision_distance(self) -> float:
-        if self.min_quad_distance is not None:
-            return float(self.min_quad_distance)
-        return 2.0 * float(self.quad_radius)
+        return self.termination.collision_distance
+
+    # ------------------------------------------------------------------ physics checks
+    def check(self) -> "EnvConfig":
+        """The checks that need the dynamics (run when a task is built): the hover thrusts
+        exist, ``max_thrust`` exceeds the largest hover share, and the hover configuration
+        is not itself terminal (quad spacing >= the collision distance). Returns self."""
+        from .dynamics import hover_state, quad_positions
+
+        try:
+            f_hover = _hover_thrusts(self.system)
+        except ValueError as exc:
+            raise ValueError(f"EnvConfig.params: {exc}") from exc
+        mt = self.actuation.max_thrust
+        if mt is not None:
+            _require(float(mt) > float(np.max(f_hover)), "max_thrust",
+                     f"a finite thrust (N) above the largest hover share {np.max(f_hover):.4f} N",
+                     mt)
+        n = self.n
+        if n >= 2:
+            p = self.system_params
+            x = quad_positions(p, hover_state(p))
+            d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(n, 1)].min()
+            _require(d >= self.collision_distance, "min_quad_distance",
+                     f"at most the closest quad spacing at hover, {d:.4f} m (lower quad_radius, "
+                     "min_quad_distance, or n)", self.collision_distance)
+        return self
 
     # ------------------------------------------------------------------ (de)serialisation
     def replace(self, **changes) -> "EnvConfig":
-        return dataclasses.replace(self, **changes)
+        """A copy with some fields changed: flat field names, whole groups, or ``task``
+        (a new task keeps the groups it shares with the old one's types)."""
+        task = changes.pop("task", self.task)
+        groups = {name: changes.pop(name) for name in list(changes) if name in _GROUP_NAMES}
+        current = {name: getattr(self, name) for name in _GROUP_NAMES}
+        if task != self.task:
+            types = _group_types(_task_class(task))
+            current = {k: v for k, v in current.items() if type(v) is types[k]}
+        current.update(groups)
+        return EnvConfig(task, **current, **changes)
 
     def to_dict(self) -> dict:
-        """JSON-friendly dict (explicit ``params`` included); ``from_dict`` rebuilds it."""
-        d = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        d["params"] = None if self.params is None else self.params.to_dict()
+        """JSON-friendly nested dict (explicit ``params`` included); ``from_dict`` rebuilds it."""
+        d = {"task": self.task}
+        for name in _GROUP_NAMES:
+            g = getattr(self, name)
+            d[name] = {f.name: getattr(g, f.name) for f in dataclasses.fields(g)}
+        p = self.system.params
+        d["system"]["params"] = None if p is None else p.to_dict()
         return d
 
     @classmethod
     def from_dict(cls, d: dict) -> "EnvConfig":
+        """Rebuild from ``to_dict()``; the flat form of earlier versions is accepted too."""
         d = dict(d)
-        if d.get("params") is not None:
-            d["params"] = SystemParams.from_dict(d["params"])
-        return cls(**d)
+        task = d.pop("task", "hover")
+        flat = {}
+        for name in _GROUP_NAMES:
+            if isinstance(d.get(name), dict):
+                flat.update(d.pop(name))
+        flat.update(d)
+        if flat.get("params") is not None:
+            flat["params"] = SystemParams.from_dict(flat["params"])
+        return cls.make(task=task, **flat)
 
     @classmethod
     def make(cls, config: "EnvConfig | dict | None" = None, **overrides) -> "EnvConfig":
-        """An ``EnvConfig`` from a config, a dict, or keyword arguments (validated)."""
+        """An ``EnvConfig`` from a config, a dict, or keyword arguments (validated). The
+        ``task`` keyword picks the task (and its ``default_config()``)."""
         if config is None:
             base = {}
         elif isinstance(config, EnvConfig):
             return config.replace(**overrides) if overrides else config
         elif isinstance(config, dict):
+            if any(isinstance(v, dict) for k, v in config.items() if k in _GROUP_NAMES):
+                config = cls.from_dict(config)
+                return config.replace(**overrides) if overrides else config
             base = dict(config)
         else:
             raise ValueError(f"config must be an EnvConfig, a dict or None, got {type(config).__name__}")
-        unknown = set(base) | set(overrides)
-        unknown -= {f.name for f in dataclasses.fields(cls)}
-        if unknown:
-            raise ValueError(f"unknown EnvConfig field(s): {sorted(unknown)}")
         base.update(overrides)
         return cls(**base)
+
+
+_GROUP_NAMES = ("system", "timing", "actuation", "reset", "termination", "reward", "options")
+
+
+# ---------------------------------------------------------------------------- helpers
+@functools.lru_cache(maxsize=None)
+def _field_names(group_type) -> frozenset:
+    return frozenset(f.name for f in dataclasses.fields(group_type))
+
+
+def _task_class(task):
+    from .tasks import task_class
+
+    try:
+        return task_class(task)
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"EnvConfig.task must be a registered task name, got {task!r} "
+                         f"({exc.args[0] if exc.args else ''})") from None
+
+
+def _group_types(cls) -> dict:
+    return {**_FIXED_GROUPS, "reward": cls.Reward, "options": cls.Options}
+
+
+def _apply_flat(groups: dict, fields: dict, types: dict, task: str) -> dict:
+    """Route flat ``field=value`` keywords to their groups and rebuild those groups."""
+    changes = {name: {} for name in groups}
+    owner = {}
+    for name, t in types.items():
+        for f in _field_names(t):
+            if f in owner:
+                raise ValueError(f"EnvConfig: field {f!r} is in both the {owner[f]!r} and the "
+                                 f"{name!r} groups of task {task!r}; field names must be unique")
+            owner[f] = name
+    unknown = sorted(k for k in fields if k not in owner)
+    if unknown:
+        raise ValueError(f"unknown EnvConfig field(s) {unknown} for task {task!r}")
+    for k, v in fields.items():
+        changes[owner[k]][k] = v
+    out = dict(groups)
+    for name, ch in changes.items():
+        if ch:
+            out[name] = dataclasses.replace(groups[name], **ch)
+    return out
+
+
+def _hover_thrusts(system: SystemConfig) -> np.ndarray:
+    cached = system.__dict__.get("_hover_thrusts")
+    if cached is None:
+        from .dynamics import hover_thrusts
+
+        cached = hover_thrusts(system.system_params)
+        cached.setflags(write=False)
+        object.__setattr__(system, "_hover_thrusts", cached)
+    return cached
+
+
+__all__ = ["ActuationConfig", "EnvConfig", "ResetConfig", "RewardConfig",
+           "SystemConfig", "TaskOptions", "TerminationConfig", "TimingConfig"]

@@ -43,6 +43,7 @@ import os
 import numpy as np
 
 from . import kernel
+from . import fields as _L
 from .params import SystemParams
 
 #: Default integrator step (s): the env's default physics step (100 Hz control, 2 substeps).
@@ -54,7 +55,7 @@ _FIELDS = ("x0", "v0", "R0", "Omega0", "q", "omega", "R", "Omega")
 
 
 def _n_of(D: int) -> int:
-    n, r = divmod(D - 18, 18)
+    n, r = divmod(D - _L.PAYLOAD_DIM, _L.QUAD_DIM)
     if r or n < 1:
         raise ValueError(f"packed state length must be 18 + 18 n with n >= 1, got {D}")
     return n
@@ -79,7 +80,7 @@ class SlungState:
         expect = {"x0": (3,), "v0": (3,), "R0": (3, 3), "Omega0": (3,), "q": (n, 3),
                   "omega": (n, 3), "R": (n, 3, 3), "Omega": (n, 3)}
         values = dict(zip(_FIELDS, (x0, v0, R0, Omega0, q, omega, R, Omega)))
-        data = np.empty(batch + (18 + 18 * n,))
+        data = np.empty(batch + (_L.physics_state_dim(n),))
         state = SlungState.from_array(data)
         for name in _FIELDS:
             arr = np.asarray(values[name], dtype=np.float64)
@@ -112,41 +113,43 @@ class SlungState:
     def batched(self) -> bool:
         return self.data.ndim == 2
 
-    def _quads(self) -> np.ndarray:
-        return self.data[..., 18:].reshape(self.batch_shape + (self.n, 18))
-
     # ------------------------------------------------------------------ fields (views)
+    # offsets and sizes from the one table, ``slung_env.fields``
+    def _payload(self, name: str):
+        o, k = _L.PAYLOAD_FIELDS[name]
+        return self.data[..., o:o + k]
+
     @property
     def x0(self):
-        return self.data[..., 0:3]
+        return self._payload("x0")
 
     @property
     def v0(self):
-        return self.data[..., 3:6]
+        return self._payload("v0")
 
     @property
     def R0(self):
-        return self.data[..., 6:15].reshape(self.batch_shape + (3, 3))
+        return self._payload("R0").reshape(self.batch_shape + (3, 3))
 
     @property
     def Omega0(self):
-        return self.data[..., 15:18]
+        return self._payload("Omega0")
 
     @property
     def q(self):
-        return self._quads()[..., 0:3]
+        return _L.quad_field(self.data, "q", self.n)
 
     @property
     def omega(self):
-        return self._quads()[..., 3:6]
+        return _L.quad_field(self.data, "omega", self.n)
 
     @property
     def R(self):
-        return self._quads()[..., 6:15].reshape(self.batch_shape + (self.n, 3, 3))
+        return _L.quad_field(self.data, "R", self.n).reshape(self.batch_shape + (self.n, 3, 3))
 
     @property
     def Omega(self):
-        return self._quads()[..., 15:18]
+        return _L.quad_field(self.data, "Omega", self.n)
 
     # ------------------------------------------------------------------ helpers
     def copy(self) -> "SlungState":
@@ -201,29 +204,45 @@ def _inputs(params: SystemParams, state: SlungState, f, M, B: int) -> np.ndarray
     return U
 
 
-def _packed(params: SystemParams):
-    # cached on the (frozen) params object
+def packed_params(params: SystemParams) -> np.ndarray:
+    """The kernel's parameter array (1, LP) of ``params`` (read-only; cached on the frozen
+    params object). Stack rows of several systems for per-system parameters."""
     P = params.__dict__.get("_kernel_params")
     if P is None:
-        P = kernel.pack_params(params)
+        P = kernel.pack_params(params)[None]
+        P.setflags(write=False)
         object.__setattr__(params, "_kernel_params", P)
     return P
 
 
+
 # --------------------------------------------------------------------------- public API
-def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
-                substeps: int = 1) -> None:
+def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: int = 1,
+            wrench: np.ndarray | None = None, attached: np.ndarray | None = None) -> None:
     """Advance packed states ``S`` (B, D) **in place** by ``substeps`` RK4 steps of ``dt``.
 
-    The low-level entry the environments use: no copies and no checks beyond numba's
-    types. ``U`` (B, n, 4) holds ``(f_i, M_i)`` per quad, C-contiguous float64.
+    The batched core every task uses; no copies and no checks beyond numba's types.
+    ``U`` (B, n, 4) holds ``(f_i, M_i)`` per quad; ``P`` (1 or B, LP) the packed
+    parameters (``packed_params``); ``wrench`` (1 or B, 6 + 6 n) external forces and
+    torques (``slung_env.fields`` "wrench"); ``attached`` (1 or B, n) 1.0 / 0.0 per quad.
+    None (the default) means no external wrench / every quad attached. All C-contiguous
+    float64; everything is held constant over the call.
     """
-    P = _packed(params)
     B = S.shape[0]
     if B >= PARALLEL_MIN_BATCH:
-        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B))
+        kernel.step_parallel(S, U, P, dt, substeps, wrench, attached, _nchunks(B))
     else:
-        kernel.step_serial(S, U, P, dt, substeps)
+        kernel.step_serial(S, U, P, dt, substeps, wrench, attached)
+
+
+def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
+                substeps: int = 1) -> None:
+    """Advance packed states ``S`` (B, D) of one shared ``params`` **in place** by
+    ``substeps`` RK4 steps of ``dt`` (``advance`` without wrench or releases).
+
+    ``U`` (B, n, 4) holds ``(f_i, M_i)`` per quad, C-contiguous float64.
+    """
+    advance(S, U, packed_params(params), dt, substeps)
 
 
 def _nchunks(B: int) -> int:
@@ -254,7 +273,7 @@ def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:
     S = _rows(state, params)
     U = _inputs(params, state, f, M, S.shape[0])
     dS = np.empty_like(S)
-    kernel.derivatives_batch(S, U, _packed(params), dS)
+    kernel.derivatives_batch(S, U, packed_params(params), dS, None, None)
     return SlungState.from_array(dS.reshape(state.data.shape))
 
 
@@ -269,7 +288,7 @@ def tensions(params: SystemParams, state: SlungState, f, M=None) -> np.ndarray:
         M = np.zeros(state.batch_shape + (params.n, 3))
     U = _inputs(params, state, f, M, S.shape[0])
     T = np.empty((S.shape[0], params.n))
-    kernel.tensions_batch(S, U, _packed(params), T)
+    kernel.tensions_batch(S, U, packed_params(params), T, None, None)
     return T.reshape(state.batch_shape + (params.n,))
 
 
@@ -283,7 +302,7 @@ def quad_positions_velocities(params: SystemParams, state: SlungState):
     S = _rows(state, params)
     X = np.empty((S.shape[0], params.n, 3))
     V = np.empty_like(X)
-    kernel.quad_pos_vel_batch(S, _packed(params), X, V)
+    kernel.quad_pos_vel_batch(S, packed_params(params), X, V)
     shape = state.batch_shape + (params.n, 3)
     return X.reshape(shape), V.reshape(shape)
 
@@ -293,7 +312,7 @@ def energy(params: SystemParams, state: SlungState):
     rotation) plus gravitational potential ``-g e3 . (m0 x0 + sum m_i x_i)``."""
     S = _rows(state, params)
     E = np.empty(S.shape[0])
-    kernel.energy_batch(S, _packed(params), E)
+    kernel.energy_batch(S, packed_params(params), E)
     return E.reshape(state.batch_shape) if state.batched else float(E[0])
 
 

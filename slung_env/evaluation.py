@@ -1,10 +1,11 @@
-"""The evaluation protocol: N seeded perturbed-hover episodes, all run as one batch.
+"""The evaluation protocol: N seeded episodes of a task, all run as one batch.
 
-Episode k starts from ``HoverTask.reset`` with seed ``seed + k`` (the same start a
-``parallel_env().reset(seed=seed + k)`` gives). Success: the episode is not terminated before
-the time limit, and over its last ``window`` seconds (default 2 s) the payload position error
-stays below ``position_tol`` (0.1 m) and its tilt (angle of R0 e3 from e3) below
-``tilt_tol_deg`` (5 degrees).
+Episode k starts from ``Task.reset`` with seed ``seed + k`` (the same start a
+``parallel_env(task=...).reset(seed=seed + k)`` gives). Success: the episode is not
+terminated before the time limit, and over its last ``window`` seconds (default 2 s) the
+payload position error (from each system's ``task.target``, which a task may move) stays
+below ``position_tol`` (0.1 m) and its tilt (angle of R0 e3 from e3) below ``tilt_tol_deg``
+(5 degrees).
 """
 
 from __future__ import annotations
@@ -14,15 +15,18 @@ from collections import Counter
 import numpy as np
 
 from .config import EnvConfig
-from .task import REASONS, HoverTask
+from .dynamics import SlungState
+from .tasks import make_task
 
 #: The protocol's fixed default first seed.
 EVAL_SEED = 10_000
 
 
 def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SEED,
-             window: float = 2.0, position_tol: float = 0.1, tilt_tol_deg: float = 5.0) -> dict:
-    """Run ``episodes`` seeded episodes of ``policy`` (an ``agents.Policy``); return metrics.
+             window: float = 2.0, position_tol: float = 0.1, tilt_tol_deg: float = 5.0,
+             task: str | None = None) -> dict:
+    """Run ``episodes`` seeded episodes of ``policy`` (an ``agents.Policy``) on ``task``
+    (default: ``config.task``); return metrics.
 
     Metrics: ``success_rate`` in [0, 1], ``mean_return`` / ``std_return`` (sum of rewards),
     ``mean_final_position_error`` (m), ``mean_final_tilt_deg``, ``mean_survival_time`` (s),
@@ -30,26 +34,28 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
-    task = HoverTask(config, int(episodes))
+    task = make_task(config, int(episodes), **({} if task is None else {"task": task}))
+    config = task.config
     B, T = task.B, config.max_steps
     task.reset(seeds=[seed + k for k in range(B)])
     policy.reset(task)
-    tgt = np.asarray(config.target)
+    st = SlungState.from_array(task.S)
     last = max(1, int(round(window * config.control_hz)))
     alive = np.ones(B, dtype=bool)
     steps = np.zeros(B, dtype=np.int64)
     ret = np.zeros(B)
     reason = np.zeros(B, dtype=np.int64)
     in_window_ok = np.ones(B, dtype=bool)
-    pos_err = np.linalg.norm(task.S[:, 0:3] - tgt, axis=1)
-    tilt = np.degrees(np.arccos(np.clip(task.S[:, 14], -1.0, 1.0)))
+    pos_err = np.linalg.norm(st.x0 - task.target, axis=1)
+    tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
     for t in range(T):
         terminated, _ = task.step(policy.act_task(task))
         ret[alive] += task.reward[alive]
         steps[alive] += 1
-        finite = np.all(np.isfinite(task.S[:, 0:15]), axis=1)
-        now_err = np.linalg.norm(task.S[:, 0:3] - tgt, axis=1)
-        now_tilt = np.degrees(np.arccos(np.clip(task.S[:, 14], -1.0, 1.0)))
+        finite = (np.isfinite(st.x0).all(axis=1) & np.isfinite(st.v0).all(axis=1)
+                  & np.isfinite(st.R0).all(axis=(1, 2)))
+        now_err = np.linalg.norm(st.x0 - task.target, axis=1)
+        now_tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
         upd = alive & finite
         pos_err[upd], tilt[upd] = now_err[upd], now_tilt[upd]
         if t >= T - last:
@@ -58,8 +64,9 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         reason[ended] = task.code[ended]
         alive &= ~terminated
     success = (reason == 0) & in_window_ok
-    counts = Counter(REASONS[r] if r else "time_limit" for r in reason)
+    counts = Counter(task.REASONS[r] if r else "time_limit" for r in reason)
     return {
+        "task": config.task,
         "episodes": B,
         "seed": seed,
         "success_rate": float(np.mean(success)),

@@ -1,8 +1,9 @@
 """The single-agent Gymnasium environment: one centralised controller for all n quads.
 
 ``SlungGymEnv(render_mode=None, config=None, **config_kwargs)``, registered as
-``SlungPayload-v0`` (``gymnasium.make("SlungPayload-v0", n=3)``). A thin adapter over
-``slung_env.task.HoverTask`` with B = 1, like the PettingZoo env.
+``SlungPayload-v0`` (``gymnasium.make("SlungPayload-v0", n=3)``, ``task="<name>"`` for any
+registered task). A thin adapter over its task (``slung_env.tasks``) with B = 1, like the
+PettingZoo env.
 """
 
 from __future__ import annotations
@@ -54,7 +55,7 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
         hover; ``options={"state": SlungState}`` that exact state. Unknown option keys raise
         ``ValueError`` (as in the vector envs). The env's ``np_random`` is the task's
         generator, so ``reset(seed=s)`` starts where the PettingZoo env's ``reset(seed=s)``
-        and ``HoverTask.reset(seeds=[s])`` do.
+        and ``Task.reset(seeds=[s])`` do.
 
     Episode end
         ``terminated``: payload position error, payload tilt, quad tilt, quad collision, slack
@@ -70,24 +71,26 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
         (n, 3) m, ``payload_position`` (3,) m: fresh copies every step.
 
     Arguments
-        ``render_mode`` (None, "rgb_array", "human"), ``config`` (an ``EnvConfig`` or dict),
-        and any ``EnvConfig`` field by keyword (``gymnasium.make(ENV_ID, n=4)``).
+        ``render_mode`` (None, "rgb_array", "human"), ``task`` (a registered task name,
+        default "hover"), ``config`` (an ``EnvConfig`` or dict), and any ``EnvConfig`` field
+        by keyword (``gymnasium.make(ENV_ID, n=4)``).
 
     Conventions
         SI units; the inertial frame has e3 pointing DOWN (gravity +g e3, altitude -z).
 
-    The exact tables are ``slung_env.task``'s, quoted below.
+    The exact tables are the task's (``slung_env.tasks.hover`` for the default), quoted below.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | dict | None = None,
-                 **config_kwargs):
-        cfg = self._init_task(render_mode, config, config_kwargs)
+                 task: str | None = None, **config_kwargs):
+        cfg = self._init_task(render_mode, config, config_kwargs, task)
         n = self.n = cfg.n
-        self.action_space = central_action_box(cfg)
-        self.observation_space = state_box(cfg)
-        self._shape = (4 * n,)
+        self.action_space = central_action_box(self.task)
+        self.observation_space = state_box(self.task)
+        self._k = self.task.action_map.action_dim
+        self._shape = (self._k * n,)
         self._row = TaskRow(self.task)
         self._done = True
 
@@ -108,7 +111,7 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
         if a.shape != self._shape or a.dtype.kind not in "fiub":
             raise ValueError(f"action must be {self._shape[0]} real numbers, shape "
                              f"{self._shape}; got shape {a.shape}, dtype {a.dtype}")
-        terminated, truncated = self.task.step(a.reshape(1, self.n, 4))
+        terminated, truncated = self.task.step(a.reshape(1, self.n, self._k))
         term, trunc = bool(terminated[0]), bool(truncated[0])
         row = self._row
         if term or trunc:

@@ -9,11 +9,27 @@ Packed state row (length 18 + 18 n)::
 
     [x0(3) v0(3) R0(9, row-major) Omega0(3) | q_i(3) omega_i(3) R_i(9) Omega_i(3) for i < n]
 
-Packed parameters ``P`` (one float64 array, see ``pack_params``)::
+Packed parameters (one float64 row per system, see ``pack_params``)::
 
     [m0, g, J0 (9), J0inv (9) | per quad: rho_i (3), m_i, l_i, J_i (9), J_i^-1 (9)]
 
+The batched entry points take ``P`` as (Bp, LP): Bp = 1 (every system shares one row) or
+Bp = B (one row per system, e.g. for domain randomisation).
+
 Inputs ``U`` are (n, 4) per system: ``U[i] = (f_i, M_i1, M_i2, M_i3)``.
+
+Optional per-system inputs of the batched entry points (1 row shared by all systems or B
+rows; ``None`` = absent, and numba then compiles a version without them, so the plain
+path is exactly the equations above):
+
+* ``E`` (B, 6 + 6 n): external wrench (``slung_env.fields`` "wrench"): a force on the
+  payload (inertial, N) and a torque on it (payload frame, N m), then per quad a force
+  (inertial, N; it adds to the thrust force ``u_i``) and a torque (quad frame, N m; it
+  adds to ``M_i``). Wind, drag and pushes enter here.
+* ``A`` (B, n): 1.0 where quad i is attached to the payload, 0.0 where it has been
+  released: a released quad no longer enters the payload's equations (its link carries no
+  tension), its link state is frozen (``dq = domega = 0``) and only its attitude is still
+  integrated.
 
 Small vectors and matrices are numba tuples (3 and 9 floats, row-major) so the inner loops
 never touch the heap. The 6x6 payload system is solved by block elimination with the
@@ -29,6 +45,8 @@ import numba
 import numpy as np
 from numba import njit, prange
 
+from . import fields as _L
+
 # numba's default OpenMP layer spins its worker threads; on a small shared machine they fight
 # torch and other processes for the cores (measured on the 2-core CI machine under load:
 # B = 1024 steps fell from ~650k/s with "workqueue" to ~130k/s with "omp"). Use the
@@ -41,9 +59,14 @@ _JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 #: Newton-Schulz iterations after each RK4 step (quadratic convergence: 2 take an
 #: orthogonality error of 1e-6, far above what one RK4 step leaves, to machine precision).
 NS_ITERS = 2
-#: Offsets inside a packed row.
-X0, V0, R0_, OM0, PAYLOAD = 0, 3, 6, 15, 18
-Q, W, R_, OM, QUAD = 0, 3, 6, 15, 18
+#: Offsets inside a packed row (from the one table, ``slung_env.fields``).
+X0, V0, R0_, OM0 = (_L.PAYLOAD_FIELDS[k][0] for k in ("x0", "v0", "R0", "Omega0"))
+Q, W, R_, OM = (_L.QUAD_FIELDS[k][0] for k in ("q", "omega", "R", "Omega"))
+PAYLOAD, QUAD = _L.PAYLOAD_DIM, _L.QUAD_DIM
+#: Offsets inside an external-wrench row.
+EF0, EM0 = _L.WRENCH_PAYLOAD_FIELDS["force"][0], _L.WRENCH_PAYLOAD_FIELDS["torque"][0]
+EQUADS, EQUAD = _L.WRENCH_PAYLOAD_DIM, _L.WRENCH_QUAD_DIM
+EF, EM = _L.WRENCH_QUAD_FIELDS["force"][0], _L.WRENCH_QUAD_FIELDS["torque"][0]
 
 
 #: Offsets inside the packed parameters.
@@ -52,7 +75,7 @@ PRHO, PM, PL, PJ, PJI, PQUAD = 0, 3, 4, 5, 14, 23
 
 
 def pack_params(p) -> np.ndarray:
-    """The kernel's packed parameter array from a ``SystemParams``."""
+    """The kernel's packed parameter row (1-D) from a ``SystemParams``."""
     quads = np.concatenate([p.rho, p.m[:, None], p.l[:, None], p.J.reshape(-1, 9),
                             p.Jinv.reshape(-1, 9)], axis=1)
     P = np.concatenate([[p.m0, p.g], p.J0.ravel(), p.J0inv.ravel(), quads.ravel()])
@@ -189,11 +212,12 @@ def quad_params(P, i):
 
 # ----------------------------------------------------------------------------- equations
 @njit(**_JIT)
-def payload_accel(s, U, P, h, u):
+def payload_accel(s, U, P, h, u, e, att):
     """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
 
     Also fills the scratch rows ``h[i] = R0 hat(Omega0)^2 rho_i`` and ``u[i] = -f_i R_i e3``
-    (n x 3 each) for the caller.
+    (plus the external force on quad i, if any) (n x 3 each) for the caller. ``e`` is the
+    external-wrench row and ``att`` the attached flags (empty: none / all attached).
     """
     m0 = P[PM0]
     J0 = m9(P, PJ0)
@@ -211,7 +235,15 @@ def payload_accel(s, U, P, h, u):
         w = v3(s, o + W)
         fi = U[i, 0]
         ui = (-fi * s[o + R_ + 2], -fi * s[o + R_ + 5], -fi * s[o + R_ + 8])
+        if e is not None:
+            ui = add(ui, v3(e, EQUADS + EQUAD * i + EF))
         hi = mv(R0, cross(Om0, cross(Om0, rh)))
+        if att is not None:
+            if att[i] == 0.0:                # released: no longer part of the payload system
+                for k in range(3):
+                    h[i, k] = hi[k]
+                    u[i, k] = ui[k]
+                continue
         beta = dot(q, ui) - mi * li * dot(w, w) - mi * dot(q, hi)         # b_i = beta q_i
         z = cross(rh, mtv(R0, q))                                          # hat(rho_i) R0^T q_i
         A11 = madd(A11, outer(q, q), mi)
@@ -222,6 +254,9 @@ def payload_accel(s, U, P, h, u):
         for k in range(3):
             h[i, k] = hi[k]
             u[i, k] = ui[k]
+    if e is not None:
+        r1 = add(r1, v3(e, EF0))
+        r2 = add(r2, v3(e, EM0))
     # block elimination: [A11 A12; A12^T A22] [a; dOm0] = [r1; r2]
     A11i = inv3(A11)
     Y = mm(A11i, A12)                                                      # A11^-1 A12
@@ -240,12 +275,12 @@ def link_accel(s, P, i, a, dOm0, h):
 
 
 @njit(**_JIT)
-def derivatives_row(s, U, P, ds, h, u):
+def derivatives_row(s, U, P, ds, h, u, e, att):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
-    ``h`` and ``u`` are (n, 3) scratch arrays.
+    ``h`` and ``u`` are (n, 3) scratch arrays; ``e``, ``att`` as in ``payload_accel``.
     """
-    a, dOm0 = payload_accel(s, U, P, h, u)
+    a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     for k in range(3):
         ds[X0 + k] = s[V0 + k]
     ds[V0], ds[V0 + 1], ds[V0 + 2] = a[0], a[1], a[2] + P[PG]
@@ -263,8 +298,14 @@ def derivatives_row(s, U, P, ds, h, u):
         c = link_accel(s, P, i, a, dOm0, h)
         dq = cross(w, q)
         dw = sub(scl(1.0 / li, cross(q, c)), scl(1.0 / (mi * li), cross(q, v3(u[i], 0))))
+        if att is not None:
+            if att[i] == 0.0:                # released: the link state is frozen
+                dq = (0.0, 0.0, 0.0)
+                dw = (0.0, 0.0, 0.0)
         dR = mhat(m9(s, o + R_), Om)
         Mi = (U[i, 1], U[i, 2], U[i, 3])
+        if e is not None:
+            Mi = add(Mi, v3(e, EQUADS + EQUAD * i + EM))
         dOm = mv(m9(P, op + PJI), sub(Mi, cross(Om, mv(m9(P, op + PJ), Om))))
         for k in range(3):
             ds[o + Q + k] = dq[k]
@@ -276,10 +317,15 @@ def derivatives_row(s, U, P, ds, h, u):
 
 
 @njit(**_JIT)
-def tensions_row(s, U, P, T, h, u):
-    """Link tensions T_i (N, positive = pulling) at state s under inputs U."""
-    a, dOm0 = payload_accel(s, U, P, h, u)
+def tensions_row(s, U, P, T, h, u, e, att):
+    """Link tensions T_i (N, positive = pulling) at state s under inputs U (0 for a
+    released quad)."""
+    a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     for i in range(n_quads(P)):
+        if att is not None:
+            if att[i] == 0.0:
+                T[i] = 0.0
+                continue
         _, mi, li = quad_params(P, i)
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
@@ -356,85 +402,107 @@ def project_row(s, n):
 
 
 @njit(**_JIT)
-def rk4_row(s, U, P, dt, work, h, u):
+def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
-    ``work`` is a (3, D) scratch array, ``h`` and ``u`` are (n, 3).
+    ``work`` is a (3, D) scratch array, ``h`` and ``u`` are (n, 3); ``e``, ``att`` as in
+    ``payload_accel`` (held over the step).
     """
     D = s.shape[0]
     y, k, acc = work[0], work[1], work[2]
-    derivatives_row(s, U, P, k, h, u)                                      # k1
+    derivatives_row(s, U, P, k, h, u, e, att)                              # k1
     for j in range(D):
         acc[j] = k[j]
         y[j] = s[j] + 0.5 * dt * k[j]
-    derivatives_row(y, U, P, k, h, u)                                      # k2
+    derivatives_row(y, U, P, k, h, u, e, att)                              # k2
     for j in range(D):
         acc[j] += 2.0 * k[j]
         y[j] = s[j] + 0.5 * dt * k[j]
-    derivatives_row(y, U, P, k, h, u)                                      # k3
+    derivatives_row(y, U, P, k, h, u, e, att)                              # k3
     for j in range(D):
         acc[j] += 2.0 * k[j]
         y[j] = s[j] + dt * k[j]
-    derivatives_row(y, U, P, k, h, u)                                      # k4
+    derivatives_row(y, U, P, k, h, u, e, att)                              # k4
     for j in range(D):
         s[j] = s[j] + (dt / 6.0) * (acc[j] + k[j])
     project_row(s, n_quads(P))
 
 
 # ----------------------------------------------------------------------------- batched
+# Every batched entry takes P as (Bp, LP), E as (Be, 6 + 6 n) and A as (Ba, n), each with
+# 1 row (shared by all systems) or B rows; E and A may be None (absent).
 @njit(**_JIT)
-def _step_rows(S, U, P, dt, substeps, lo, hi):
-    n = n_quads(P)
+def row(X, b):
+    """Row b of a per-system array, or its only row when it has one (None stays None)."""
+    if X is None:
+        return None
+    if X.shape[0] == 1:
+        return X[0]
+    return X[b]
+
+
+@njit(**_JIT)
+def is_attached(att, i):
+    """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
+    if att is None:
+        return True
+    return att[i] != 0.0
+
+
+@njit(**_JIT)
+def _step_rows(S, U, P, dt, substeps, E, A, lo, hi):
+    n = n_quads(P[0])
     work = np.empty((3, S.shape[1]))
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(lo, hi):
+        p, e, att = row(P, b), row(E, b), row(A, b)
         for _ in range(substeps):
-            rk4_row(S[b], U[b], P, dt, work, h, u)
+            rk4_row(S[b], U[b], p, dt, work, h, u, e, att)
 
 
 @njit(**_JIT)
-def step_serial(S, U, P, dt, substeps):
+def step_serial(S, U, P, dt, substeps, E, A):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S."""
-    _step_rows(S, U, P, dt, substeps, 0, S.shape[0])
+    _step_rows(S, U, P, dt, substeps, E, A, 0, S.shape[0])
 
 
 @njit(parallel=True, **_JIT)
-def step_parallel(S, U, P, dt, substeps, nchunks):
+def step_parallel(S, U, P, dt, substeps, E, A, nchunks):
     """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads."""
     B = S.shape[0]
     for c in prange(nchunks):
-        _step_rows(S, U, P, dt, substeps, (c * B) // nchunks, ((c + 1) * B) // nchunks)
+        _step_rows(S, U, P, dt, substeps, E, A, (c * B) // nchunks, ((c + 1) * B) // nchunks)
 
 
 @njit(**_JIT)
-def derivatives_batch(S, U, P, dS):
-    n = n_quads(P)
+def derivatives_batch(S, U, P, dS, E, A):
+    n = n_quads(P[0])
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(S.shape[0]):
-        derivatives_row(S[b], U[b], P, dS[b], h, u)
+        derivatives_row(S[b], U[b], row(P, b), dS[b], h, u, row(E, b), row(A, b))
 
 
 @njit(**_JIT)
-def tensions_batch(S, U, P, T):
-    n = n_quads(P)
+def tensions_batch(S, U, P, T, E, A):
+    n = n_quads(P[0])
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(S.shape[0]):
-        tensions_row(S[b], U[b], P, T[b], h, u)
+        tensions_row(S[b], U[b], row(P, b), T[b], h, u, row(E, b), row(A, b))
 
 
 @njit(**_JIT)
 def quad_pos_vel_batch(S, P, X, V):
     for b in range(S.shape[0]):
-        quad_pos_vel_row(S[b], P, X[b], V[b])
+        quad_pos_vel_row(S[b], row(P, b), X[b], V[b])
 
 
 @njit(**_JIT)
-def energy_batch(S, P, E):
-    n = n_quads(P)
+def energy_batch(S, P, out):
+    n = n_quads(P[0])
     x = np.empty((n, 3))
     v = np.empty((n, 3))
     for b in range(S.shape[0]):
-        E[b] = energy_row(S[b], P, x, v)
+        out[b] = energy_row(S[b], row(P, b), x, v)

@@ -3,10 +3,11 @@
 ``parallel_env(**config)`` (also ``slung_env.parallel_env(**config)``: the module is
 callable) gives the ``ParallelEnv`` (``SlungParallelEnv``), ``env(**config)``
 the AEC version (``parallel_to_aec`` + ``OrderEnforcingWrapper``), ``raw_env(**config)`` the
-AEC version without wrappers. The keyword arguments are ``render_mode`` and ``config`` (an
-``EnvConfig`` or a dict) plus any ``EnvConfig`` field.
+AEC version without wrappers. The keyword arguments are ``render_mode``, ``task`` (a
+registered task name, default "hover") and ``config`` (an ``EnvConfig`` or a dict) plus any
+``EnvConfig`` field.
 
-The env is a thin adapter over ``slung_env.task.HoverTask`` with B = 1: the dynamics,
+The env is a thin adapter over its task (``slung_env.tasks``) with B = 1: the dynamics,
 observations, reward and termination all live there.
 """
 
@@ -22,10 +23,11 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from . import task as _task
+from . import fields as F
 from .config import EnvConfig
 from .spaces import action_box, observation_box, state_box
-from .task import HoverTask
+from .tasks import make_task, task_class
+from .tasks.base import Task
 
 #: The keys ``reset(options=...)`` understands.
 RESET_OPTIONS = ("state", "perturb")
@@ -57,23 +59,25 @@ def check_reset_options(options, strict: bool) -> dict:
 
 
 class TaskRow:
-    """Views of system 0's rows of a ``HoverTask``'s buffers (which the task updates in
-    place), and the info dict built from them: the adapters' cheap read path."""
+    """Views of system 0's rows of a task's buffers (which the task updates in place), and
+    the info dict built from them: the adapters' cheap read path."""
 
     __slots__ = ("task", "obs", "state", "tensions", "inputs", "quad_pos", "x0", "reward",
-                 "code", "target")
+                 "code", "target", "terms", "pos_err")
 
-    def __init__(self, task: HoverTask):
+    def __init__(self, task: Task):
         self.task = task
         self.obs = task.obs[0]
         self.state = task.global_state[0]
         self.tensions = task.tensions[0]
         self.inputs = task.inputs[0]
         self.quad_pos = task.quad_pos[0]
-        self.x0 = task.S[0, 0:3]
+        self.x0 = task.S[0, F.PAYLOAD_FIELDS["x0"][0]:F.PAYLOAD_FIELDS["x0"][0] + 3]
+        self.pos_err = self.state[F.global_state_structure(task.n)["position_error"]]
         self.reward = task.reward
         self.code = task.code
-        self.target = np.asarray(task.config.target, dtype=np.float64)
+        self.target = task.target[0]
+        self.terms = task.reward_terms[0]
 
     def __reduce__(self):  # rebuild the views on unpickling (pickled views would detach)
         return (TaskRow, (self.task,))
@@ -82,12 +86,13 @@ class TaskRow:
         """The team's info: fresh copies (the thrusts and moments are views of one copy)."""
         U = self.inputs.copy()
         if reason == "non_finite":  # the state blew up: the last finite payload position
-            x0 = self.state[0:3].astype(np.float64) + self.target
+            x0 = self.pos_err.astype(np.float64) + self.target
         else:
             x0 = self.x0.copy()
         return {"reason": reason, "tensions": self.tensions.copy(), "thrusts": U[:, 0],
                 "moments": U[:, 1:], "quad_positions": self.quad_pos.copy(),
-                "payload_position": x0}
+                "payload_position": x0,
+                "reward_terms": dict(zip(self.task.REWARD_TERMS, self.terms.tolist()))}
 
 
 class TaskRendering:
@@ -98,14 +103,18 @@ class TaskRendering:
     _renderer = None
     _viewer = None
 
-    def _init_task(self, render_mode, config, config_kwargs) -> EnvConfig:
+    def _init_task(self, render_mode, config, config_kwargs, task=None) -> EnvConfig:
+        if task is not None:
+            config_kwargs = {**config_kwargs, "task": task}
         self.config = cfg = EnvConfig.make(config, **config_kwargs)
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(f"render_mode must be None or one of "
                              f"{self.metadata['render_modes']}, got {render_mode!r}")
         self.render_mode = render_mode
         self.metadata = {**type(self).metadata, "render_fps": _fps(cfg)}
-        self.task = HoverTask(cfg, 1)
+        self.task = make_task(cfg, 1)
+        if cfg.task != "hover":
+            self.__doc__ = task_doc(type(self), cfg.task)
         return cfg
 
     def render(self):
@@ -135,10 +144,21 @@ class TaskRendering:
         self._renderer = None
 
 
+def task_doc(cls, task: str = "hover") -> str | None:
+    """An env class's docstring followed by its task's spec (the task module's docstring:
+    the action, observation, reward and termination tables)."""
+    base = cls.__dict__.get("_class_doc", cls.__doc__)
+    spec = sys.modules[task_class(task).__module__].__doc__
+    if not base or not spec:  # (None under python -OO)
+        return base
+    return base + "\n" + "\n".join("    " + ln if ln else "" for ln in spec.splitlines())
+
+
 def append_task_doc(cls) -> None:
-    """Append the task's spec (``slung_env.task`` docstring) to an env class's docstring."""
-    if cls.__doc__ and _task.__doc__:  # (None under python -OO)
-        cls.__doc__ += "\n" + "\n".join("    " + ln if ln else "" for ln in _task.__doc__.splitlines())
+    """Append the hover task's spec to an env class's docstring (``help(parallel_env)``);
+    an instance of another task carries that task's spec in its ``__doc__``."""
+    cls._class_doc = cls.__doc__
+    cls.__doc__ = task_doc(cls, "hover")
 
 
 class SlungParallelEnv(TaskRendering, ParallelEnv):
@@ -173,7 +193,8 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
     Rewards
         One team reward ``exp(-cost)`` in (0, 1], the same for every agent, 1 exactly only
         at the hover at the target (zero errors, rates and moments, hover thrusts); 0 on the
-        step whose state stops being finite (``non_finite``).
+        step whose state stops being finite (``non_finite``). The named cost terms are in
+        ``info["reward_terms"]``.
 
     Starting state
         ``reset(seed)``: the hover configuration at the target with seeded uniform
@@ -195,12 +216,15 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
     Infos (per agent, each a dict of fresh copies; the arrays are shared between agents)
         ``reason`` ("" while running, else the termination reason or "time_limit"),
         ``tensions`` (n,) N, ``thrusts`` (n,) applied thrusts f N, ``moments`` (n, 3) N m,
-        ``quad_positions`` (n, 3) m, ``payload_position`` (3,) m (inertial), and the agent's
-        own ``tension`` and ``thrust`` (floats).
+        ``quad_positions`` (n, 3) m, ``payload_position`` (3,) m (inertial), ``reward_terms``
+        ({name: float}, the reward's named cost terms), and the agent's own ``tension`` and
+        ``thrust`` (floats).
 
     Arguments
-        ``SlungParallelEnv(render_mode=None, config=None, **config_kwargs)``: ``config`` an
-        ``EnvConfig`` or dict, overridden by any ``EnvConfig`` field given by keyword.
+        ``SlungParallelEnv(render_mode=None, config=None, task=None, **config_kwargs)``:
+        ``task`` a registered task name (``slung_env.task_names()``, default "hover"),
+        ``config`` an ``EnvConfig`` or dict, overridden by any ``EnvConfig`` field given by
+        keyword.
         ``render_mode``: None, "rgb_array" (``render()`` returns an (H, W, 3) uint8 frame)
         or "human" (a matplotlib window).
 
@@ -210,23 +234,25 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         per-quad quantities are in the payload body frame. Rendering flips e3 so that up is
         up on screen.
 
-    The exact tables (every index, scale and weight) are ``slung_env.task``'s, quoted below.
+    The exact tables (every index, scale and weight) are the task's (``slung_env.tasks.hover``
+    for the default), quoted below.
     """
 
     metadata = {"name": "slung_payload_v0", "render_modes": ["human", "rgb_array"],
                 "render_fps": 100, "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | dict | None = None,
-                 **config_kwargs):
-        cfg = self._init_task(render_mode, config, config_kwargs)
+                 task: str | None = None, **config_kwargs):
+        cfg = self._init_task(render_mode, config, config_kwargs, task)
         n = cfg.n
         self.possible_agents = [f"quad_{i}" for i in range(n)]
         self.agents: list[str] = []
         self._pairs = tuple(enumerate(self.possible_agents))
-        self.observation_spaces = {a: observation_box(cfg) for a in self.possible_agents}
-        self.action_spaces = {a: action_box(cfg) for a in self.possible_agents}
-        self.state_space = state_box(cfg)
-        self._A = np.zeros((1, n, 4))
+        self.observation_spaces = {a: observation_box(self.task) for a in self.possible_agents}
+        self.action_spaces = {a: action_box(self.task) for a in self.possible_agents}
+        self.state_space = state_box(self.task)
+        self._k = self.task.action_map.action_dim
+        self._A = np.zeros((1, n, self._k))
         self._row = TaskRow(self.task)
 
     # ------------------------------------------------------------------ spaces
@@ -284,9 +310,9 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
                 raise ValueError(f"actions is missing agent(s) {missing}") from None
             if type(a) is not np.ndarray:
                 a = np.asarray(a)
-            if a.shape != (4,) or a.dtype.kind not in "fiub":
-                raise ValueError(f"action of {agent} must be 4 real numbers, shape (4,); got "
-                                 f"shape {a.shape}, dtype {a.dtype}")
+            if a.shape != (self._k,) or a.dtype.kind not in "fiub":
+                raise ValueError(f"action of {agent} must be {self._k} real numbers, shape "
+                                 f"({self._k},); got shape {a.shape}, dtype {a.dtype}")
             A[i] = a
         if len(actions) != len(self._pairs):
             extra = sorted((k for k in actions if k not in self.observation_spaces), key=str)
@@ -307,25 +333,25 @@ append_task_doc(SlungParallelEnv)
 
 
 def parallel_env(render_mode: str | None = None, config: EnvConfig | dict | None = None,
-                 **config_kwargs) -> SlungParallelEnv:
-    """The PettingZoo ``ParallelEnv`` (see ``SlungParallelEnv``)."""
-    return SlungParallelEnv(render_mode=render_mode, config=config, **config_kwargs)
+                 task: str | None = None, **config_kwargs) -> SlungParallelEnv:
+    """The PettingZoo ``ParallelEnv`` (see ``SlungParallelEnv``) of ``task`` (default "hover")."""
+    return SlungParallelEnv(render_mode=render_mode, config=config, task=task, **config_kwargs)
 
 
 def raw_env(render_mode: str | None = None, config: EnvConfig | dict | None = None,
-            **config_kwargs):
+            task: str | None = None, **config_kwargs):
     """The AEC env without wrappers: ``parallel_to_aec_wrapper(parallel_env(...))``."""
-    return parallel_to_aec_wrapper(parallel_env(render_mode, config, **config_kwargs))
+    return parallel_to_aec_wrapper(parallel_env(render_mode, config, task, **config_kwargs))
 
 
 def env(render_mode: str | None = None, config: EnvConfig | dict | None = None,
-        **config_kwargs):
+        task: str | None = None, **config_kwargs):
     """The AEC env (agents act in turn; the physics steps after the last one):
     ``OrderEnforcingWrapper(raw_env(...))``. PettingZoo's ``ClipOutOfBoundsWrapper`` is not
     applied: the env clips out-of-range actions itself (see ``SlungParallelEnv``), and the
     wrapper would also warn on every in-range float64 action (its ``Box.contains`` check
     rejects float64 for a float32 box)."""
-    return OrderEnforcingWrapper(raw_env(render_mode, config, **config_kwargs))
+    return OrderEnforcingWrapper(raw_env(render_mode, config, task, **config_kwargs))
 
 
 class _CallableModule(types.ModuleType):

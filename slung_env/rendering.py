@@ -144,7 +144,7 @@ class Renderer:
         from .config import EnvConfig
 
         if isinstance(source, EnvConfig):
-            self.params = source.system
+            self.params = source.system_params
             self.dims = (np.array(source.dims) if source.params is None
                          else _box_dims(self.params))
             self.quad_radius = float(source.quad_radius)
@@ -359,14 +359,14 @@ class Rollout:
 
 
 def _task_of(env):
-    from .task import HoverTask
+    from .tasks.base import Task
 
-    if isinstance(env, HoverTask):
+    if isinstance(env, Task):
         return env
     task = getattr(getattr(env, "unwrapped", env), "task", None)
-    if not isinstance(task, HoverTask):
+    if not isinstance(task, Task):
         raise ValueError("expected a SlungParallelEnv, a SlungGymEnv (wrapped or not) or a "
-                         f"HoverTask, got {type(env).__name__}")
+                         f"Task, got {type(env).__name__}")
     return task
 
 
@@ -374,13 +374,13 @@ def rollout(env, policy, seconds: float | None = None, seed: int | None = None,
             options: dict | None = None) -> Rollout:
     """Run ``policy`` (an ``agents.Policy``) for one episode through ``env``'s own API.
 
-    ``env``: a ``SlungParallelEnv``, a ``SlungGymEnv`` (possibly wrapped) or a ``HoverTask``
+    ``env``: a ``SlungParallelEnv``, a ``SlungGymEnv`` (possibly wrapped) or a ``Task``
     (system 0 is recorded). The episode starts with ``reset(seed=seed, options=options)``
     and stops when it ends or after ``seconds`` (default: the time limit).
     """
     import gymnasium
 
-    from .task import HoverTask
+    from .tasks.base import Task
 
     task = _task_of(env)
     cfg = task.config
@@ -388,7 +388,7 @@ def rollout(env, policy, seconds: float | None = None, seed: int | None = None,
     if limit < 1:
         raise ValueError(f"seconds must give at least one control step, got {seconds!r}")
     opts = dict(options or {})
-    if isinstance(env, HoverTask):
+    if isinstance(env, Task):
         env.reset(seeds=None if seed is None else [seed], state=opts.get("state"),
                   perturb=bool(opts.get("perturb", True)))
         policy.reset(env)
@@ -472,5 +472,5 @@ def plot_episode(env, policy, path, seconds: float | None = None, seed: int | No
         name = getattr(policy, "name", type(policy).__name__)
         title = (f"{name}, n={ro.config.n}: {len(ro.rewards)} steps, return "
                  f"{ro.rewards.sum():.2f}" + (f", ended: {ro.reason}" if ro.reason else ""))
-    plot_timeseries(ro.config.system, ro.times, ro.states, path, title=title)
+    plot_timeseries(ro.config.system_params, ro.times, ro.states, path, title=title)
     return ro

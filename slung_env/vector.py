@@ -13,11 +13,12 @@
   centralised task (obs (B, state_dim), action (B, 4 n)); ``gymnasium.make_vec(
   "SlungPayload-v0", num_envs=B, vectorization_mode="vector_entry_point")`` builds it.
 
-All of them are thin adapters over ``slung_env.task.HoverTask``: the same config, reward,
+All of them take ``task="<name>"`` (default ``"hover"``, ``slung_env.task_names()``) and are
+thin adapters over that task (``slung_env.tasks``): the same config, reward,
 termination, reset perturbations and observations as the PettingZoo and Gymnasium envs,
 not a copy. Stepping is one compiled call for the whole batch; the only Python loops on
 the step path are SB3's list of per-sub-env info dicts and the resets of the systems that
-ended (one ``HoverTask.reset`` call for all of them).
+ended (one ``Task.reset`` call for all of them).
 
 Autoreset ("same-step", Gymnasium's ``AutoresetMode.SAME_STEP``, and SB3's convention): a
 system that ends is reset in the same ``step`` call; its returned observation row is the
@@ -49,15 +50,35 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
+from . import fields as F
 from .config import EnvConfig
 from .spaces import action_box, central_action_box, observation_box, state_box
-from .task import NON_FINITE, OK, REASONS, HoverTask
+from .tasks import make_task
+from .tasks.base import NON_FINITE, OK, Task
 
-#: ``REASONS`` plus "time_limit", indexed by termination code (time limit: the last entry).
-_REASON_TABLE = np.array(list(REASONS) + ["time_limit"], dtype=object)
-_TIME_LIMIT = len(REASONS)
 #: Info keys (per system), as in the PettingZoo env's per-agent infos.
-INFO_KEYS = ("reason", "tensions", "thrusts", "moments", "quad_positions", "payload_position")
+INFO_KEYS = ("reason", "tensions", "thrusts", "moments", "quad_positions", "payload_position",
+             "reward_terms")
+_X0 = slice(F.PAYLOAD_FIELDS["x0"][0], F.PAYLOAD_FIELDS["x0"][0] + 3)
+_GPOS = slice(F.GLOBAL_PAYLOAD_FIELDS["position_error"][0],
+              F.GLOBAL_PAYLOAD_FIELDS["position_error"][0] + 3)
+
+
+def build_task(config, num_envs: int, config_kwargs: dict, task: str | None = None) -> Task:
+    """The task of an adapter: ``config`` (EnvConfig, dict or None) and flat keywords, with
+    ``task`` naming the task (default: the config's, else "hover")."""
+    if task is not None:
+        config_kwargs = {**config_kwargs, "task": task}
+    return make_task(config, num_envs, **config_kwargs)
+
+
+def _reason_table(task: Task) -> np.ndarray:
+    """``task.REASONS`` plus "time_limit", indexed by termination code (time limit last)."""
+    t = task.__dict__.get("_reason_table")
+    if t is None:
+        t = np.array(list(task.REASONS) + ["time_limit"], dtype=object)
+        task.__dict__["_reason_table"] = t
+    return t
 
 
 # --------------------------------------------------------------------------- spaces
@@ -76,7 +97,7 @@ def _seeds_for(seed, B: int) -> list:
     return seeds
 
 
-def _reset_task(task: HoverTask, seed, options: dict | None) -> None:
+def _reset_task(task: Task, seed, options: dict | None) -> None:
     """``reset(seed, options)`` of the Slung/Gymnasium vector envs. Options, as in the
     ParallelEnv: ``{"perturb": False}`` (exact hover), ``{"state": SlungState}`` (that start
     for every reset system); plus ``{"reset_mask": (B,) bool}``: reset only those systems."""
@@ -99,31 +120,33 @@ def _reset_task(task: HoverTask, seed, options: dict | None) -> None:
                perturb=bool(options.get("perturb", True)))
 
 
-def _reasons(task: HoverTask, truncated: np.ndarray | None = None) -> np.ndarray:
+def _reasons(task: Task, truncated: np.ndarray | None = None) -> np.ndarray:
     """Reason strings (B,) object: the termination reason, "time_limit" where truncated
     (and not terminated), "" while running."""
+    table = _reason_table(task)
     if truncated is None or not truncated.any():
-        return _REASON_TABLE[task.code]
+        return table[task.code]
     code = task.code.copy()
-    code[truncated & (code == OK)] = _TIME_LIMIT
-    return _REASON_TABLE[code]
+    code[truncated & (code == OK)] = len(task.REASONS)
+    return table[code]
 
 
-def _info(task: HoverTask, reasons: np.ndarray, rows: np.ndarray | None = None) -> dict:
+def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> dict:
     """Per-system info arrays (copies), the PettingZoo env's per-agent infos stacked. With
     ``rows``, only those rows are filled (the others are zero / ""), which costs O(rows).
     Where the state blew up (``non_finite``) the payload position is the last finite one,
     as in the PettingZoo env."""
     B = task.B
     if rows is None:
-        x0 = task.S[:, 0:3].copy()
+        x0 = task.S[:, _X0].copy()
         blown = task.code == NON_FINITE
         if blown.any():
-            x0[blown] = (task.global_state[blown, 0:3].astype(np.float64)
-                         + np.asarray(task.config.target))
+            x0[blown] = (task.global_state[blown, _GPOS].astype(np.float64)
+                         + task.target[blown])
         return {"reason": reasons, "tensions": task.tensions.copy(),
                 "thrusts": task.inputs[:, :, 0].copy(), "moments": task.inputs[:, :, 1:].copy(),
-                "quad_positions": task.quad_pos.copy(), "payload_position": x0}
+                "quad_positions": task.quad_pos.copy(), "payload_position": x0,
+                "reward_terms": task.reward_terms.copy()}
     part = _info(_Rows(task, rows), reasons[rows])
     out = {}
     for k, v in part.items():
@@ -136,9 +159,10 @@ def _info(task: HoverTask, reasons: np.ndarray, rows: np.ndarray | None = None) 
 class _Rows:
     """The buffers ``_info`` reads, restricted to some rows of a task."""
 
-    def __init__(self, task: HoverTask, rows: np.ndarray):
+    def __init__(self, task: Task, rows: np.ndarray):
         self.B, self.config = len(rows), task.config
-        for name in ("S", "code", "global_state", "tensions", "inputs", "quad_pos"):
+        for name in ("S", "code", "global_state", "tensions", "inputs", "quad_pos", "target",
+                     "reward_terms"):
             setattr(self, name, getattr(task, name)[rows])
 
 
@@ -154,7 +178,7 @@ def _with_masks(info: dict, mask: np.ndarray) -> dict:
 class _Batched:
     """Reset/step logic shared by ``SlungVecEnv`` and ``SlungGymVectorEnv`` (one task)."""
 
-    task: HoverTask
+    task: Task
     _needs_reset = True
 
     def _obs(self) -> np.ndarray:
@@ -191,11 +215,14 @@ class _Batched:
 class SlungVecEnv(_Batched):
     """B independent slung-payload systems (n quads each) stepped together, multi-agent.
 
-    ``config`` (an ``EnvConfig`` or dict) and keyword arguments configure every system.
+    ``task`` names the task (default "hover"); ``config`` (an ``EnvConfig`` or dict) and
+    keyword arguments configure every system.
 
     ``info`` (reset and step) holds per-system arrays, the ParallelEnv's per-agent infos
     stacked: ``reason`` (B,) object, ``tensions`` (B, n) N, ``thrusts`` (B, n) N,
-    ``moments`` (B, n, 3) N m, ``quad_positions`` (B, n, 3) m, ``payload_position`` (B, 3) m.
+    ``moments`` (B, n, 3) N m, ``quad_positions`` (B, n, 3) m, ``payload_position`` (B, 3) m,
+    ``reward_terms`` (B, len(task.REWARD_TERMS)) (the reward's named cost terms, columns in
+    ``task.REWARD_TERMS`` order).
     After a same-step autoreset the top-level rows of the reset systems describe the new
     episode's start (as the ParallelEnv's ``reset()`` infos); the step that ended is in
     ``info["final_obs"]`` (B, n, obs_dim), ``info["final_state"]`` (B, state_dim) and
@@ -206,14 +233,15 @@ class SlungVecEnv(_Batched):
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
-    def __init__(self, num_envs: int, config: EnvConfig | dict | None = None, **config_kwargs):
-        self.config = EnvConfig.make(config, **config_kwargs)
-        self.task = HoverTask(self.config, num_envs)
+    def __init__(self, num_envs: int, config: EnvConfig | dict | None = None,
+                 task: str | None = None, **config_kwargs):
+        self.task = build_task(config, num_envs, config_kwargs, task)
+        self.config = self.task.config
         self.num_envs = self.task.B
         self.n = self.config.n
-        self.single_action_space = action_box(self.config)
-        self.single_observation_space = observation_box(self.config)
-        self.state_space = state_box(self.config)
+        self.single_action_space = action_box(self.task)
+        self.single_observation_space = observation_box(self.task)
+        self.state_space = state_box(self.task)
         self._needs_reset = True
 
     def _obs(self):
@@ -276,7 +304,7 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
     def __init__(self, num_envs: int = 1, config: EnvConfig | dict | None = None,
                  render_mode: str | None = None, max_episode_steps: int | None = None,
                  autoreset_mode: AutoresetMode | str = AutoresetMode.SAME_STEP,
-                 **config_kwargs):
+                 task: str | None = None, **config_kwargs):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
         try:
@@ -284,6 +312,8 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
         except ValueError:
             raise ValueError(f"autoreset_mode must be an AutoresetMode or one of "
                              f"{[m.value for m in AutoresetMode]}, got {autoreset_mode!r}") from None
+        if task is not None:
+            config_kwargs = {**config_kwargs, "task": task}
         cfg = EnvConfig.make(config, **config_kwargs)
         if max_episode_steps is not None and int(max_episode_steps) != cfg.max_steps:
             explicit = ("episode_seconds" in config_kwargs or isinstance(config, EnvConfig)
@@ -292,15 +322,15 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
                 raise ValueError(f"max_episode_steps={max_episode_steps} contradicts "
                                  f"episode_seconds={cfg.episode_seconds} ({cfg.max_steps} steps)")
             cfg = cfg.replace(episode_seconds=int(max_episode_steps) / cfg.control_hz)
+        self.task = make_task(cfg, num_envs)
         self.config = cfg
-        self.task = HoverTask(cfg, num_envs)
         self.num_envs = self.task.B
         self.n = cfg.n
         self.render_mode = render_mode
         self.autoreset_mode = mode
         self.metadata = {**type(self).metadata, "autoreset_mode": mode}
-        self.single_observation_space = state_box(cfg)
-        self.single_action_space = central_action_box(cfg)
+        self.single_observation_space = state_box(self.task)
+        self.single_action_space = central_action_box(self.task)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = True
@@ -323,10 +353,11 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
 
     def step(self, actions):
         a = np.asarray(actions)
-        if a.shape == (self.num_envs, 4 * self.n):
-            a = a.reshape(self.num_envs, self.n, 4)
-        elif a.shape != (self.num_envs, self.n, 4):
-            raise ValueError(f"actions must have shape {(self.num_envs, 4 * self.n)}, got {a.shape}")
+        k = self.task.action_map.action_dim
+        if a.shape == (self.num_envs, k * self.n):
+            a = a.reshape(self.num_envs, self.n, k)
+        elif a.shape != (self.num_envs, self.n, k):
+            raise ValueError(f"actions must have shape {(self.num_envs, k * self.n)}, got {a.shape}")
         ones = np.ones(self.num_envs, dtype=bool)
         if self.autoreset_mode is AutoresetMode.SAME_STEP:
             obs, reward, terminated, truncated, info, final = self._step(a)
@@ -366,7 +397,7 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
 
 # --------------------------------------------------------------------------- SB3
 class _SB3Adapter(VecEnv):
-    """Shared SB3 plumbing over one ``HoverTask``; subclasses say how sub-envs map to it.
+    """Shared SB3 plumbing over one task; subclasses say how sub-envs map to it.
 
     Each system is viewed by ``per_system`` sub-envs (n with parameter sharing, else 1):
     sub-env ``k`` belongs to system ``k // per_system``.
@@ -381,9 +412,9 @@ class _SB3Adapter(VecEnv):
     shared: bool = False
 
     def __init__(self, num_systems: int, config: EnvConfig | dict | None = None,
-                 render_mode: str | None = None, **config_kwargs):
-        self.config = EnvConfig.make(config, **config_kwargs)
-        self.task = HoverTask(self.config, num_systems)
+                 render_mode: str | None = None, task: str | None = None, **config_kwargs):
+        self.task = build_task(config, num_systems, config_kwargs, task)
+        self.config = self.task.config
         self.num_systems = self.task.B
         self.n = self.config.n
         self.per_system = self.n if self.shared else 1
@@ -442,7 +473,7 @@ class _SB3Adapter(VecEnv):
             raise RuntimeError("step_async() must be called before step_wait()")
         actions, self._actions = self._actions, None
         task = self.task
-        terminated, truncated = task.step(actions.reshape(self.num_systems, self.n, 4))
+        terminated, truncated = task.step(actions.reshape(self.num_systems, self.n, -1))
         k = self.per_system
         ended_mask = terminated | truncated
         rewards = np.repeat(task.reward, k).astype(np.float32) if k > 1 \
@@ -524,7 +555,7 @@ class SB3SharedVecEnv(_SB3Adapter):
     shared = True
 
     def _spaces(self):
-        return observation_box(self.config), action_box(self.config)
+        return observation_box(self.task), action_box(self.task)
 
     def _obs(self):
         return self.task.obs.reshape(self.num_envs, -1)
@@ -535,7 +566,7 @@ class SB3CentralVecEnv(_SB3Adapter):
     state (``state_dim``), action = every quad's action concatenated (4 n)."""
 
     def _spaces(self):
-        return state_box(self.config), central_action_box(self.config)
+        return state_box(self.task), central_action_box(self.task)
 
     def _obs(self):
         return self.task.global_state
@@ -547,6 +578,7 @@ __all__ = [
     "SB3SharedVecEnv",
     "SlungGymVectorEnv",
     "SlungVecEnv",
+    "build_task",
     "action_box",
     "central_action_box",
     "observation_box",

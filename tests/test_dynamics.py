@@ -586,11 +586,11 @@ def test_parallel_kernel_equals_serial_kernel_large_batch():
     B = 3001                                               # not a multiple of the chunks
     st = random_state(p, rng, batch=B, rate=2.0)
     U = packed_inputs(*random_inputs(p, rng, batch=B))
-    P = kernel.pack_params(p)
+    P = kernel.pack_params(p)[None]
     S1 = st.data.copy()
     S2 = st.data.copy()
-    kernel.step_serial(S1, U, P, 0.005, 2)
+    kernel.step_serial(S1, U, P, 0.005, 2, None, None)
     for nchunks in (1, 7, 64):
         S2[...] = st.data
-        kernel.step_parallel(S2, U, P, 0.005, 2, nchunks)
+        kernel.step_parallel(S2, U, P, 0.005, 2, None, None, nchunks)
         assert np.array_equal(S1, S2), nchunks

@@ -15,7 +15,7 @@ from agents.geometric import (GeometricController, GeometricGains, allocate, all
                               allocation_matrix, hat)
 from slung_env.config import EnvConfig
 from slung_env.evaluation import EVAL_SEED, evaluate
-from slung_env.task import REASONS, HoverTask
+from slung_env.tasks.hover import REASONS, HoverTask
 
 G = 9.81
 
@@ -41,7 +41,7 @@ def wrench(rho, R0, mu):
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 8])
 def test_allocation_reproduces_the_wrench_exactly(n):
     rng = np.random.default_rng(n)
-    for rho in (EnvConfig(n=n).system.rho, rng.uniform(-0.5, 0.5, size=(n, 3))):
+    for rho in (EnvConfig(n=n).system_params.rho, rng.uniform(-0.5, 0.5, size=(n, 3))):
         assert np.linalg.matrix_rank(allocation_matrix(rho)) == 6
         B = 50
         R0 = random_rotation(rng, B)
@@ -60,7 +60,7 @@ def test_allocation_reproduces_the_wrench_exactly(n):
 
 
 def test_allocation_single_system_and_precomputed_gains():
-    rho = EnvConfig(n=3).system.rho
+    rho = EnvConfig(n=3).system_params.rho
     rng = np.random.default_rng(1)
     R0, F, M = random_rotation(rng), rng.normal(size=3), rng.normal(size=3)
     a = allocate(rho, R0, F, M)
@@ -74,7 +74,7 @@ def test_allocation_single_system_and_precomputed_gains():
 @pytest.mark.parametrize("n", [2, 3, 4, 6])
 def test_hover_allocation_is_vertical_and_positive(n):
     cfg = EnvConfig(n=n)
-    p = cfg.system
+    p = cfg.system_params
     W = p.m0 * G
     al = allocate(p.rho, np.eye(3), np.array([0.0, 0.0, -W]), np.zeros(3))
     # symmetric layout: equal vertical shares, so q_d = e3 for every link
@@ -97,7 +97,7 @@ def test_allocation_rank_deficient_n2_force_exact_moment_least_squares():
     """n = 2: P has rank 5. The force is always exact; the moment is the least-squares best
     within the force's null space (here the payload-x moment is tied to the y force:
     M_x = -rho_z F_y in the payload frame, so it cannot be set freely)."""
-    rho = EnvConfig(n=2).system.rho
+    rho = EnvConfig(n=2).system_params.rho
     assert np.linalg.matrix_rank(allocation_matrix(rho)) == 5
     rng = np.random.default_rng(3)
     R0 = random_rotation(rng, 30)
@@ -130,7 +130,7 @@ def test_allocation_rank_deficient_n2_force_exact_moment_least_squares():
 
 def test_allocation_infeasible_moment_is_scaled_force_kept():
     cfg = EnvConfig(n=3)
-    p = cfg.system
+    p = cfg.system_params
     W = p.m0 * G
     F = np.array([[0.0, 0.0, -W], [0.0, 0.0, -W], [1.0, -2.0, -W]])
     M = np.array([[0.1, 0.0, 0.0], [20.0, -15.0, 1.0], [-30.0, 5.0, 0.0]])   # 2 too large

@@ -23,7 +23,8 @@ from agents.constant_thrust import ConstantThrustPolicy
 from slung_env.dynamics import hover_state
 from slung_env.gym_env import ENV_ID, SlungGymEnv, register_envs
 from slung_env.parallel_env import parallel_env
-from slung_env.task import HoverTask, state_dim
+from slung_env.fields import global_state_dim as state_dim
+from slung_env.tasks.hover import HoverTask
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Warnings the checkers may give: the spec's unbounded observation Box.
@@ -146,9 +147,9 @@ def test_reset_options():
     e = SlungGymEnv(n=3)
     cfg = e.config
     obs, info = e.reset(options={"perturb": False})
-    np.testing.assert_array_equal(e.task.S[0], hover_state(cfg.system, cfg.target).data)
+    np.testing.assert_array_equal(e.task.S[0], hover_state(cfg.system_params, cfg.target).data)
     assert info["reason"] == "" and obs in e.observation_space
-    s = hover_state(cfg.system, (0.2, 0.0, -0.1))
+    s = hover_state(cfg.system_params, (0.2, 0.0, -0.1))
     obs, _ = e.reset(options={"state": s})
     np.testing.assert_array_equal(e.task.S[0], s.data)
     with pytest.raises(ValueError, match="unknown reset option"):
@@ -182,6 +183,7 @@ def test_info_content_and_copies():
     obs, r, term, trunc, info = e.step(np.full(12, 0.1, dtype=np.float32))
     t = e.task
     assert set(info) == {"reason", "tensions", "thrusts", "moments", "quad_positions",
+                         "reward_terms",
                          "payload_position"}
     np.testing.assert_array_equal(info["tensions"], t.tensions[0])
     np.testing.assert_array_equal(info["thrusts"], t.inputs[0, :, 0])
@@ -250,7 +252,7 @@ def test_termination_and_last_finite_observation():
 
 def test_termination_position_error():
     e = SlungGymEnv(n=3)
-    s = hover_state(e.config.system, (0.0, 0.0, -(e.config.max_position_error + 0.1)))
+    s = hover_state(e.config.system_params, (0.0, 0.0, -(e.config.max_position_error + 0.1)))
     e.reset(options={"state": s})
     obs, r, term, trunc, info = e.step(np.zeros(12))
     assert term and not trunc and info["reason"] == "position_error"

@@ -24,7 +24,9 @@ from agents.constant_thrust import ConstantThrustPolicy
 from slung_env.config import EnvConfig
 from slung_env.dynamics import hover_state
 from slung_env.parallel_env import SlungParallelEnv, env, parallel_env, raw_env
-from slung_env.task import REASONS, HoverTask, obs_dim, state_dim
+from slung_env.fields import global_state_dim as state_dim
+from slung_env.fields import obs_dim
+from slung_env.tasks.hover import REASONS, HoverTask
 
 ROOT = Path(__file__).resolve().parents[1]
 UNKNOWN_OPTION = pytest.warns(UserWarning, match="unknown reset option")
@@ -226,10 +228,10 @@ def test_reset_options():
     cfg = e.config
     # exact hover
     obs, infos = e.reset(options={"perturb": False})
-    np.testing.assert_array_equal(e.task.S[0], hover_state(cfg.system, cfg.target).data)
+    np.testing.assert_array_equal(e.task.S[0], hover_state(cfg.system_params, cfg.target).data)
     assert set(infos) == set(e.possible_agents) and infos["quad_0"]["reason"] == ""
     # exact state
-    s = hover_state(cfg.system, (0.1, -0.2, 0.3))
+    s = hover_state(cfg.system_params, (0.1, -0.2, 0.3))
     s.R0[...] = rot_x(10.0)
     e.reset(options={"state": s})
     np.testing.assert_array_equal(e.task.S[0], s.data)
@@ -252,7 +254,7 @@ def test_reset_options():
     with pytest.raises(ValueError, match="perturb"):
         e.reset(options={"perturb": "no"})
     with pytest.raises(ValueError, match="SlungState"):
-        e.reset(options={"state": hover_state(EnvConfig.make(n=2).system)})
+        e.reset(options={"state": hover_state(EnvConfig.make(n=2).system_params)})
     with pytest.raises(ValueError, match="options"):
         e.reset(options=[1])
     with UNKNOWN_OPTION:
@@ -291,6 +293,7 @@ def test_infos_content():
     for i, a in enumerate(e.possible_agents):
         inf = infos[a]
         assert set(inf) == {"reason", "tensions", "thrusts", "moments", "quad_positions",
+                            "reward_terms",
                             "payload_position", "tension", "thrust"}
         assert inf["reason"] == ""
         np.testing.assert_array_equal(inf["tensions"], t.tensions[0])
@@ -389,14 +392,14 @@ def _assert_terminated(e, reason, obs, term, trunc, infos):
 def test_termination_position_error():
     e = parallel_env(n=3)
     cfg = e.config
-    s = hover_state(cfg.system, np.asarray(cfg.target) + [cfg.max_position_error + 0.05, 0, 0])
+    s = hover_state(cfg.system_params, np.asarray(cfg.target) + [cfg.max_position_error + 0.05, 0, 0])
     *_, obs, rew, term, trunc, infos = _end_with(e, s)
     _assert_terminated(e, "position_error", obs, term, trunc, infos)
 
 
 def test_termination_payload_tilt():
     e = parallel_env(n=3)
-    s = hover_state(e.config.system)
+    s = hover_state(e.config.system_params)
     s.R0[...] = rot_x(e.config.max_payload_tilt_deg + 5.0)
     *_, obs, rew, term, trunc, infos = _end_with(e, s)
     _assert_terminated(e, "payload_tilt", obs, term, trunc, infos)
@@ -404,7 +407,7 @@ def test_termination_payload_tilt():
 
 def test_termination_quad_tilt():
     e = parallel_env(n=3)
-    s = hover_state(e.config.system)
+    s = hover_state(e.config.system_params)
     s.R[1] = rot_x(e.config.max_quad_tilt_deg + 3.0)
     *_, obs, rew, term, trunc, infos = _end_with(e, s)
     _assert_terminated(e, "quad_tilt", obs, term, trunc, infos)
@@ -414,7 +417,7 @@ def test_termination_quad_collision():
     # n = 2: attachment points at x = +-0.4 m; links tilted 25 deg towards each other
     # put the quads 0.8 - 2 sin(25 deg) = 0.155 m apart (< 0.25 m)
     e = parallel_env(n=2)
-    s = hover_state(e.config.system)
+    s = hover_state(e.config.system_params)
     a = math.radians(25.0)
     s.q[0] = (math.sin(a), 0.0, math.cos(a))
     s.q[1] = (-math.sin(a), 0.0, math.cos(a))
@@ -428,7 +431,7 @@ def test_termination_link_slack():
     # quad 0 upside down (quad-tilt termination disabled): its thrust pushes it down
     # towards the payload, so link 0 would have to push: a negative tension
     e = parallel_env(n=3, max_quad_tilt_deg=180.0)
-    s = hover_state(e.config.system)
+    s = hover_state(e.config.system_params)
     s.R[0] = rot_x(180.0)
     *_, obs, rew, term, trunc, infos = _end_with(e, s)
     _assert_terminated(e, "link_slack", obs, term, trunc, infos)
@@ -440,7 +443,7 @@ def test_termination_non_finite():
     e = parallel_env(n=2, action_mode="physical", quad_inertia=(1e-10, 1e-10, 1e-10),
                      max_moment=(1e300, 1e300, 1e300))
     f = e.config.hover_thrusts
-    s = hover_state(e.config.system)
+    s = hover_state(e.config.system_params)
     acts = {a: np.array([f[i], 1e300, 0.0, 0.0]) for i, a in enumerate(e.possible_agents)}
     obs0, obs, rew, term, trunc, infos = _end_with(e, s, acts)
     _assert_terminated(e, "non_finite", obs, term, trunc, infos)

@@ -18,7 +18,7 @@ from slung_env.gym_env import SlungGymEnv
 from slung_env.parallel_env import parallel_env
 from slung_env.rendering import (PAYLOAD_COLOR, QUAD_COLORS, Renderer, plot_episode,
                                  record_episode, render_frame)
-from slung_env.task import HoverTask
+from slung_env.tasks.hover import HoverTask
 
 
 def color_mask(frame: np.ndarray, color, tol: float = 12.0) -> np.ndarray:
@@ -36,23 +36,23 @@ def hue_mask(frame: np.ndarray, color, cos_min: float = 0.9995) -> np.ndarray:
 @pytest.mark.parametrize("n", [1, 3, 6])
 def test_frame_format(n):
     cfg = EnvConfig.make(n=n)
-    f = render_frame(cfg, hover_state(cfg.system), width=320, height=240)
+    f = render_frame(cfg, hover_state(cfg.system_params), width=320, height=240)
     assert f.shape == (240, 320, 3) and f.dtype == np.uint8
     assert len(np.unique(f.reshape(-1, 3), axis=0)) > 20  # something is drawn
 
 
 def test_frame_follows_state():
     cfg = EnvConfig.make(n=3)
-    s = hover_state(cfg.system)
+    s = hover_state(cfg.system_params)
     f0 = render_frame(cfg, s, 200, 200)
     f0b = render_frame(cfg, s.copy(), 200, 200)
     np.testing.assert_array_equal(f0, f0b)  # deterministic
-    moved = hover_state(cfg.system, (0.0, 0.3, -0.2))
+    moved = hover_state(cfg.system_params, (0.0, 0.3, -0.2))
     f1 = render_frame(cfg, moved, 200, 200)
     assert np.count_nonzero(np.any(f0 != f1, axis=-1)) > 200
     # payload climbs 0.3 m (e3 down: z decreases): its pixels move up on screen
     rows0 = np.nonzero(hue_mask(f0, PAYLOAD_COLOR))[0]
-    up = hover_state(cfg.system, (0.0, 0.0, -0.3))
+    up = hover_state(cfg.system_params, (0.0, 0.0, -0.3))
     rows1 = np.nonzero(hue_mask(render_frame(cfg, up, 200, 200), PAYLOAD_COLOR))[0]
     assert rows1.mean() < rows0.mean() - 10
 
@@ -61,9 +61,9 @@ def test_up_is_up():
     """Quads hang 1 m ABOVE the payload (x_i[2] < x0[2] with e3 down): on screen they are
     higher, i.e. at smaller row indices, both by the camera and in the drawn pixels."""
     cfg = EnvConfig.make(n=3)
-    s = hover_state(cfg.system)
+    s = hover_state(cfg.system_params)
     r = Renderer(cfg, 300, 300)
-    X = quad_positions(cfg.system, s)
+    X = quad_positions(cfg.system_params, s)
     rows_q = r.project(X)[:, 1]
     row_p = r.project(s.x0)[1]
     assert np.all(rows_q < row_p - 50)
@@ -79,18 +79,18 @@ def test_up_is_up():
 
 def test_render_params_and_non_finite_state():
     cfg = EnvConfig.make(n=2)
-    f = render_frame(cfg.system, hover_state(cfg.system), 100, 100)  # a SystemParams
+    f = render_frame(cfg.system_params, hover_state(cfg.system_params), 100, 100)  # a SystemParams
     assert f.shape == (100, 100, 3)
-    bad = hover_state(cfg.system)
+    bad = hover_state(cfg.system_params)
     bad.data[5] = np.nan
     f2 = render_frame(cfg, bad, 100, 100)  # a blown-up state still gives a frame
     assert f2.shape == (100, 100, 3) and f2.dtype == np.uint8
     with pytest.raises(ValueError, match="EnvConfig or a SystemParams"):
-        render_frame("paper", hover_state(cfg.system))
+        render_frame("paper", hover_state(cfg.system_params))
     with pytest.raises(ValueError, match="width"):
-        render_frame(cfg, hover_state(cfg.system), width=0)
+        render_frame(cfg, hover_state(cfg.system_params), width=0)
     with pytest.raises(ValueError, match="n=2"):
-        render_frame(cfg, hover_state(EnvConfig.make(n=3).system))
+        render_frame(cfg, hover_state(EnvConfig.make(n=3).system_params))
 
 
 def test_env_render_modes():

@@ -17,14 +17,14 @@ from agents.base import Policy
 from agents.constant_thrust import ConstantThrustPolicy
 from agents.ppo import PPOPolicy
 from agents.registry import BASELINES, baseline_names, make_baseline
-from agents.training import (PERTURB_FIELDS, TASK_HOVER_TOL, GateError, equilibrium_gate,
+from agents.training import (TASK_HOVER_TOL, GateError, equilibrium_gate,
                              latest_checkpoint)
 from agents.training.cli import main
 from agents.training.hyperparams import hyperparams, load, validate
 from slung_env.config import EnvConfig
 from slung_env.evaluation import evaluate
 from slung_env.params import SystemParams
-from slung_env.task import HoverTask
+from slung_env.tasks.hover import HoverTask
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -57,7 +57,7 @@ def test_smoke_training_writes_outputs_and_eval_reads_them(tmp_path, mode, capsy
     assert meta["mode"] == mode and meta["n_quads"] == 3
     cfg = EnvConfig.from_dict(meta["env"])
     assert cfg.episode_seconds == 2.0 and cfg.payload_offset == 0.3   # rebuilt exactly
-    assert meta["train_env"]["payload_offset"] == pytest.approx(0.15)  # training-only scale
+    assert meta["train_env"]["reset"]["payload_offset"] == pytest.approx(0.15)  # training only
     res = json.loads((out / "eval.json").read_text())
     assert list(res) == [f"ppo_{mode}", *baseline_names()]      # the published eval.json keys
     for m in res.values():
@@ -104,9 +104,7 @@ def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path
     recorded = json.loads(open(os.path.join(directory, "eval.json")).read())
     cfg = EnvConfig.from_dict(meta["env"])
     # the evaluation perturbations are the protocol's defaults, not shrunk
-    d = EnvConfig(n=cfg.n)
-    for f in PERTURB_FIELDS:
-        assert getattr(cfg, f) == getattr(d, f), f
+    assert cfg.reset == EnvConfig(n=cfg.n).reset
 
     path = tmp_path / "not_yet_made" / "eval10.json"   # --json creates its folder
     assert main(["eval", directory, "--episodes", "10", "--json", str(path)]) == 0

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from slung_env import EnvConfig, HoverTask
-from slung_env.task import obs_dim, state_dim
+from slung_env.fields import global_state_dim as state_dim
+from slung_env.fields import obs_dim
 from slung_env.vector import (
     INFO_KEYS,
     SB3CentralVecEnv,
@@ -37,6 +38,8 @@ def _cmp_agent_info(par: dict, vec: dict, b: int, i: int):
         assert key in par, key
         if key == "reason":
             assert par[key] == vec[key][b], (b, par[key], vec[key][b])
+        elif key == "reward_terms":          # a dict per agent, columns of an array per system
+            np.testing.assert_allclose(list(par[key].values()), vec[key][b], rtol=0, atol=1e-12)
         else:
             np.testing.assert_allclose(par[key], vec[key][b], rtol=0, atol=1e-12, err_msg=key)
     # the ParallelEnv's per-agent extras

@@ -8,8 +8,6 @@ settings table is ``agents.training.hyperparams.hyperparams(mode)``.
 * ``hyperparams``  the PPO settings per mode (data: ``hyperparams.json``);
 * ``gate``         ``equilibrium_gate`` / ``GateError``: refuse systems not in hover equilibrium;
 * ``config_io``    the run's ``EnvConfig`` from --config / flags, JSON outputs;
-* ``task_layer``   every touchpoint with ``slung_env.task`` (task building, reset scale,
-  reward-weight names);
 * ``wrappers``     ``make_venv``, ``TimedVecEnv``, ``HeadingShaping`` (training-only shaping);
 * ``callbacks``    ``TrainingMonitor`` (timing, validation, curriculum, time limit);
 * ``run``          ``train(args)``;
@@ -23,9 +21,7 @@ import importlib
 _EXPORTS = {
     "GateError": "gate", "equilibrium_gate": "gate", "TASK_HOVER_TOL": "gate",
     "build_config": "config_io", "load_config_file": "config_io",
-    "scaled_perturbations": "config_io",
-    "PERTURB_FIELDS": "task_layer", "set_reset_scale": "task_layer",
-    "is_reward_weight": "task_layer",
+    "scaled_perturbations": "config_io", "reward_weight_names": "config_io",
     "make_venv": "wrappers", "TimedVecEnv": "wrappers", "HeadingShaping": "wrappers",
     "TrainingMonitor": "callbacks",
     "train": "run", "latest_checkpoint": "run",

@@ -13,7 +13,6 @@ from slung_env.evaluation import evaluate
 
 from .config_io import write_json
 from .evaluate import VALIDATION_SEED
-from .task_layer import set_reset_scale
 
 
 class TrainingMonitor(BaseCallback):
@@ -64,7 +63,7 @@ class TrainingMonitor(BaseCallback):
             return
         frac = min(1.0, self.num_timesteps / (self.curriculum * self.total_timesteps))
         scale = self.perturb_scale + (1.0 - self.perturb_scale) * frac
-        set_reset_scale(self.env, self.config, scale)
+        self.env.task.set_reset_ranges(self.config.reset.scaled(scale))
         self.logger.record("train/perturb_scale", scale)
 
     def _on_rollout_end(self):

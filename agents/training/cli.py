@@ -25,7 +25,7 @@ import argparse  # noqa: E402
 import sys  # noqa: E402
 
 #: The train parser's description (the first line of train.py's usage text).
-DESCRIPTION = "Train and evaluate PPO policies for the slung-payload hover task (issue 6)."
+DESCRIPTION = "Train and evaluate PPO policies for the slung-payload tasks (default: hover)."
 
 
 def _train_parser() -> argparse.ArgumentParser:
@@ -37,6 +37,8 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--mode", choices=("shared", "central"), default="shared",
                    help="shared: one policy per quad on its own obs (parameter sharing); "
                         "central: one policy on the global state, 4n actions")
+    g.add_argument("--task", default=None,
+                   help="registered task name (slung_env.task_names(); default hover)")
     g.add_argument("--n-quads", type=int, default=None, help="number of quads (default 3)")
     g.add_argument("--total-timesteps", type=int, default=None,
                    help="SB3 timesteps (shared: n per system step); default per mode")
@@ -101,6 +103,8 @@ def _eval_parser() -> argparse.ArgumentParser:
     ap.add_argument("--json", default=None, help="where to write the results (default DIR/eval.json)")
     ap.add_argument("--gif", action="store_true", help="also write DIR/episode.gif")
     ap.add_argument("--no-baselines", action="store_true")
+    ap.add_argument("--task", default=None,
+                    help="evaluate on this registered task (default: the run's own task)")
     return ap
 
 
@@ -127,7 +131,8 @@ def main(argv=None) -> int:
         from .evaluate import run_eval
 
         torch.set_num_threads(1)
-        return run_eval(a.dir, a.episodes, a.seed, a.json, gif=a.gif, baselines=not a.no_baselines)
+        return run_eval(a.dir, a.episodes, a.seed, a.json, gif=a.gif, baselines=not a.no_baselines,
+                        task=a.task)
     if argv and argv[0] == "export":
         a = _export_parser().parse_args(argv[1:])
         from .export import export_run

@@ -10,7 +10,6 @@ import numpy as np
 from slung_env.config import EnvConfig
 
 from .gate import GateError
-from .task_layer import PERTURB_FIELDS
 
 
 def _parse_value(text: str):
@@ -35,6 +34,8 @@ def build_config(args) -> EnvConfig:
     """The evaluation EnvConfig of a training run (full perturbations), validated."""
     base = load_config_file(args.config) if args.config else {}
     over = {}
+    if getattr(args, "task", None) is not None:
+        over["task"] = args.task
     if args.n_quads is not None:
         over["n"] = args.n_quads
     if args.control_hz is not None:
@@ -55,14 +56,22 @@ def build_config(args) -> EnvConfig:
             from slung_env.params import SystemParams
 
             d["params"] = SystemParams.from_dict(d["params"])
-        return EnvConfig.make(d)
+        return EnvConfig.make(d).check()
     except (ValueError, TypeError, KeyError) as exc:
         raise GateError(f"invalid configuration: {exc}") from exc
 
 
 def scaled_perturbations(config: EnvConfig, scale: float) -> EnvConfig:
     """The config with every reset perturbation multiplied by ``scale``."""
-    return config.replace(**{f: getattr(config, f) * scale for f in PERTURB_FIELDS})
+    return config.replace(reset=config.reset.scaled(scale))
+
+
+def reward_weight_names(config: EnvConfig | None = None) -> frozenset:
+    """The reward weights ``--reward`` may override: the fields of the task's reward group."""
+    import dataclasses
+
+    reward = (config or EnvConfig()).reward
+    return frozenset(f.name for f in dataclasses.fields(reward))
 
 
 def write_json(path, obj) -> None:

@@ -14,9 +14,9 @@ import numpy as np
 
 from slung_env.config import EnvConfig
 from slung_env.evaluation import EVAL_SEED, evaluate, format_table
+from slung_env.tasks import make_task
 
 from .config_io import write_json
-from .task_layer import _make_task
 
 #: Seeds of the periodic (validation) evaluation during training: disjoint from the test
 #: seeds EVAL_SEED, EVAL_SEED + 1, ... of the final evaluation, so picking the best
@@ -62,9 +62,10 @@ def evaluate_all(ppo_policy, config: EnvConfig, episodes: int, seed: int,
 
 
 def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_path=None,
-             gif: bool = False, baselines: bool = True) -> int:
-    """Evaluate the run directory ``directory``; write the results (default
-    ``directory/eval.json``) and optionally ``episode.gif``. Returns an exit status."""
+             gif: bool = False, baselines: bool = True, task: str | None = None) -> int:
+    """Evaluate the run directory ``directory`` (on its own task, or on ``task``); write the
+    results (default ``directory/eval.json``) and optionally ``episode.gif``. Returns an
+    exit status."""
     from agents.ppo import PPOPolicy
 
     cfg_path = os.path.join(directory, "config.json")
@@ -74,6 +75,12 @@ def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_pa
     with open(cfg_path) as fh:
         meta = json.load(fh)
     config = EnvConfig.from_dict(meta["env"])
+    if task is not None and task != config.task:
+        try:
+            config = config.replace(task=task).check()
+        except ValueError as exc:
+            print(f"--task {task}: {exc}", file=sys.stderr)
+            return 2
     policy = PPOPolicy.load(directory)
     results = evaluate_all(policy, config, episodes, seed, baselines=baselines)
     path = json_path or os.path.join(directory, "eval.json")
@@ -131,7 +138,7 @@ def record_gif(policy, config: EnvConfig, path: str, seed: int = EVAL_SEED, size
     except Exception as exc:
         warnings.warn(f"slung_env.rendering not importable, no GIF: {exc}")
         return None
-    task = _make_task(config, 1)
+    task = make_task(config, 1)
     if hasattr(rendering, "record_episode"):
         rendering.record_episode(task, policy, path, seed=seed, width=size, height=size, fps=fps)
         return path

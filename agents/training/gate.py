@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from .task_layer import _make_task
 
 #: Tolerance of the task-level hover rollout (m, rad). The exact equilibrium drifts by
 #: rounding only (~1e-15); a wrong thrust mapping of even 1e-6 N drifts far more in 10 s.
@@ -20,8 +19,8 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
                      task_tol: float = TASK_HOVER_TOL, policy=None, verbose: bool = True) -> dict:
     """Check the constant-thrust hover equilibrium of ``config``; raise ``GateError`` if not.
 
-    1. ``hover_check(config.system, duration, dt=physics_dt)``: the physics alone.
-    2. ``ConstantThrustPolicy`` (or ``policy``) in a ``HoverTask(config, 1)`` from
+    1. ``hover_check(config.system_params, duration, dt=physics_dt)``: the physics alone.
+    2. ``ConstantThrustPolicy`` (or ``policy``) in a ``make_task(config, 1)`` (the config's task) from
        ``reset(perturb=False)`` for ``duration`` s (default: the episode length): the
        env's action mapping (normalized 0 -> hover share) and stepping, measured as the
        maximal drift of payload position (m), payload attitude, link directions and quad
@@ -30,11 +29,12 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
     """
     from agents.constant_thrust import HOVER_TOL, ConstantThrustPolicy, hover_check
     from slung_env.dynamics import SlungState, rotation_angle, vector_angle
+    from slung_env.tasks import make_task
 
     duration = config.episode_seconds if duration is None else float(duration)
     tol = HOVER_TOL if tol is None else float(tol)
     try:
-        res = hover_check(config.system, duration=duration, dt=config.physics_dt, tol=tol,
+        res = hover_check(config.system_params, duration=duration, dt=config.physics_dt, tol=tol,
                           x0=config.target)
     except ValueError as exc:
         raise GateError(f"hover check could not run: {exc}") from exc
@@ -45,7 +45,7 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
                         f"(drift {max(res.max_drift.values()):.3e} >= tolerance {tol:.0e})")
 
     policy = ConstantThrustPolicy() if policy is None else policy
-    task = _make_task(config, 1)
+    task = make_task(config, 1)
     task.reset(perturb=False)
     policy.reset(task)
     steps = int(round(duration * config.control_hz))
@@ -67,7 +67,7 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
     }
     passed = not reason and all(np.isfinite(v) and v < task_tol for v in drift.values())
     if verbose:
-        print(f"constant-thrust rollout in HoverTask ({getattr(policy, 'name', 'policy')}, "
+        print(f"constant-thrust rollout in task {config.task!r} ({getattr(policy, 'name', 'policy')}, "
               f"reset(perturb=False), {len(states) - 1} steps at {config.control_hz:g} Hz)")
         for k, v in drift.items():
             print(f"  max |{k} drift| = {v:.3e}")

@@ -12,7 +12,7 @@ import functools
 import json
 from importlib import resources
 
-from .task_layer import is_reward_weight
+from .config_io import reward_weight_names
 
 #: The modes the tables must define (the CLI's --mode choices).
 MODES = ("shared", "central")
@@ -45,7 +45,7 @@ def validate(tables: dict) -> dict:
                 raise ValueError(f"hyperparameters[{mode!r}][{k!r}] must be one of {allowed}, "
                                  f"got {hp[k]!r}")
         reward = hp.get("reward", {})
-        if not isinstance(reward, dict) or not all(is_reward_weight(k) for k in reward):
+        if not isinstance(reward, dict) or not set(reward) <= reward_weight_names():
             raise ValueError(f"hyperparameters[{mode!r}]['reward'] takes reward weights w_*, "
                              f"got {reward!r}")
         if not (isinstance(hp["net_arch"], (list, tuple))

@@ -16,11 +16,10 @@ import numpy as np
 
 from slung_env.evaluation import EVAL_SEED
 
-from .config_io import build_config, scaled_perturbations, write_json
+from .config_io import build_config, reward_weight_names, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
 from .gate import GateError, equilibrium_gate
 from .hyperparams import hyperparams
-from .task_layer import is_reward_weight
 
 #: Hyperparameters the CLI flag of the same name overrides (when given).
 CLI_OVERRIDES = ("num_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
@@ -93,9 +92,10 @@ def train(args) -> int:
         k, _, v = item.partition("=")
         reward[k.strip()] = float(v)
     try:
-        bad = [k for k in reward if not is_reward_weight(k)]
+        bad = sorted(set(reward) - reward_weight_names(config))
         if bad:
-            raise GateError(f"--reward takes reward weights w_*, got {bad}")
+            raise GateError(f"--reward takes the task's reward weights "
+                            f"{sorted(reward_weight_names(config))}, got {bad}")
         train_config = config.replace(**reward) if reward else config
     except (ValueError, TypeError) as exc:
         print(f"\nREFUSING TO TRAIN: invalid reward weights: {exc}", file=sys.stderr)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import time
 
 import numpy as np
+
+from slung_env.fields import global_quad_field, obs_field
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
 
 
@@ -62,16 +64,13 @@ class HeadingShaping(VecEnvWrapper):
     def _cos_heading(self, o):
         """cos of each quad's heading (B, n): (R_i[0,0] + R_i[1,1]) / 2, R_i inertial."""
         o = np.asarray(o, dtype=np.float64)
-        if self.mode == "shared":       # R0 at 6:15, own R0^T R_i at 24:33 (row-major)
-            R0 = o[:, 6:15].reshape(-1, 3, 3)
-            Rr = o[:, 24:33].reshape(-1, 3, 3)
+        if self.mode == "shared":       # R0 and own R0^T R_i (row-major), by name
+            R0 = obs_field(o, "attitude").reshape(-1, 3, 3)
+            Rr = obs_field(o, "quad_attitude").reshape(-1, 3, 3)
             Ri = R0 @ Rr
             return (0.5 * (Ri[:, 0, 0] + Ri[:, 1, 1])).reshape(-1, self.n)
-        out = np.empty((o.shape[0], self.n))
-        for i in range(self.n):         # global state: R_i at 18 + 22 i + 6
-            g = 18 + 22 * i + 6
-            out[:, i] = 0.5 * (o[:, g] + o[:, g + 4])
-        return out
+        Ri = global_quad_field(o, "attitude", self.n)          # (B, n, 9), row-major
+        return 0.5 * (Ri[..., 0] + Ri[..., 4])
 
     def step_wait(self):
         obs, rew, dones, infos = self.venv.step_wait()
@@ -86,8 +85,8 @@ class HeadingShaping(VecEnvWrapper):
             cost = np.mean(1.0 - self._cos_heading(o), axis=1)
             factor = np.exp(-self.weight * cost)
             rew *= np.repeat(factor, self.n) if self.mode == "shared" else factor
-        if self.bonus > 0:               # position error at obs[0:3] in both modes
-            e2 = np.sum(np.asarray(o[:, 0:3], dtype=np.float64) ** 2, axis=1)
+        if self.bonus > 0:               # position error: the same slot in both modes
+            e2 = np.sum(np.asarray(obs_field(o, "position_error"), dtype=np.float64) ** 2, axis=1)
             rew += self.bonus * np.exp(-e2 / self.sigma ** 2)
         return obs, rew.astype(np.float32), dones, infos
 

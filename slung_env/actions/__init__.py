@@ -1,0 +1,71 @@
+"""Action maps: how a policy's action becomes the thrust and moments ``(f, M)`` of a quad.
+
+One file per abstraction, each an ``ActionMap`` registered by name; ``action_mode`` in the
+config picks one (``EnvConfig.actuation.action_mode``):
+
+=============== ============================================================= ==========
+name            action of one quad                                            module
+=============== ============================================================= ==========
+``normalized``  ``Box(-1, 1, (4,))``: thrust (-1 / 0 / +1 -> 0 N / hover     normalized
+                share / capability) and moments as fractions of the limits
+``physical``    ``(f, M1, M2, M3)`` in N and N m, clipped to the limits      physical
+=============== ============================================================= ==========
+
+A new abstraction is one file with an ``ActionMap`` subclass plus one ``register_action_map``
+line (here, or in the user's own code). The registry holds ``"module:Class"`` strings, so
+listing the names imports nothing heavy.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+_REGISTRY = {
+    "normalized": "slung_env.actions.normalized:NormalizedActions",
+    "physical": "slung_env.actions.physical:PhysicalActions",
+}
+
+
+def register_action_map(name: str, entry) -> None:
+    """Register an ``ActionMap`` class (or a ``"module:Class"`` string) under ``name``."""
+    if not isinstance(name, str) or not name:
+        raise ValueError(f"action map name must be a non-empty string, got {name!r}")
+    _REGISTRY[name] = entry
+
+
+def action_map_names() -> tuple:
+    """The registered action-map names (values of ``action_mode``)."""
+    return tuple(_REGISTRY)
+
+
+def action_map_class(name: str):
+    """The ``ActionMap`` class registered as ``name``."""
+    try:
+        entry = _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"action_mode must be one of {action_map_names()}, got {name!r}") from None
+    if isinstance(entry, str):
+        module, _, attr = entry.partition(":")
+        entry = getattr(importlib.import_module(module), attr)
+        _REGISTRY[name] = entry
+    return entry
+
+
+def normalized_to_physical(action, config):
+    """Normalized actions (..., n, 4) -> physical ``(f, M1, M2, M3)`` (N, N m), clipped,
+    with the config's nominal limits."""
+    from .base import convert
+
+    return convert(action, config, "normalized")[0]
+
+
+def physical_to_normalized(action, config):
+    """Physical actions ``(f, M1, M2, M3)`` (..., n, 4) -> normalized, clipped to the box,
+    with the config's nominal limits."""
+    from .base import convert
+
+    return convert(action, config, "physical")[1]
+
+
+__all__ = ["action_map_class", "action_map_names", "normalized_to_physical",
+           "physical_to_normalized", "register_action_map"]

@@ -1,0 +1,157 @@
+"""The one table of array layouts: the packed physics state, the task's observation and
+global state, and the external-wrench input. Everything that reads one of these arrays
+reads it by name from here (``SlungState``, the kernels, the controllers, evaluation,
+training); nothing else writes a literal slice.
+
+Packed physics state (``SlungState.data``, ``physics_state_dim(n) = 18 + 18 n``)::
+
+    x0 (3) v0 (3) R0 (9, row-major) Omega0 (3) | per quad: q (3) omega (3) R (9) Omega (3)
+
+Hover observation of quad i (``observation_structure(n)``, ``obs_dim(n) = 43 + 6 (n - 1)``)
+and the global state (``global_state_structure(n)``, ``global_state_dim(n) = 18 + 22 n``)
+are documented with their frames and scales in ``slung_env.tasks.hover``.
+
+External wrench per system (``wrench_dim(n) = 6 + 6 n``, see ``Task.wrench``)::
+
+    payload force (3, inertial, N) payload torque (3, payload body frame, N m)
+    | per quad: force (3, inertial, N) torque (3, quad body frame, N m)
+
+The tables are ordered dicts ``name -> (offset, size)``; ``structure(...)`` turns them into
+``name -> slice``. Sizes are fixed here so the compiled kernels can use the offsets as
+compile-time constants.
+"""
+
+from __future__ import annotations
+
+#: Payload block of the packed state: name -> (offset, size).
+PAYLOAD_FIELDS = {"x0": (0, 3), "v0": (3, 3), "R0": (6, 9), "Omega0": (15, 3)}
+PAYLOAD_DIM = 18
+#: Per-quad block of the packed state (quad i starts at ``PAYLOAD_DIM + QUAD_DIM i``).
+QUAD_FIELDS = {"q": (0, 3), "omega": (3, 3), "R": (6, 9), "Omega": (15, 3)}
+QUAD_DIM = 18
+
+#: The hover observation of one quad: shared payload part, own part, then the others.
+OBS_FIELDS = {
+    "position_error": (0, 3),     # x0 - target, target frame
+    "velocity": (3, 3),           # v0, target frame
+    "attitude": (6, 9),           # R0, row-major
+    "body_rate": (15, 3),         # Omega0, payload frame
+    "link": (18, 3),              # R0^T q_i
+    "link_rate": (21, 3),         # R0^T omega_i
+    "quad_attitude": (24, 9),     # R0^T R_i, row-major
+    "quad_rate": (33, 3),         # Omega_i, quad body frame, / 5 rad/s
+    "rho": (36, 3),               # own attachment point, payload frame
+    "last_action": (39, 4),       # own last action, normalized
+}
+OBS_OWN_DIM = 43
+#: Per other quad k (j = (i + 1 + k) mod n), at ``OBS_OWN_DIM + OTHER_DIM k``.
+OTHER_FIELDS = {"relative_position": (0, 3), "relative_velocity": (3, 3)}
+OTHER_DIM = 6
+
+#: The global state: the payload part (as in the observation), then per quad.
+GLOBAL_PAYLOAD_FIELDS = {"position_error": (0, 3), "velocity": (3, 3), "attitude": (6, 9),
+                         "body_rate": (15, 3)}
+GLOBAL_PAYLOAD_DIM = 18
+GLOBAL_QUAD_FIELDS = {"link": (0, 3), "link_rate": (3, 3), "attitude": (6, 9),
+                      "rate": (15, 3), "last_action": (18, 4)}
+GLOBAL_QUAD_DIM = 22
+
+#: External wrench input per system.
+WRENCH_PAYLOAD_FIELDS = {"force": (0, 3), "torque": (3, 3)}
+WRENCH_PAYLOAD_DIM = 6
+WRENCH_QUAD_FIELDS = {"force": (0, 3), "torque": (3, 3)}
+WRENCH_QUAD_DIM = 6
+
+
+def physics_state_dim(n: int) -> int:
+    """Length of the packed physics state (``SlungState``): 18 + 18 n."""
+    return PAYLOAD_DIM + QUAD_DIM * n
+
+
+def quad_offset(i: int) -> int:
+    """Offset of quad i's block in the packed physics state."""
+    return PAYLOAD_DIM + QUAD_DIM * i
+
+
+def obs_dim(n: int) -> int:
+    """Length of one quad's hover observation: 43 + 6 (n - 1)."""
+    return OBS_OWN_DIM + OTHER_DIM * (n - 1)
+
+
+def global_state_dim(n: int) -> int:
+    """Length of the global state (``state()``): 18 + 22 n."""
+    return GLOBAL_PAYLOAD_DIM + GLOBAL_QUAD_DIM * n
+
+
+def wrench_dim(n: int) -> int:
+    """Length of one system's external-wrench row: 6 + 6 n."""
+    return WRENCH_PAYLOAD_DIM + WRENCH_QUAD_DIM * n
+
+
+def _sl(offset: int, size: int) -> slice:
+    return slice(offset, offset + size)
+
+
+def observation_structure(n: int) -> dict:
+    """``name -> slice`` of one quad's hover observation (as Gymnasium's ant_v5
+    ``observation_structure``). Other quad k's fields are ``"others[k].relative_position"``
+    and ``"others[k].relative_velocity"``; ``"others"`` is their whole block."""
+    out = {k: _sl(*v) for k, v in OBS_FIELDS.items()}
+    for k in range(n - 1):
+        base = OBS_OWN_DIM + OTHER_DIM * k
+        for name, (o, s) in OTHER_FIELDS.items():
+            out[f"others[{k}].{name}"] = _sl(base + o, s)
+    out["others"] = slice(OBS_OWN_DIM, obs_dim(n))
+    return out
+
+
+def global_state_structure(n: int) -> dict:
+    """``name -> slice`` of the global state: the payload fields, then
+    ``"quad[i].<field>"`` for every quad."""
+    out = {k: _sl(*v) for k, v in GLOBAL_PAYLOAD_FIELDS.items()}
+    for i in range(n):
+        base = GLOBAL_PAYLOAD_DIM + GLOBAL_QUAD_DIM * i
+        for name, (o, s) in GLOBAL_QUAD_FIELDS.items():
+            out[f"quad[{i}].{name}"] = _sl(base + o, s)
+    return out
+
+
+def state_structure(n: int) -> dict:
+    """``name -> slice`` of the packed physics state: payload fields, then
+    ``"quad[i].<field>"``."""
+    out = {k: _sl(*v) for k, v in PAYLOAD_FIELDS.items()}
+    for i in range(n):
+        for name, (o, s) in QUAD_FIELDS.items():
+            out[f"quad[{i}].{name}"] = _sl(quad_offset(i) + o, s)
+    return out
+
+
+def wrench_structure(n: int) -> dict:
+    """``name -> slice`` of one external-wrench row: ``payload.force``,
+    ``payload.torque``, then ``quad[i].force`` and ``quad[i].torque``."""
+    out = {f"payload.{k}": _sl(*v) for k, v in WRENCH_PAYLOAD_FIELDS.items()}
+    for i in range(n):
+        base = WRENCH_PAYLOAD_DIM + WRENCH_QUAD_DIM * i
+        for name, (o, s) in WRENCH_QUAD_FIELDS.items():
+            out[f"quad[{i}].{name}"] = _sl(base + o, s)
+    return out
+
+
+def quad_field(S, name: str, n: int):
+    """View (B, n, size) of per-quad field ``name`` (``QUAD_FIELDS``) of packed states S
+    (B, 18 + 18 n)."""
+    o, s = QUAD_FIELDS[name]
+    return S[..., PAYLOAD_DIM:].reshape(S.shape[:-1] + (n, QUAD_DIM))[..., o:o + s]
+
+
+def obs_field(obs, name: str):
+    """View of observation field ``name`` (``OBS_FIELDS``) over any leading axes."""
+    o, s = OBS_FIELDS[name]
+    return obs[..., o:o + s]
+
+
+def global_quad_field(gs, name: str, n: int):
+    """View (..., n, size) of per-quad field ``name`` (``GLOBAL_QUAD_FIELDS``) of global
+    states (..., 18 + 22 n)."""
+    o, s = GLOBAL_QUAD_FIELDS[name]
+    return gs[..., GLOBAL_PAYLOAD_DIM:].reshape(gs.shape[:-1] + (n, GLOBAL_QUAD_DIM))[..., o:o + s]

@@ -1,0 +1,440 @@
+"""The task template: B independent systems of one scenario over the shared batched core.
+
+``Task`` owns everything that is the same for every scenario: the buffers, the per-system
+random streams, partial resets, stepping the physics (``dynamics.advance``, the only
+implementation of the equations), the action map, and the per-system arrays the core
+takes. A scenario subclasses it and overrides hooks:
+
+================================ ==========================================================
+hook                             job
+================================ ==========================================================
+``observation_dim(n)``           length of one quad's observation (and
+                                 ``observation_structure(n)``, its named slices)
+``sample_systems(idx)``          per-system draws at reset, before the state (targets,
+                                 parameters, failures, ...); default: nothing
+``sample_state(idx)``            packed start states (len(idx), D) from the systems' streams
+``before_physics()``             per-step changes before the physics step (references,
+                                 failures, disturbances); default: nothing
+``observe(v)``                   fill ``v.obs`` and ``v.global_state``
+``compute_reward(v)``            fill ``v.reward_terms`` (named in ``REWARD_TERMS``) and
+                                 ``v.reward``
+``terminate(v)``                 set ``v.code`` (a reason index in ``REASONS``) where the
+                                 episode ends
+================================ ==========================================================
+
+``v`` is the task itself (every system) or a view of some rows (partial resets): a hook
+reads and writes only ``v``'s arrays, so it never needs to know which. Before the hooks
+run, the base has checked the state and computed the tensions and the quad positions and
+velocities (``v.code`` is ``NON_FINITE`` where the state blew up: hooks skip those rows,
+whose buffers keep their last finite values).
+
+Per-system arrays (1 row = shared by every system, or B rows; None = not in use):
+
+============== ============ ================================================================
+array          shape        meaning
+============== ============ ================================================================
+``P``          (1|B, LP)    packed physical parameters (``set_system_params``)
+``target``     (B, 3)       the payload reference position (m, inertial), may move in time
+``hover_f``    (1|B, n)     hover share of each quad (N)
+``f_max``      (1|B, n)     thrust capability (N)
+``M_max``      (1|B, n, 3)  body-moment limits (N m)
+``thrust_cap`` None|(B, n)  per-quad thrust cap below ``f_max`` (0: dead motor)
+``moment_cap`` None|(B,n,3) per-quad moment cap (N m)
+``attached``   None|(B, n)  1.0 attached / 0.0 released (``release``)
+``wrench``     None|(B, W)  external forces and torques (``slung_env.fields`` "wrench";
+                            ``enable_wrench``)
+============== ============ ================================================================
+
+Buffers (updated in place, read by the adapters): ``obs`` (B, n, obs_dim) float32,
+``global_state`` (B, global_state_dim) float32, ``reward`` (B,), ``reward_terms``
+(B, len(REWARD_TERMS)), ``code`` (B,) termination codes, ``tensions`` (B, n) N,
+``quad_pos`` / ``quad_vel`` (B, n, 3), ``inputs`` (B, n, 4) applied ``(f, M)``,
+``last_action`` (B, n, 4) normalized, ``t`` (B,) steps since reset, ``S`` (B, D) packed
+physics state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from .. import fields as F
+from .. import kernel as K
+from ..actions import action_map_class
+from ..actions.base import nominal_limits
+from ..config import EnvConfig, RewardConfig, TaskOptions
+from ..dynamics import PARALLEL_MIN_BATCH, SlungState, advance, hover_state, packed_params
+
+_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
+
+#: The reasons every task has: running, and a state that is no longer finite.
+OK, NON_FINITE = 0, 1
+
+
+# ----------------------------------------------------------------------------- batch runner
+# Not cached: numba cannot always pickle a signature with a function-typed argument (the
+# row kernels themselves are cached; these two wrappers compile in a fraction of a second).
+_RUN_JIT = dict(fastmath={"contract"}, error_model="numpy")
+
+
+@njit(parallel=True, **_RUN_JIT)
+def _run_parallel(fn, B, nchunks, args):
+    for c in prange(nchunks):
+        fn((c * B) // nchunks, ((c + 1) * B) // nchunks, args)
+
+
+@njit(**_RUN_JIT)
+def _run_serial(fn, B, args):
+    fn(0, B, args)
+
+
+def run_rows(fn, B: int, args: tuple) -> None:
+    """Run the compiled ``fn(lo, hi, args)`` over rows [0, B): on all cores in chunks for
+    B >= ``PARALLEL_MIN_BATCH``, else in this thread."""
+    if B >= PARALLEL_MIN_BATCH:
+        _run_parallel(fn, B, _nchunks(B), args)
+    else:
+        _run_serial(fn, B, args)
+
+
+def _nchunks(B: int) -> int:
+    import numba
+
+    return max(1, min(B, 8 * numba.get_num_threads()))
+
+
+# ----------------------------------------------------------------------------- measurement
+@njit(**_JIT)
+def measure_rows(lo, hi, args):
+    """Finiteness, tensions and quad positions/velocities of rows [lo, hi). A row whose
+    state or tensions are not finite gets ``NON_FINITE`` and keeps its last buffers."""
+    S, U, P, E, A, code, T, X, V = args
+    n = K.n_quads(P[0])
+    h = np.empty((n, 3))
+    u = np.empty((n, 3))
+    Tb = np.empty(n)
+    for b in range(lo, hi):
+        s = S[b]
+        code[b] = OK
+        for j in range(s.shape[0]):
+            if not np.isfinite(s[j]):
+                code[b] = NON_FINITE
+                break
+        if code[b] != OK:
+            continue
+        p = K.row(P, b)
+        K.tensions_row(s, U[b], p, Tb, h, u, K.row(E, b), K.row(A, b))
+        for i in range(n):
+            if not np.isfinite(Tb[i]):
+                code[b] = NON_FINITE
+        if code[b] != OK:
+            continue
+        for i in range(n):
+            T[b, i] = Tb[i]
+        K.quad_pos_vel_row(s, p, X[b], V[b])
+
+
+# ----------------------------------------------------------------------------- row views
+class _Rows:
+    """The task's arrays restricted to some systems (gathered copies); per-system arrays of
+    one row stay shared. The base scatters ``Task._OUTPUTS`` back after the hooks."""
+
+    def __init__(self, task: "Task", rows: np.ndarray):
+        self.B = len(rows)
+        self.rows = rows
+        for name in task._PER_SYSTEM:
+            a = getattr(task, name)
+            setattr(self, name, a if a is None or a.shape[0] == 1 else a[rows])
+        for name in task._BATCH:
+            setattr(self, name, getattr(task, name)[rows])
+
+
+# ----------------------------------------------------------------------------- the template
+class Task:
+    """B independent systems of one scenario, stepped together (see the module docstring).
+
+    ``Task(config, num_envs=1)``: ``config`` an ``EnvConfig`` for this task (its
+    ``config.task`` names it). Subclasses set ``name``, ``Options`` / ``Reward`` (the config
+    groups they read), ``REASONS`` and ``REWARD_TERMS``, and override the hooks.
+    """
+
+    #: the registered name (``slung_env.tasks.register_task`` sets it)
+    name = "task"
+    #: the config group types this task reads
+    Options = TaskOptions
+    Reward = RewardConfig
+    #: termination reasons, indexed by code (0 = running); subclasses extend the tuple
+    REASONS = ("", "non_finite")
+    #: names of the reward terms (columns of ``reward_terms``)
+    REWARD_TERMS: tuple = ()
+    #: resamples before a perturbed reset that starts terminal gives up
+    MAX_RESET_TRIES = 100
+
+    _PER_SYSTEM = ("P", "target", "hover_f", "f_max", "M_max", "thrust_cap", "moment_cap",
+                   "attached", "wrench")
+    _BATCH = ("S", "inputs", "last_action", "obs", "global_state", "tensions", "quad_pos",
+              "quad_vel", "reward", "reward_terms", "code", "t")
+    _OUTPUTS = ("obs", "global_state", "tensions", "quad_pos", "quad_vel", "reward",
+                "reward_terms", "code")
+
+    # ------------------------------------------------------------------ config
+    @classmethod
+    def default_groups(cls) -> dict:
+        """The default config groups of this task (override to change defaults)."""
+        return {}
+
+    @classmethod
+    def default_config(cls, **fields) -> EnvConfig:
+        """This task's default ``EnvConfig`` (flat ``fields`` override it)."""
+        return EnvConfig(task=cls.name, **fields)
+
+    @classmethod
+    def observation_dim(cls, n: int) -> int:
+        raise NotImplementedError
+
+    @classmethod
+    def observation_structure(cls, n: int) -> dict:
+        """``name -> slice`` of one quad's observation."""
+        raise NotImplementedError
+
+    @classmethod
+    def global_state_dim(cls, n: int) -> int:
+        return F.global_state_dim(n)
+
+    @classmethod
+    def global_state_structure(cls, n: int) -> dict:
+        return F.global_state_structure(n)
+
+    # ------------------------------------------------------------------ construction
+    def __init__(self, config: EnvConfig, num_envs: int = 1):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if not isinstance(config, EnvConfig):
+            raise ValueError(f"config must be an EnvConfig, got {type(config).__name__}")
+        if config.task != self.name:
+            raise ValueError(f"config is for task {config.task!r}, not {self.name!r}")
+        config.check()
+        self.config = config
+        self.params = config.system_params
+        self.B = B = int(num_envs)
+        self.n = n = config.n
+        self.action_map = action_map_class(config.action_mode)(config)
+        self.obs_dim = self.observation_dim(n)
+        self.state_dim = self.global_state_dim(n)
+        # per-system arrays
+        self.P = packed_params(self.params)
+        self.target = np.tile(np.asarray(config.target, dtype=np.float64), (B, 1))
+        self.hover_f, self.f_max, self.M_max = nominal_limits(config)
+        self.thrust_cap = self.moment_cap = None
+        self.attached = None
+        self.wrench = None
+        # buffers
+        self.S = np.zeros((B, self.params.state_dim))
+        self.inputs = np.zeros((B, n, 4))
+        self.last_action = np.zeros((B, n, 4))
+        self.obs = np.zeros((B, n, self.obs_dim), dtype=np.float32)
+        self.global_state = np.zeros((B, self.state_dim), dtype=np.float32)
+        self.reward = np.zeros(B)
+        self.reward_terms = np.zeros((B, len(self.REWARD_TERMS)))
+        self.code = np.zeros(B, dtype=np.int64)
+        self.tensions = np.zeros((B, n))
+        self.quad_pos = np.zeros((B, n, 3))
+        self.quad_vel = np.zeros((B, n, 3))
+        self.t = np.zeros(B, dtype=np.int64)
+        self.rngs = [np.random.default_rng() for _ in range(B)]
+        self.reset_ranges = config.reset
+        self._dt, self._substeps = config.physics_dt, config.timing.substeps
+        self._max_steps = config.max_steps
+
+    # ------------------------------------------------------------------ per-system setters
+    def set_reset_ranges(self, ranges) -> None:
+        """Change the reset perturbation ranges of this live task (a ``ResetConfig``, e.g.
+        ``config.reset.scaled(0.5)`` for a curriculum); used from the next reset on. The
+        config (and so the evaluation protocol) is not changed."""
+        from ..config import ResetConfig
+
+        if not isinstance(ranges, ResetConfig):
+            raise ValueError(f"reset ranges must be a ResetConfig, got {type(ranges).__name__}")
+        self.reset_ranges = ranges
+
+    def set_system_params(self, idx, params) -> None:
+        """Give systems ``idx`` their own physical parameters (a ``SystemParams`` each, with
+        this task's n), e.g. for domain randomisation. Their hover shares follow; the
+        thrust and moment capabilities stay the config's."""
+        from ..dynamics import hover_thrusts
+
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
+        params = list(params)
+        if len(params) != len(idx):
+            raise ValueError(f"need one SystemParams per system: {len(idx)} systems, "
+                             f"{len(params)} params")
+        if self.P.shape[0] == 1:
+            self.P = np.repeat(self.P, self.B, axis=0)
+            self.hover_f = np.repeat(self.hover_f, self.B, axis=0)
+        for b, p in zip(idx, params):
+            if p.n != self.n:
+                raise ValueError(f"params must have n = {self.n}, got n = {p.n}")
+            self.P[b] = packed_params(p)[0]
+            self.hover_f[b] = hover_thrusts(p)
+
+    def cap_quads(self, b, quads, thrust=None, moment=None) -> None:
+        """Cap the thrust (N) and/or moments (N m, per axis) of ``quads`` of system(s) ``b``
+        below their nominal limits (0 = a dead motor). Reset restores the nominal limits."""
+        b = np.atleast_1d(np.asarray(b, dtype=np.int64))
+        quads = np.atleast_1d(np.asarray(quads, dtype=np.int64))
+        if thrust is not None:
+            if self.thrust_cap is None:
+                self.thrust_cap = np.broadcast_to(self.f_max, (self.B, self.n)).copy()
+            self.thrust_cap[np.ix_(b, quads)] = thrust
+        if moment is not None:
+            if self.moment_cap is None:
+                self.moment_cap = np.broadcast_to(self.M_max, (self.B, self.n, 3)).copy()
+            self.moment_cap[np.ix_(b, quads)] = moment
+
+    def release(self, b, quads) -> None:
+        """Release ``quads`` of system(s) ``b`` from the payload (a cut link): they leave
+        the payload's dynamics (see ``slung_env.kernel``). Reset reattaches them."""
+        if self.attached is None:
+            self.attached = np.ones((self.B, self.n))
+        b = np.atleast_1d(np.asarray(b, dtype=np.int64))
+        self.attached[np.ix_(b, np.atleast_1d(quads))] = 0.0
+
+    def enable_wrench(self) -> np.ndarray:
+        """Switch on the external-wrench input and return it, (B, 6 + 6 n) zeros
+        (``slung_env.fields.wrench_structure``); a disturbance model writes it every step."""
+        if self.wrench is None:
+            self.wrench = np.zeros((self.B, F.wrench_dim(self.n)))
+        return self.wrench
+
+    # ------------------------------------------------------------------ hooks
+    def sample_systems(self, idx: np.ndarray) -> None:
+        """Per-system draws at reset, before the state (default: nothing)."""
+
+    def sample_state(self, idx: np.ndarray) -> np.ndarray:
+        """Packed start states (len(idx), D) drawn from ``self.rngs[b]`` for b in idx."""
+        raise NotImplementedError
+
+    def hover_start(self, idx: np.ndarray) -> np.ndarray:
+        """The unperturbed start states (len(idx), D): the hover at each system's target."""
+        S = np.repeat(hover_state(self.params).data[None], len(idx), axis=0)
+        S[:, F.PAYLOAD_FIELDS["x0"][0]:F.PAYLOAD_FIELDS["x0"][0] + 3] = self.target[idx]
+        return S
+
+    def before_physics(self) -> None:
+        """Per-step changes before the physics step (default: nothing)."""
+
+    def observe(self, v) -> None:
+        raise NotImplementedError
+
+    def compute_reward(self, v) -> None:
+        raise NotImplementedError
+
+    def terminate(self, v) -> None:
+        raise NotImplementedError
+
+    # ------------------------------------------------------------------ reset
+    def reset(self, idx=None, seeds=None, state: SlungState | None = None,
+              perturb: bool = True) -> None:
+        """Reset systems ``idx`` (default all). ``seeds`` (one per system, None = keep the
+        stream) reseeds their generators. ``state`` starts every one of them from that exact
+        ``SlungState``; else ``sample_state`` (if ``perturb``; a start that is already
+        terminal is drawn again from the same stream) or the hover at the target. Limits,
+        releases and the wrench return to nominal; the last action is the zero action."""
+        idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.int64).ravel()
+        if seeds is not None:
+            for b, sd in zip(idx, seeds):
+                if sd is not None:
+                    self.rngs[b] = np.random.default_rng(sd)
+        if state is not None:
+            if not isinstance(state, SlungState) or state.batched or state.n != self.n:
+                raise ValueError(f"options['state'] must be an unbatched SlungState with n={self.n}")
+            if not np.all(np.isfinite(state.data)):
+                raise ValueError("options['state'] must be finite")
+        if self.thrust_cap is not None:
+            self.thrust_cap[idx] = np.broadcast_to(self.f_max, (self.B, self.n))[idx]
+        if self.moment_cap is not None:
+            self.moment_cap[idx] = np.broadcast_to(self.M_max, (self.B, self.n, 3))[idx]
+        if self.attached is not None:
+            self.attached[idx] = 1.0
+        if self.wrench is not None:
+            self.wrench[idx] = 0.0
+        self.inputs[idx] = 0.0
+        self.inputs[idx, :, 0] = np.broadcast_to(self.hover_f, (self.B, self.n))[idx]
+        self.last_action[idx] = 0.0
+        self.t[idx] = 0
+        self.sample_systems(idx)
+        if state is not None or not perturb:
+            self.S[idx] = state.data if state is not None else self.hover_start(idx)
+            self.update(idx)
+        else:
+            todo = idx
+            for _ in range(self.MAX_RESET_TRIES):
+                self.S[todo] = self.sample_state(todo)
+                self.update(todo)
+                todo = todo[self.code[todo] != OK]
+                if not todo.size:
+                    break
+            else:
+                raise RuntimeError(
+                    f"{self.MAX_RESET_TRIES} perturbed resets in a row started in a terminal "
+                    f"state ({self.REASONS[self.code[todo[0]]]}): the reset perturbation "
+                    "ranges are too large for the termination bounds")
+        self.code[idx] = OK
+
+    # ------------------------------------------------------------------ step
+    def apply_actions(self, actions) -> None:
+        """Validate, clip and map actions (B, n, k) into ``inputs`` and ``last_action``."""
+        a = np.asarray(actions)
+        shape = (self.B, self.n, self.action_map.action_dim)
+        if a.shape != shape:
+            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
+        if a.dtype.kind not in "fiub":
+            raise ValueError(f"actions must be numbers, got dtype {a.dtype}")
+        if a.dtype not in (np.float32, np.float64) or not a.flags.c_contiguous:
+            a = np.ascontiguousarray(a, dtype=np.float64)
+        if not self.action_map.apply(a, self):
+            raise ValueError("actions must be finite (no NaN or inf)")
+
+    def step(self, actions) -> tuple[np.ndarray, np.ndarray]:
+        """Apply actions (B, n, k), advance every system one control period, observe.
+
+        Returns ``(terminated, truncated)`` boolean arrays; the other results are in the
+        buffers. Systems are not reset here (the adapters decide).
+        """
+        self.apply_actions(actions)
+        self.before_physics()
+        advance(self.S, self.inputs, self.P, self._dt, self._substeps, self.wrench, self.attached)
+        self.t += 1
+        self.update(None)
+        terminated = self.code != OK
+        truncated = (self.t >= self._max_steps) & ~terminated
+        return terminated, truncated
+
+    def update(self, rows=None) -> None:
+        """Measure, observe, reward and terminate every system (rows None) or the index
+        array ``rows`` (gathered, evaluated, scattered back)."""
+        v = self if rows is None else _Rows(self, rows)
+        run_rows(measure_rows, v.B, (v.S, v.inputs, v.P, v.wrench, v.attached, v.code,
+                                     v.tensions, v.quad_pos, v.quad_vel))
+        self.observe(v)
+        self.compute_reward(v)
+        self.terminate(v)
+        if rows is not None:
+            for k in self._OUTPUTS:
+                getattr(self, k)[rows] = getattr(v, k)
+
+    # ------------------------------------------------------------------ views
+    def state(self, b: int) -> SlungState:
+        """A copy of system b's physical state."""
+        return SlungState.from_array(self.S[b].copy())
+
+    def reason(self, b: int, truncated: bool = False) -> str:
+        r = self.REASONS[int(self.code[b])]
+        return r if r or not truncated else "time_limit"
+
+    def reward_info(self, b: int) -> dict:
+        """System b's reward terms ``{name: value}`` (for ``info``)."""
+        return dict(zip(self.REWARD_TERMS, self.reward_terms[b].tolist()))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(task={self.name!r}, B={self.B}, n={self.n})"

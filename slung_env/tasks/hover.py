@@ -1,0 +1,356 @@
+"""``hover``: hold the payload level and still at a target, from a perturbed hover.
+
+The first task over the ``Task`` template (``slung_env.tasks.base``) and the parent of the
+hover family: a task that only moves the target (or adds terms) subclasses it. Its
+behaviour is the original hover env's, bit for bit (same seeds, same trajectories, same
+returns). Target: ``config.target`` for every system (``task.target`` holds it per system,
+and the observations, reward and termination read it from there).
+
+Frames: the inertial frame has e3 DOWN; the target frame has the inertial axes and its
+origin at ``config.target``. "Payload frame" is the payload body frame (``R0``).
+
+Actions (per quad, ``Box(-1, 1, (4,))`` in "normalized" mode)
+    ====== ============================================================================
+    a[0]   thrust: -1 -> 0 N, 0 -> this quad's hover share ``hover_thrusts``, +1 -> the
+           capability ``thrust_limit``; piecewise linear in between.
+    a[1:4] body moments M = a[1:4] * ``moment_limits`` (N m, quad body frame).
+    ====== ============================================================================
+    Out-of-range actions are CLIPPED to the box (the Gymnasium convention); non-finite
+    actions raise ``ValueError``. In "physical" mode an action is ``(f, M1, M2, M3)`` in N
+    and N m, clipped to ``[0, thrust_limit]`` and ``[-moment_limits, moment_limits]``.
+
+Observation of quad i (float32, ``obs_dim = 43 + 6 (n - 1)``)
+    ========= ===================================================== =================
+    index     quantity                                               frame / scale
+    ========= ===================================================== =================
+    0:3       payload position error ``x0 - target``                 target, / 1 m
+    3:6       payload velocity ``v0``                                target, / 1 m/s
+    6:15      payload attitude ``R0`` (row-major)                    target
+    15:18     payload body rate ``Omega0``                           payload, / 1 rad/s
+    18:21     own link direction ``R0^T q_i``                        payload
+    21:24     own link rate ``R0^T omega_i``                         payload, / 1 rad/s
+    24:33     own attitude ``R0^T R_i`` (row-major)                  payload
+    33:36     own body rate ``Omega_i``                              quad body, / 5 rad/s
+    36:39     own attachment point ``rho_i`` (its role)              payload, / 1 m
+    39:43     own last action (normalized)                           -
+    43+6k:    for the k-th other quad j = (i + 1 + k) mod n:         payload,
+      +3        relative position ``R0^T (x_j - x_i)``               / 1 m
+      +6        relative velocity ``R0^T (v_j - v_i)``               / 1 m/s
+    ========= ===================================================== =================
+    Only the payload's own attitude carries the world yaw (the target fixes the yaw it
+    must hold); every per-quad quantity is in the payload frame.
+
+Global state (``state()``, float32, ``global_state_dim = 18 + 22 n``)
+    ``x0 - target, v0, R0, Omega0`` (as above), then per quad ``q_i, omega_i, R_i, Omega_i``
+    (inertial / quad body) and its last action.
+
+Reward (one team reward, in (0, 1], 1 only at exact hover at the target; 0 on the step a
+state turns non-finite)
+    ``r = exp(-c)``, ``c`` the sum of the named terms ``REWARD_TERMS`` (each a weighted
+    cost >= 0, in ``info["reward_terms"]``): ``c = w_position |x0 - target|^2 + w_attitude (3 - tr R0) / 2
+    + w_velocity |v0|^2 + w_payload_rate |Omega0|^2 + (1/n) sum_i [ w_link_tilt (1 - q_i . e3)
+    + w_link_rate |omega_i|^2 + w_quad_tilt (1 - e3 . R_i e3) + w_quad_rate |Omega_i|^2
+    + w_thrust ((f_i - f_hover_i) / f_hover_i)^2 + w_moment |M_i / moment_limits|^2 ]``.
+    The per-quad terms are averaged over the quads. (Quad yaw is free: it does not enter
+    the reward.)
+
+Termination (all quads together), checked after every step, first reason reported
+    ``non_finite`` (state blew up: the step's observation is the last finite one),
+    ``position_error`` (|x0 - target| > max_position_error), ``payload_tilt``,
+    ``quad_tilt`` (angle of R e3 from e3 above its bound), ``quad_collision`` (two quads
+    closer than ``collision_distance``), ``link_slack`` (a tension below ``min_tension``,
+    if ``terminate_on_slack``). The time limit is ``truncated`` (reason ``time_limit``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .. import fields as F
+from .. import kernel as K
+from .base import NON_FINITE, OK, Task, run_rows
+
+_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
+
+#: Termination codes of the hover family, in priority order (0: running).
+REASONS = ("", "non_finite", "position_error", "payload_tilt", "quad_tilt", "quad_collision",
+           "link_slack")
+POSITION, PAYLOAD_TILT, QUAD_TILT, COLLISION, SLACK = range(2, 7)
+#: The reward's cost terms, in the order of ``RewardConfig``'s weights.
+REWARD_TERMS = ("position", "attitude", "velocity", "payload_rate", "link_tilt", "link_rate",
+                "quad_tilt", "quad_rate", "thrust", "moment")
+#: Observation scales (documented in the table above).
+POS_SCALE, VEL_SCALE, RATE0_SCALE, QUAD_RATE_SCALE = 1.0, 1.0, 1.0, 5.0
+
+# offsets from the one table (slung_env.fields)
+_O = {k: v[0] for k, v in F.OBS_FIELDS.items()}
+O_POS, O_VEL, O_ATT, O_RATE = _O["position_error"], _O["velocity"], _O["attitude"], _O["body_rate"]
+O_LINK, O_LRATE, O_QATT, O_QRATE = _O["link"], _O["link_rate"], _O["quad_attitude"], _O["quad_rate"]
+O_RHO, O_ACT, O_OTHERS, O_OTHER = _O["rho"], _O["last_action"], F.OBS_OWN_DIM, F.OTHER_DIM
+O_RELP, O_RELV = F.OTHER_FIELDS["relative_position"][0], F.OTHER_FIELDS["relative_velocity"][0]
+_G = {k: v[0] for k, v in F.GLOBAL_PAYLOAD_FIELDS.items()}
+G_POS, G_VEL, G_ATT, G_RATE = _G["position_error"], _G["velocity"], _G["attitude"], _G["body_rate"]
+_GQ = {k: v[0] for k, v in F.GLOBAL_QUAD_FIELDS.items()}
+G_QUADS, G_QUAD = F.GLOBAL_PAYLOAD_DIM, F.GLOBAL_QUAD_DIM
+G_LINK, G_LRATE, G_QATT, G_QRATE, G_ACT = (_GQ[k] for k in ("link", "link_rate", "attitude",
+                                                             "rate", "last_action"))
+
+
+# ----------------------------------------------------------------------------- kernels
+@njit(**_JIT)
+def _put3(out, o, v, s):
+    out[o], out[o + 1], out[o + 2] = v[0] * s, v[1] * s, v[2] * s
+
+
+@njit(**_JIT)
+def _put9(out, o, M):
+    for k in range(9):
+        out[o + k] = M[k]
+
+
+@njit(**_JIT)
+def observe_rows(lo, hi, args):
+    """Per-quad observations and the global state of rows [lo, hi) (not NON_FINITE ones)."""
+    S, An, P, TGT, code, O, G, X, V = args
+    n = K.n_quads(P[0])
+    for b in range(lo, hi):
+        if code[b] == NON_FINITE:
+            continue
+        s, p, gst, x, v = S[b], K.row(P, b), G[b], X[b], V[b]
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        v0 = K.v3(s, K.V0)
+        R0 = K.m9(s, K.R0_)
+        Om0 = K.v3(s, K.OM0)
+        _put3(gst, G_POS, ex, 1.0 / POS_SCALE)
+        _put3(gst, G_VEL, v0, 1.0 / VEL_SCALE)
+        _put9(gst, G_ATT, R0)
+        _put3(gst, G_RATE, Om0, 1.0 / RATE0_SCALE)
+        for i in range(n):
+            o = K.PAYLOAD + K.QUAD * i
+            g = G_QUADS + G_QUAD * i
+            _put3(gst, g + G_LINK, K.v3(s, o + K.Q), 1.0)
+            _put3(gst, g + G_LRATE, K.v3(s, o + K.W), 1.0 / RATE0_SCALE)
+            _put9(gst, g + G_QATT, K.m9(s, o + K.R_))
+            _put3(gst, g + G_QRATE, K.v3(s, o + K.OM), 1.0 / QUAD_RATE_SCALE)
+            for k in range(4):
+                gst[g + G_ACT + k] = An[b, i, k]
+        for i in range(n):
+            ob = O[b, i]
+            o = K.PAYLOAD + K.QUAD * i
+            _put3(ob, O_POS, ex, 1.0 / POS_SCALE)
+            _put3(ob, O_VEL, v0, 1.0 / VEL_SCALE)
+            _put9(ob, O_ATT, R0)
+            _put3(ob, O_RATE, Om0, 1.0 / RATE0_SCALE)
+            _put3(ob, O_LINK, K.mtv(R0, K.v3(s, o + K.Q)), 1.0)
+            _put3(ob, O_LRATE, K.mtv(R0, K.v3(s, o + K.W)), 1.0 / RATE0_SCALE)
+            _put9(ob, O_QATT, K.mtm(R0, K.m9(s, o + K.R_)))
+            _put3(ob, O_QRATE, K.v3(s, o + K.OM), 1.0 / QUAD_RATE_SCALE)
+            _put3(ob, O_RHO, K.v3(p, K.PQUADS + K.PQUAD * i + K.PRHO), 1.0 / POS_SCALE)
+            for k in range(4):
+                ob[O_ACT + k] = An[b, i, k]
+            xi = K.v3(x[i], 0)
+            vi = K.v3(v[i], 0)
+            for k in range(n - 1):
+                j = (i + 1 + k) % n
+                oo = O_OTHERS + O_OTHER * k
+                _put3(ob, oo + O_RELP, K.mtv(R0, K.sub(K.v3(x[j], 0), xi)), 1.0 / POS_SCALE)
+                _put3(ob, oo + O_RELV, K.mtv(R0, K.sub(K.v3(v[j], 0), vi)), 1.0 / VEL_SCALE)
+
+
+@njit(**_JIT)
+def reward_rows(lo, hi, args):
+    """The team reward ``exp(-cost)`` of rows [lo, hi) (0 where NON_FINITE)."""
+    S, U, TGT, w, FH, MMAX, code, R = args
+    n = U.shape[1]
+    for b in range(lo, hi):
+        if code[b] == NON_FINITE:
+            R[b] = 0.0
+            continue
+        s, fhb, mmb = S[b], K.row(FH, b), K.row(MMAX, b)
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        v0 = K.v3(s, K.V0)
+        R0 = K.m9(s, K.R0_)
+        Om0 = K.v3(s, K.OM0)
+        cost = (w[0] * K.dot(ex, ex) + w[1] * 0.5 * (3.0 - R0[0] - R0[4] - R0[8])
+                + w[2] * K.dot(v0, v0) + w[3] * K.dot(Om0, Om0))
+        quad_cost = 0.0
+        for i in range(n):
+            o = K.PAYLOAD + K.QUAD * i
+            q = K.v3(s, o + K.Q)
+            wi = K.v3(s, o + K.W)
+            Ri = K.m9(s, o + K.R_)
+            Om = K.v3(s, o + K.OM)
+            fh = fhb[i]
+            de = (U[b, i, 0] - fh) / fh
+            mn = 0.0
+            for k in range(3):
+                mn += (U[b, i, 1 + k] / mmb[i, k]) ** 2
+            quad_cost += (w[4] * (1.0 - q[2]) + w[5] * K.dot(wi, wi) + w[6] * (1.0 - Ri[8])
+                          + w[7] * K.dot(Om, Om) + w[8] * de * de + w[9] * mn)
+        cost += quad_cost / n
+        R[b] = math.exp(-cost)
+
+
+@njit(**_JIT)
+def reward_terms_rows(lo, hi, args):
+    """The named cost terms (``REWARD_TERMS``) of rows [lo, hi); their sum is the cost
+    (to rounding: ``reward_rows`` computes it in its own order)."""
+    S, U, TGT, w, FH, MMAX, code, C = args
+    n = U.shape[1]
+    for b in range(lo, hi):
+        if code[b] == NON_FINITE:
+            continue
+        s, fhb, mmb, c = S[b], K.row(FH, b), K.row(MMAX, b), C[b]
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        c[0] = w[0] * K.dot(ex, ex)
+        c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
+        c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
+        c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
+        for k in range(4, 10):
+            c[k] = 0.0
+        for i in range(n):
+            o = K.PAYLOAD + K.QUAD * i
+            wi = K.v3(s, o + K.W)
+            Om = K.v3(s, o + K.OM)
+            fh = fhb[i]
+            de = (U[b, i, 0] - fh) / fh
+            mn = 0.0
+            for k in range(3):
+                mn += (U[b, i, 1 + k] / mmb[i, k]) ** 2
+            c[4] += w[4] * (1.0 - s[o + K.Q + 2]) / n
+            c[5] += w[5] * K.dot(wi, wi) / n
+            c[6] += w[6] * (1.0 - s[o + K.R_ + 8]) / n
+            c[7] += w[7] * K.dot(Om, Om) / n
+            c[8] += w[8] * de * de / n
+            c[9] += w[9] * mn / n
+
+
+@njit(**_JIT)
+def terminate_rows(lo, hi, args):
+    """Termination codes of rows [lo, hi), first reason in priority order."""
+    S, TGT, lim, X, T, A, code = args
+    n = X.shape[1]
+    maxpos, cospt, cosqt, mind, slack, mint = lim[0], lim[1], lim[2], lim[3], lim[4], lim[5]
+    for b in range(lo, hi):
+        if code[b] != OK:
+            continue
+        s, x = S[b], X[b]
+        att = K.row(A, b)
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        c = OK
+        if K.dot(ex, ex) > maxpos * maxpos:
+            c = POSITION
+        elif s[K.R0_ + 8] < cospt:
+            c = PAYLOAD_TILT
+        for i in range(n):
+            if c == OK and s[K.PAYLOAD + K.QUAD * i + K.R_ + 8] < cosqt:
+                c = QUAD_TILT
+        if c == OK:
+            d2 = mind * mind
+            for i in range(n):
+                for j in range(i + 1, n):
+                    dx = (x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2])
+                    if K.dot(dx, dx) < d2:
+                        if K.is_attached(att, i) and K.is_attached(att, j):
+                            c = COLLISION
+        if c == OK and slack > 0.0:
+            for i in range(n):
+                if T[b, i] < mint:
+                    if K.is_attached(att, i):
+                        c = SLACK
+        code[b] = c
+
+
+# ----------------------------------------------------------------------------- reset sampling
+def _tilts(max_deg: float, d_angle: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
+    """Rotations (E, 3, 3) about horizontal axes at azimuth ``2 pi d_axis`` by angles
+    ``max_deg d_angle`` (d in [0, 1): one uniform draw each)."""
+    ang = math.radians(max_deg) * d_angle
+    phi = 2.0 * math.pi * d_axis
+    Kx = np.zeros((ang.shape[0], 3, 3))       # hat of the unit axis (cos phi, sin phi, 0)
+    c, s = np.cos(phi), np.sin(phi)
+    Kx[:, 0, 2], Kx[:, 1, 2], Kx[:, 2, 0], Kx[:, 2, 1] = s, -c, -s, c
+    return (np.eye(3) + np.sin(ang)[:, None, None] * Kx
+            + (1.0 - np.cos(ang))[:, None, None] * (Kx @ Kx))
+
+
+def draws_per_reset(n: int) -> int:
+    """Uniform draws per system of one perturbed reset: payload 11, then 10 per quad."""
+    return 11 + 10 * n
+
+
+def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
+    """Perturb the packed start states S (E, D) (hover configurations) in place with
+    seeded uniform draws, one system per generator in ``rngs``; returns S.
+
+    ``ranges`` is a ``ResetConfig``. Each system draws ``11 + 10 n`` doubles from its own
+    generator, in a fixed order: payload offset (3), velocity (3), tilt angle and axis (2),
+    rate (3); then per quad: link tilt angle and axis (2), link rate (3, made
+    perpendicular to the link), quad tilt angle and axis (2), body rate (3). Tilts are
+    about a uniformly random horizontal axis by an angle uniform in [0, max].
+    """
+    c = ranges
+    E = S.shape[0]
+    n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
+    d = np.stack([rng.random(draws_per_reset(n)) for rng in rngs])
+    u = lambda scale, k: scale * (2.0 * d[:, k:k + 3] - 1.0)  # noqa: E731  (U[-scale, scale])
+    S[:, K.X0:K.X0 + 3] += u(c.payload_offset, 0)
+    S[:, K.V0:K.V0 + 3] = u(c.payload_velocity, 3)
+    S[:, K.R0_:K.R0_ + 9] = _tilts(c.payload_tilt_deg, d[:, 6], d[:, 7]).reshape(E, 9)
+    S[:, K.OM0:K.OM0 + 3] = u(c.payload_rate, 8)
+    for i in range(n):
+        o, j = K.PAYLOAD + K.QUAD * i, 11 + 10 * i
+        q = _tilts(c.link_tilt_deg, d[:, j], d[:, j + 1])[:, :, 2]
+        w = u(c.link_rate, j + 2)
+        S[:, o + K.Q:o + K.Q + 3] = q
+        S[:, o + K.W:o + K.W + 3] = w - np.sum(w * q, axis=1, keepdims=True) * q
+        S[:, o + K.R_:o + K.R_ + 9] = _tilts(c.quad_tilt_deg, d[:, j + 5], d[:, j + 6]).reshape(E, 9)
+        S[:, o + K.OM:o + K.OM + 3] = u(c.quad_rate, j + 7)
+    return S
+
+
+# ----------------------------------------------------------------------------- the task
+class HoverTask(Task):
+    """B independent systems of the hover task (see the module docstring for the tables)."""
+
+    name = "hover"
+    REASONS = REASONS
+    REWARD_TERMS = REWARD_TERMS
+
+    @classmethod
+    def observation_dim(cls, n: int) -> int:
+        return F.obs_dim(n)
+
+    @classmethod
+    def observation_structure(cls, n: int) -> dict:
+        return F.observation_structure(n)
+
+    def __init__(self, config, num_envs: int = 1):
+        super().__init__(config, num_envs)
+        term = config.termination
+        self._weights = config.reward.weights()
+        self._limits = np.array([
+            term.max_position_error, math.cos(math.radians(term.max_payload_tilt_deg)),
+            math.cos(math.radians(term.max_quad_tilt_deg)), term.collision_distance,
+            1.0 if term.terminate_on_slack else 0.0, term.min_tension])
+
+    # --- hooks
+    def sample_state(self, idx):
+        return sample_perturbed(self.reset_ranges, self.hover_start(idx),
+                                [self.rngs[b] for b in idx])
+
+    def observe(self, v):
+        run_rows(observe_rows, v.B, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
+                                     v.global_state, v.quad_pos, v.quad_vel))
+
+    def compute_reward(self, v):
+        args = (v.S, v.inputs, v.target, self._weights, v.hover_f, v.M_max, v.code)
+        run_rows(reward_rows, v.B, args + (v.reward,))
+        run_rows(reward_terms_rows, v.B, args + (v.reward_terms,))
+
+    def terminate(self, v):
+        run_rows(terminate_rows, v.B, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
+                                       v.attached, v.code))
