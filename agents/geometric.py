@@ -90,11 +90,12 @@ payload attitude setpoint is the identity (the target frame); tension positivity
 enforced by scaling the moment command, not by a QP; there is no explicit quad collision
 avoidance (the layout's spacing and the link loop keep the quads apart).
 
-Targets: a fixed setpoint (default ``config.target``; ``set_setpoint`` moves it, e.g. a
-step) or a trajectory ``trajectory(t) -> (x_d, v_d, a_d)`` with ``t`` the time since
+Targets: the task's per-system target ``task.target`` (B, 3) by default (the config's
+target for ``hover``; a task may draw or move it), a fixed setpoint (``set_setpoint``, e.g.
+a step) or a trajectory ``trajectory(t) -> (x_d, v_d, a_d)`` with ``t`` the time since
 reset in seconds (a float; called once per distinct time in the batch), each a (3,) array
-(inertial, m, m/s, m/s^2). The env's reward and termination still measure the error from
-``config.target``.
+(inertial, m, m/s, m/s^2). The env's reward and termination measure the error from
+``task.target``.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """slung_env: n quadrotors carrying a rigid-body payload on rigid links, as RL environments.
 
-Physics (``dynamics``, ``kernel``), parameters (``params``), layout and sizing
-(``design``), the task (``config``, ``task``) and its adapters: PettingZoo
+Physics (``dynamics``, ``kernel``, layouts in ``fields``), parameters (``params``), design
+(``design``), the tasks (``config``, ``actions``, ``tasks``) and their adapters: PettingZoo
 (``parallel_env``), Gymnasium (``gym_env``) and batched vector envs (``vector``).
 
 Names are imported lazily, so ``slung-size`` or ``import slung_env.params`` does not pay
