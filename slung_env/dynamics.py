@@ -230,7 +230,7 @@ def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: in
     """
     B = S.shape[0]
     if B >= PARALLEL_MIN_BATCH:
-        kernel.step_parallel(S, U, P, dt, substeps, wrench, attached, _nchunks(B))
+        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached)
     else:
         kernel.step_serial(S, U, P, dt, substeps, wrench, attached)
 

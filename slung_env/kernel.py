@@ -43,7 +43,8 @@ import os
 
 import numba
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
+from numba.extending import overload
 
 from . import fields as _L
 
@@ -210,6 +211,50 @@ def quad_params(P, i):
     return v3(P, o + PRHO), P[o + PM], P[o + PL]
 
 
+# ----------------------------------------------------------------------------- optional inputs
+# The optional inputs (wrench row ``e``, attached flags ``att``) may be None. These helpers
+# take them as arguments, so numba compiles the None case to nothing (dead-branch pruning)
+# and the plain path is exactly the equations without them.
+@njit(**_JIT)
+def is_attached(att, i):
+    """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
+    if att is None:
+        return True
+    return att[i] != 0.0
+
+
+@njit(**_JIT)
+def with_quad_force(ui, e, i):
+    """``ui`` plus the external force on quad i (inertial), if any."""
+    if e is None:
+        return ui
+    return add(ui, v3(e, EQUADS + EQUAD * i + EF))
+
+
+@njit(**_JIT)
+def with_quad_torque(Mi, e, i):
+    """``Mi`` plus the external torque on quad i (quad body frame), if any."""
+    if e is None:
+        return Mi
+    return add(Mi, v3(e, EQUADS + EQUAD * i + EM))
+
+
+@njit(**_JIT)
+def with_payload_force(r, e):
+    """``r`` plus the external force on the payload (inertial), if any."""
+    if e is None:
+        return r
+    return add(r, v3(e, EF0))
+
+
+@njit(**_JIT)
+def with_payload_torque(r, e):
+    """``r`` plus the external torque on the payload (payload frame), if any."""
+    if e is None:
+        return r
+    return add(r, v3(e, EM0))
+
+
 # ----------------------------------------------------------------------------- equations
 @njit(**_JIT)
 def payload_accel(s, U, P, h, u, e, att):
@@ -235,15 +280,13 @@ def payload_accel(s, U, P, h, u, e, att):
         w = v3(s, o + W)
         fi = U[i, 0]
         ui = (-fi * s[o + R_ + 2], -fi * s[o + R_ + 5], -fi * s[o + R_ + 8])
-        if e is not None:
-            ui = add(ui, v3(e, EQUADS + EQUAD * i + EF))
+        ui = with_quad_force(ui, e, i)
         hi = mv(R0, cross(Om0, cross(Om0, rh)))
-        if att is not None:
-            if att[i] == 0.0:                # released: no longer part of the payload system
-                for k in range(3):
-                    h[i, k] = hi[k]
-                    u[i, k] = ui[k]
-                continue
+        if not is_attached(att, i):          # released: no longer part of the payload system
+            for k in range(3):
+                h[i, k] = hi[k]
+                u[i, k] = ui[k]
+            continue
         beta = dot(q, ui) - mi * li * dot(w, w) - mi * dot(q, hi)         # b_i = beta q_i
         z = cross(rh, mtv(R0, q))                                          # hat(rho_i) R0^T q_i
         A11 = madd(A11, outer(q, q), mi)
@@ -254,9 +297,8 @@ def payload_accel(s, U, P, h, u, e, att):
         for k in range(3):
             h[i, k] = hi[k]
             u[i, k] = ui[k]
-    if e is not None:
-        r1 = add(r1, v3(e, EF0))
-        r2 = add(r2, v3(e, EM0))
+    r1 = with_payload_force(r1, e)
+    r2 = with_payload_torque(r2, e)
     # block elimination: [A11 A12; A12^T A22] [a; dOm0] = [r1; r2]
     A11i = inv3(A11)
     Y = mm(A11i, A12)                                                      # A11^-1 A12
@@ -298,14 +340,12 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
         c = link_accel(s, P, i, a, dOm0, h)
         dq = cross(w, q)
         dw = sub(scl(1.0 / li, cross(q, c)), scl(1.0 / (mi * li), cross(q, v3(u[i], 0))))
-        if att is not None:
-            if att[i] == 0.0:                # released: the link state is frozen
-                dq = (0.0, 0.0, 0.0)
-                dw = (0.0, 0.0, 0.0)
+        if not is_attached(att, i):          # released: the link state is frozen
+            dq = (0.0, 0.0, 0.0)
+            dw = (0.0, 0.0, 0.0)
         dR = mhat(m9(s, o + R_), Om)
         Mi = (U[i, 1], U[i, 2], U[i, 3])
-        if e is not None:
-            Mi = add(Mi, v3(e, EQUADS + EQUAD * i + EM))
+        Mi = with_quad_torque(Mi, e, i)
         dOm = mv(m9(P, op + PJI), sub(Mi, cross(Om, mv(m9(P, op + PJ), Om))))
         for k in range(3):
             ds[o + Q + k] = dq[k]
@@ -322,10 +362,9 @@ def tensions_row(s, U, P, T, h, u, e, att):
     released quad)."""
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     for i in range(n_quads(P)):
-        if att is not None:
-            if att[i] == 0.0:
-                T[i] = 0.0
-                continue
+        if not is_attached(att, i):
+            T[i] = 0.0
+            continue
         _, mi, li = quad_params(P, i)
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
@@ -431,22 +470,25 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
 # ----------------------------------------------------------------------------- batched
 # Every batched entry takes P as (Bp, LP), E as (Be, 6 + 6 n) and A as (Ba, n), each with
 # 1 row (shared by all systems) or B rows; E and A may be None (absent).
-@njit(**_JIT)
 def row(X, b):
-    """Row b of a per-system array, or its only row when it has one (None stays None)."""
+    """Row b of a per-system array, or its only row when it has one; None stays None."""
     if X is None:
         return None
-    if X.shape[0] == 1:
-        return X[0]
-    return X[b]
+    return X[0] if X.shape[0] == 1 else X[b]
 
 
-@njit(**_JIT)
-def is_attached(att, i):
-    """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
-    if att is None:
-        return True
-    return att[i] != 0.0
+@overload(row, jit_options=_JIT)
+def _row(X, b):
+    # chosen by type at compile time: a plain ``if X is None`` inside one njit function would
+    # make the result Optional for arrays too, and every use of the row would pay for it
+    if isinstance(X, types.NoneType):
+        return lambda X, b: None
+
+    def impl(X, b):
+        if X.shape[0] == 1:
+            return X[0]
+        return X[b]
+    return impl
 
 
 @njit(**_JIT)
@@ -462,13 +504,14 @@ def _step_rows(S, U, P, dt, substeps, E, A, lo, hi):
 
 
 @njit(**_JIT)
-def step_serial(S, U, P, dt, substeps, E, A):
-    """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S."""
+def step_serial(S, U, P, dt, substeps, E=None, A=None):
+    """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
+    E (wrench) and A (attached flags) optional (None: absent)."""
     _step_rows(S, U, P, dt, substeps, E, A, 0, S.shape[0])
 
 
 @njit(parallel=True, **_JIT)
-def step_parallel(S, U, P, dt, substeps, E, A, nchunks):
+def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
     """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads."""
     B = S.shape[0]
     for c in prange(nchunks):

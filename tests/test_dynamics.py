@@ -589,8 +589,8 @@ def test_parallel_kernel_equals_serial_kernel_large_batch():
     P = kernel.pack_params(p)[None]
     S1 = st.data.copy()
     S2 = st.data.copy()
-    kernel.step_serial(S1, U, P, 0.005, 2, None, None)
+    kernel.step_serial(S1, U, P, 0.005, 2)
     for nchunks in (1, 7, 64):
         S2[...] = st.data
-        kernel.step_parallel(S2, U, P, 0.005, 2, None, None, nchunks)
+        kernel.step_parallel(S2, U, P, 0.005, 2, nchunks)
         assert np.array_equal(S1, S2), nchunks

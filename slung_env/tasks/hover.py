@@ -71,7 +71,7 @@ from numba import njit
 
 from .. import fields as F
 from .. import kernel as K
-from .base import NON_FINITE, OK, Task, run_rows
+from .base import NON_FINITE, OK, Task
 
 _JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 
@@ -162,8 +162,9 @@ def observe_rows(lo, hi, args):
 
 @njit(**_JIT)
 def reward_rows(lo, hi, args):
-    """The team reward ``exp(-cost)`` of rows [lo, hi) (0 where NON_FINITE)."""
-    S, U, TGT, w, FH, MMAX, code, R = args
+    """The team reward ``exp(-cost)`` and its named terms of rows [lo, hi) (reward 0
+    where NON_FINITE, terms kept)."""
+    S, U, TGT, w, FH, MMAX, code, R, C = args
     n = U.shape[1]
     for b in range(lo, hi):
         if code[b] == NON_FINITE:
@@ -192,40 +193,35 @@ def reward_rows(lo, hi, args):
                           + w[7] * K.dot(Om, Om) + w[8] * de * de + w[9] * mn)
         cost += quad_cost / n
         R[b] = math.exp(-cost)
+        _terms(s, U[b], TGT[b], w, fhb, mmb, C[b], n)
 
 
 @njit(**_JIT)
-def reward_terms_rows(lo, hi, args):
-    """The named cost terms (``REWARD_TERMS``) of rows [lo, hi); their sum is the cost
-    (to rounding: ``reward_rows`` computes it in its own order)."""
-    S, U, TGT, w, FH, MMAX, code, C = args
-    n = U.shape[1]
-    for b in range(lo, hi):
-        if code[b] == NON_FINITE:
-            continue
-        s, fhb, mmb, c = S[b], K.row(FH, b), K.row(MMAX, b), C[b]
-        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
-        c[0] = w[0] * K.dot(ex, ex)
-        c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
-        c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
-        c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
-        for k in range(4, 10):
-            c[k] = 0.0
-        for i in range(n):
-            o = K.PAYLOAD + K.QUAD * i
-            wi = K.v3(s, o + K.W)
-            Om = K.v3(s, o + K.OM)
-            fh = fhb[i]
-            de = (U[b, i, 0] - fh) / fh
-            mn = 0.0
-            for k in range(3):
-                mn += (U[b, i, 1 + k] / mmb[i, k]) ** 2
-            c[4] += w[4] * (1.0 - s[o + K.Q + 2]) / n
-            c[5] += w[5] * K.dot(wi, wi) / n
-            c[6] += w[6] * (1.0 - s[o + K.R_ + 8]) / n
-            c[7] += w[7] * K.dot(Om, Om) / n
-            c[8] += w[8] * de * de / n
-            c[9] += w[9] * mn / n
+def _terms(s, Ub, tgt, w, fhb, mmb, c, n):
+    """The named cost terms (``REWARD_TERMS``) of one system into ``c``; their sum is the
+    cost (to rounding: ``reward_rows`` computes it in its own order)."""
+    ex = K.sub(K.v3(s, K.X0), K.v3(tgt, 0))
+    c[0] = w[0] * K.dot(ex, ex)
+    c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
+    c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
+    c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
+    for k in range(4, 10):
+        c[k] = 0.0
+    for i in range(n):
+        o = K.PAYLOAD + K.QUAD * i
+        wi = K.v3(s, o + K.W)
+        Om = K.v3(s, o + K.OM)
+        fh = fhb[i]
+        de = (Ub[i, 0] - fh) / fh
+        mn = 0.0
+        for k in range(3):
+            mn += (Ub[i, 1 + k] / mmb[i, k]) ** 2
+        c[4] += w[4] * (1.0 - s[o + K.Q + 2]) / n
+        c[5] += w[5] * K.dot(wi, wi) / n
+        c[6] += w[6] * (1.0 - s[o + K.R_ + 8]) / n
+        c[7] += w[7] * K.dot(Om, Om) / n
+        c[8] += w[8] * de * de / n
+        c[9] += w[9] * mn / n
 
 
 @njit(**_JIT)
@@ -343,14 +339,13 @@ class HoverTask(Task):
                                 [self.rngs[b] for b in idx])
 
     def observe(self, v):
-        run_rows(observe_rows, v.B, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
-                                     v.global_state, v.quad_pos, v.quad_vel))
+        return ((observe_rows, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
+                                v.global_state, v.quad_pos, v.quad_vel)),)
 
     def compute_reward(self, v):
-        args = (v.S, v.inputs, v.target, self._weights, v.hover_f, v.M_max, v.code)
-        run_rows(reward_rows, v.B, args + (v.reward,))
-        run_rows(reward_terms_rows, v.B, args + (v.reward_terms,))
+        return ((reward_rows, (v.S, v.inputs, v.target, self._weights, v.hover_f, v.M_max,
+                               v.code, v.reward, v.reward_terms)),)
 
     def terminate(self, v):
-        run_rows(terminate_rows, v.B, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
-                                       v.attached, v.code))
+        return ((terminate_rows, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
+                                  v.attached, v.code)),)
