@@ -8,11 +8,16 @@ not recover, which is what the learned and classical controllers are for.
 CLI::
 
     python -m agents.constant_thrust [--n 3] [--duration 10] [--dt 0.005] [--plot FILE]
+                                     [--link-tilt-deg 0]
+
+``--link-tilt-deg`` (and ``link_tilt`` in rad in the API) checks the tilted-link
+equilibrium instead (``docs/tilted_links.md``).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from dataclasses import dataclass, field
 
@@ -33,15 +38,17 @@ class ConstantThrustPolicy(Policy):
 
     On an env it is the zero action in normalized mode and ``(f_hover, 0, 0, 0)`` in
     physical mode. ``inputs()`` gives the physical inputs ``(f (n,), M (n, 3))``.
-    ``params`` is optional for env use (the task's own parameters are used there).
+    ``params`` is optional for env use (the task's own parameters are used there);
+    ``link_tilt`` (rad) picks the tilted-link hover thrusts (on an env: the config's
+    ``hover_link_tilt_deg`` through ``config.hover_thrusts``).
     """
 
     name = "constant_thrust"
 
-    def __init__(self, params: SystemParams | None = None):
+    def __init__(self, params: SystemParams | None = None, link_tilt: float = 0.0):
         self.params = params
         if params is not None:
-            self.f = hover_thrusts(params)
+            self.f = hover_thrusts(params, link_tilt=link_tilt)
             self.M = np.zeros((params.n, 3))
 
     def act_task(self, task) -> np.ndarray:
@@ -84,18 +91,24 @@ class HoverCheckResult:
 
 
 def hover_check(params: SystemParams, duration: float = 10.0, dt: float = DEFAULT_DT,
-                tol: float = HOVER_TOL, f=None, x0=(0.0, 0.0, 0.0)) -> HoverCheckResult:
+                tol: float = HOVER_TOL, f=None, x0=(0.0, 0.0, 0.0), link_tilt: float = 0.0,
+                R=None) -> HoverCheckResult:
     """Roll out the constant-thrust baseline from the hover layout and measure the drift.
 
     ``f`` (N, shape (n,)) overrides the thrusts (e.g. equal thrusts on an asymmetric layout,
-    which must FAIL). Passes when every drift is below ``tol``.
+    which must FAIL). ``link_tilt`` (rad): start from the tilted-link equilibrium with its
+    thrusts (``hover_state`` / ``hover_thrusts``); ``R`` (n, 3, 3) overrides the start's
+    quad attitudes (e.g. level quads on tilted links, which must FAIL). Passes when every
+    drift is below ``tol``.
     """
     if not (np.isfinite(duration) and duration > 0):
         raise ValueError(f"duration must be a finite number > 0 (s), got {duration!r}")
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
-    start = hover_state(params, x0)
-    policy = ConstantThrustPolicy(params)
+    start = hover_state(params, x0, link_tilt=link_tilt)
+    if R is not None:
+        start.R[...] = np.asarray(R, dtype=np.float64)
+    policy = ConstantThrustPolicy(params, link_tilt=link_tilt)
     U = policy.packed_inputs()
     if f is not None:
         f = np.asarray(f, dtype=np.float64)
@@ -121,6 +134,12 @@ def hover_check(params: SystemParams, duration: float = 10.0, dt: float = DEFAUL
                             np.arange(steps + 1) * dt, states)
 
 
+def _tilt_deg(value: float) -> float:
+    from slung_env.design.layouts import check_link_tilt
+
+    return check_link_tilt(value, "--link-tilt-deg", "deg")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -129,10 +148,13 @@ def main(argv=None) -> int:
     ap.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"step in s (default {DEFAULT_DT})")
     ap.add_argument("--tol", type=float, default=HOVER_TOL, help="pass/fail tolerance (m, rad)")
     ap.add_argument("--plot", metavar="FILE", help="save the time-series figure (PNG)")
+    ap.add_argument("--link-tilt-deg", type=float, default=0.0, metavar="DEG",
+                    help="links tilted outward by DEG in [0, 90) (default 0: vertical)")
     args = ap.parse_args(argv)
     try:
         params = SystemParams.paper_example(args.n)
-        res = hover_check(params, args.duration, args.dt, args.tol)
+        res = hover_check(params, args.duration, args.dt, args.tol,
+                          link_tilt=math.radians(_tilt_deg(args.link_tilt_deg)))
     except ValueError as exc:
         ap.error(str(exc))
     print(res.report())

@@ -15,7 +15,7 @@ __version__ = "0.1.0"
 _EXPORTS = {
     "params": ("PayloadParams", "QuadParams", "SystemParams"),
     "dynamics": ("SlungState", "derivatives", "energy", "hover_state", "hover_tensions",
-                 "hover_thrusts", "quad_positions", "step", "tensions"),
+                 "hover_thrusts", "quad_positions", "static_tensions", "step", "tensions"),
     "config": ("EnvConfig",),
     "tasks": ("make_task", "register_task", "task_names"),
     "tasks.base": ("Task",),

@@ -345,38 +345,143 @@ def vector_angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 # --------------------------------------------------------------------------- hover
-def hover_state(params: SystemParams, x0=(0.0, 0.0, 0.0)) -> SlungState:
-    """The hover configuration: payload at ``x0`` (m), identity attitudes, links vertical
-    (``q_i = e3``, quads directly above their attachment points), all velocities zero."""
+def hover_state(params: SystemParams, x0=(0.0, 0.0, 0.0), link_tilt: float = 0.0,
+                q=None) -> SlungState:
+    """The hover equilibrium: payload at ``x0`` (m) with ``R0 = I``, all velocities zero.
+
+    Default (``link_tilt = 0``, ``q`` None): links vertical (``q_i = e3``, quads directly
+    above their attachment points), identity attitudes.
+
+    ``link_tilt`` (rad, in [0, pi/2)): links tilted by that angle radially outward from
+    the payload's centre of mass (``design.layouts.link_directions``); ``q`` (n, 3): any
+    given unit link directions instead. Then each quad's attitude is aligned with its
+    required thrust, ``f_i R_i e3 = m_i g e3 + T_i q_i`` (``T`` from ``hover_tensions``),
+    with its heading ``R_i e1`` the inertial x axis projected onto the plane normal to
+    ``R_i e3`` (the heading closest to e1; the geometric controller's choice too). See
+    ``docs/tilted_links.md``.
+    """
     x0 = np.asarray(x0, dtype=np.float64)
     if x0.shape != (3,) or not np.all(np.isfinite(x0)):
         raise ValueError(f"x0 must be 3 finite numbers (m), got {x0!r}")
     n = params.n
-    q = np.zeros((n, 3))
-    q[:, 2] = 1.0
-    return SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q, np.zeros((n, 3)),
-                      np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3)))
+    q_dir = _link_directions(params, link_tilt, q)
+    if q_dir is None:
+        q = np.zeros((n, 3))
+        q[:, 2] = 1.0
+        return SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q, np.zeros((n, 3)),
+                          np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3)))
+    thrust = _thrust_vectors(params, q_dir)
+    R = thrust_attitudes(thrust / np.linalg.norm(thrust, axis=1, keepdims=True))
+    return SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q_dir, np.zeros((n, 3)), R,
+                      np.zeros((n, 3)))
 
 
-def hover_tensions(params: SystemParams) -> np.ndarray:
-    """Static link tensions T (N) holding the payload at hover (links vertical).
+def hover_tensions(params: SystemParams, link_tilt: float = 0.0, q=None) -> np.ndarray:
+    """Static link tensions T (N) holding the payload at hover.
 
-    Solves ``sum T_i = m0 g`` and ``sum T_i rho_i,xy = 0`` (zero net moment about the
-    payload centre of mass) with ``T >= 0``, taking the minimum-norm solution where several
-    exist. Raises ``ValueError`` where none exists: the payload centre of mass lies outside
-    the convex hull of the attachment points.
+    Links vertical (the default): solves ``sum T_i = m0 g`` and ``sum T_i rho_i,xy = 0``
+    (zero net moment about the payload centre of mass) with ``T >= 0``, taking the
+    minimum-norm solution where several exist. Raises ``ValueError`` where none exists: the
+    payload centre of mass lies outside the convex hull of the attachment points.
+
+    Tilted (``link_tilt`` rad, radially outward) or given directions ``q`` (n, 3): the
+    6 x n static balance of the payload (``R0 = I``), force and moment about its centre
+    of mass, horizontal components included::
+
+        sum_i T_i q_i = m0 g e3,        sum_i T_i rho_i x q_i = 0,
+
+    solved for the minimum-norm ``T >= 0`` (``min_norm_nonneg``); ``ValueError`` where no
+    non-negative solution exists (e.g. radial tilts of an irregular triangle, or links
+    whose lines of action cannot balance the weight).
     """
-    A = np.vstack([np.ones(params.n), params.rho[:, 0], params.rho[:, 1]])
-    b = np.array([params.m0 * params.g, 0.0, 0.0])
-    return min_norm_nonneg(A, b, what="hover tensions", hint=(
-        "no non-negative link tensions hold the payload at hover: its centre of mass "
-        "(the origin of the payload frame) lies outside the convex hull of the attachment "
-        f"points rho[:, :2] = {params.rho[:, :2].round(6).tolist()}"))
+    q_dir = _link_directions(params, link_tilt, q)
+    if q_dir is None:
+        A = np.vstack([np.ones(params.n), params.rho[:, 0], params.rho[:, 1]])
+        b = np.array([params.m0 * params.g, 0.0, 0.0])
+        return min_norm_nonneg(A, b, what="hover tensions", hint=(
+            "no non-negative link tensions hold the payload at hover: its centre of mass "
+            "(the origin of the payload frame) lies outside the convex hull of the "
+            f"attachment points rho[:, :2] = {params.rho[:, :2].round(6).tolist()}"))
+    return static_tensions(params, q_dir)
 
 
-def hover_thrusts(params: SystemParams) -> np.ndarray:
-    """Thrust f_i = m_i g + T_i (N) of each quad at hover, T from ``hover_tensions``."""
-    return params.m * params.g + hover_tensions(params)
+def static_tensions(params: SystemParams, q) -> np.ndarray:
+    """Minimum-norm non-negative tensions T (N) of links along unit directions ``q``
+    (n, 3; inertial, payload at ``R0 = I``) that hold the payload still: the 6 x n balance
+    ``[q_i; rho_i x q_i] T = (m0 g e3, 0)``. ``ValueError`` where none exists."""
+    q = _check_directions(params, q)
+    A = np.vstack([q.T, np.cross(params.rho, q).T])
+    b = np.zeros(6)
+    b[2] = params.m0 * params.g
+    return min_norm_nonneg(A, b, what="static link tensions", hint=(
+        "no non-negative link tensions along the given link directions hold the payload "
+        "still (force and moment about its centre of mass, horizontal components included): "
+        f"q = {q.round(6).tolist()}, rho = {params.rho.round(6).tolist()}"))
+
+
+def hover_thrusts(params: SystemParams, link_tilt: float = 0.0, q=None) -> np.ndarray:
+    """Thrust f_i (N) of each quad at hover: ``m_i g + T_i`` with vertical links (the
+    default), ``|m_i g e3 + T_i q_i|`` with tilted (``link_tilt``, rad) or given (``q``)
+    links; T from ``hover_tensions``."""
+    q_dir = _link_directions(params, link_tilt, q)
+    if q_dir is None:
+        return params.m * params.g + hover_tensions(params)
+    return np.linalg.norm(_thrust_vectors(params, q_dir), axis=1)
+
+
+def thrust_attitudes(b3: np.ndarray, heading=(1.0, 0.0, 0.0)) -> np.ndarray:
+    """Attitudes R (n, 3, 3) with ``R e3 = b3`` (unit rows of ``b3``, (n, 3)) and
+    ``R e1`` the ``heading`` (inertial) projected onto the plane normal to ``b3`` (e2 where
+    the heading is within 1e-6 of ``b3``'s line). ``b3 = e3`` gives the identity."""
+    b3 = np.asarray(b3, dtype=np.float64)
+    h = np.asarray(heading, dtype=np.float64)
+    b1 = h[None] - (b3 @ h)[:, None] * b3
+    nb = np.linalg.norm(b1, axis=1)
+    bad = nb <= 1e-6
+    if np.any(bad):
+        e2 = np.array([0.0, 1.0, 0.0])
+        b1[bad] = e2 - (b3[bad] @ e2)[:, None] * b3[bad]
+        nb[bad] = np.linalg.norm(b1[bad], axis=1)
+    b1 /= nb[:, None]
+    b2 = np.cross(b3, b1)
+    return np.stack([b1, b2, b3], axis=-1)
+
+
+def _thrust_vectors(params: SystemParams, q: np.ndarray) -> np.ndarray:
+    """``f_i R_i e3 = m_i g e3 + T_i q_i`` (n, 3) at the static hover with directions q."""
+    T = static_tensions(params, q)
+    v = T[:, None] * q
+    v[:, 2] += params.m * params.g
+    return v
+
+
+def _link_directions(params: SystemParams, link_tilt, q):
+    """The hover link directions (n, 3), or None for the vertical default (links
+    ``e3``: the original, bit-identical code path)."""
+    from .design.layouts import check_link_tilt, link_directions
+
+    theta = check_link_tilt(link_tilt)
+    if q is not None:
+        if theta != 0.0:
+            raise ValueError("give either link_tilt or q (link directions), not both")
+        q = _check_directions(params, q)
+        return None if np.all(q == np.array([0.0, 0.0, 1.0])) else q
+    return None if theta == 0.0 else link_directions(params.rho, theta)
+
+
+def _check_directions(params: SystemParams, q) -> np.ndarray:
+    try:
+        q = np.array(q, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"q (link directions) must be numeric, got {q!r}") from None
+    if q.shape != (params.n, 3) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q (link directions) must be a finite array of shape "
+                         f"({params.n}, 3), got shape {q.shape}")
+    err = np.abs(np.linalg.norm(q, axis=1) - 1.0)
+    if np.any(err > 1e-9):
+        raise ValueError(f"q (link directions) must be unit vectors (|q_i| = 1 to 1e-9), got "
+                         f"norms {np.linalg.norm(q, axis=1).round(12).tolist()}")
+    return q
 
 
 def min_norm_nonneg(A: np.ndarray, b: np.ndarray, what: str = "solution", hint: str = "",

@@ -9,6 +9,10 @@ quad hovering on a vertical link of length l sits at ``rho_i - l e3``.
 ``attachment_points``, ``side_length``
     The hover layouts: ``"paper"`` (spec section 1, the default) and ``"max_spread"`` (the
     largest centred regular polygon, over rotations, inside the top face; section 3).
+``check_link_tilt``, ``link_directions``, ``quad_polygon_side``, ``fit_tilt``
+    Tilted links (``docs/tilted_links.md``): each link leaves its attachment point tilted by
+    ``theta`` from the vertical, radially outward from the payload's centre of mass, so the
+    quads sit on a polygon of circumradius ``r + l sin(theta)``.
 
 Only numpy: ``slung_env.params`` imports this module, so it imports nothing of the package.
 """
@@ -169,3 +173,88 @@ def side_length(n: int, dims: Sequence[float], layout: str = "paper") -> float:
         return 0.0
     x, y = _vertices(n, W, H, layout, np.arange(2))
     return float(np.linalg.norm([x[1] - x[0], y[1] - y[0]]))
+
+
+# =========================================================================== tilted links
+def check_link_tilt(value, name: str = "link_tilt", unit: str = "rad") -> float:
+    """A link tilt angle in [0, 90 degrees), as a float in ``unit`` ("rad" or "deg"); else
+    ValueError naming ``name`` and the allowed range."""
+    top = 90.0 if unit == "deg" else math.pi / 2.0
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    x = float(value) if ok else math.nan
+    if not (math.isfinite(x) and 0.0 <= x < top):
+        rng = "[0, 90) degrees" if unit == "deg" else "[0, pi/2) rad (0 <= tilt < 90 degrees)"
+        raise ValueError(f"{name} must be a finite angle in {rng}, got {value!r}")
+    return x
+
+
+def link_directions(rho, link_tilt: float) -> np.ndarray:
+    """Unit link directions ``q_i`` (n, 3), inertial with ``R0 = I``, for links tilted by
+    ``link_tilt`` (rad) radially outward from the payload's centre of mass::
+
+        q_i = cos(theta) e3 - sin(theta) u_i,    u_i = rho_i,xy / |rho_i,xy|
+
+    (``q_i`` points FROM quad i TO its attachment point, e3 down, so the quad sits at
+    ``rho_i - l q_i = rho_i + l sin(theta) u_i - l cos(theta) e3``: outward and above).
+    ``link_tilt = 0`` gives ``q_i = e3`` exactly. A tilt > 0 needs every attachment point
+    off the vertical through the centre of mass (else ValueError).
+    """
+    rho = np.asarray(rho, dtype=np.float64)
+    theta = check_link_tilt(link_tilt)
+    q = np.zeros((rho.shape[0], 3))
+    q[:, 2] = 1.0
+    if theta == 0.0:
+        return q
+    r = np.hypot(rho[:, 0], rho[:, 1])
+    scale = max(float(np.max(np.abs(rho))), 1e-300)
+    if np.any(r <= 1e-12 * scale):
+        bad = np.flatnonzero(r <= 1e-12 * scale).tolist()
+        raise ValueError(f"link_tilt = {link_tilt!r} > 0 needs every attachment point off the "
+                         "vertical through the payload's centre of mass (the outward direction "
+                         f"is undefined for rho{bad} = {rho[bad].round(6).tolist()}); use "
+                         "link_tilt = 0")
+    s, c = math.sin(theta), math.cos(theta)
+    q[:, 0] = -s * rho[:, 0] / r
+    q[:, 1] = -s * rho[:, 1] / r
+    q[:, 2] = c
+    return q
+
+
+def quad_polygon_side(n: int, dims: Sequence[float], layout: str = "paper",
+                      link_tilt: float = 0.0, l: float = 1.0) -> float:
+    """Distance (m) between adjacent QUADS of the layout with links of length ``l`` (m)
+    tilted by ``link_tilt`` (rad): both layouts are centred regular polygons, so the quads
+    sit on one of circumradius ``r + l sin(theta)`` and the side scales by
+    ``(r + l sin(theta)) / r``. ``link_tilt = 0`` is ``side_length`` exactly."""
+    side = side_length(n, dims, layout)
+    theta = check_link_tilt(link_tilt)
+    if theta == 0.0 or n == 1:
+        return side
+    r = side / (2.0 * math.sin(math.pi / n))
+    return side * (r + l * math.sin(theta)) / r
+
+
+def fit_tilt(n: int, dims: Sequence[float], d_safe: float, layout: str = "paper",
+             l: float = 1.0, max_tilt: float = 0.0) -> float | None:
+    """The smallest link tilt (rad) in ``[0, max_tilt]`` at which ``n`` quads on links of
+    length ``l`` (m) are at least ``d_safe`` (m) apart (``quad_polygon_side``), or None.
+
+    0 where the vertical layout already fits; else
+    ``asin((d_safe / (2 sin(pi/n)) - r) / l)`` (r the attachment circumradius), raised to
+    the least float at which ``quad_polygon_side >= d_safe`` holds in floating point.
+    """
+    n = _check_n(n)
+    if n == 1 or side_length(n, dims, layout) >= d_safe:
+        return 0.0
+    side = side_length(n, dims, layout)
+    r = side / (2.0 * math.sin(math.pi / n))
+    need = (d_safe / (2.0 * math.sin(math.pi / n)) - r) / l
+    if need >= 1.0:
+        return None
+    theta = math.asin(need)
+    while quad_polygon_side(n, dims, layout, theta, l) < d_safe:
+        theta = math.nextafter(theta, math.inf)
+    while theta > 0.0 and quad_polygon_side(n, dims, layout, math.nextafter(theta, 0.0),
+                                            l) >= d_safe:
+        theta = math.nextafter(theta, 0.0)
+    return theta if theta <= max_tilt else None

@@ -1,0 +1,192 @@
+"""Tilted links (issue 16, ``docs/tilted_links.md``): the equilibrium, the sizing with tilt,
+the engine-out LP along given directions, the config / tasks / controller.
+
+Every expected value is derived by hand in the comment next to it. Conventions: e3 DOWN,
+``q_i`` FROM quad i TO its attachment point, link force on the payload ``-T_i q_i``, on the
+quad ``+T_i q_i``, thrust force ``-f_i R_i e3``.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from agents.constant_thrust import hover_check
+from slung_env import dynamics as dyn
+from slung_env.params import G, QuadParams, SystemParams
+
+E3 = np.array([0.0, 0.0, 1.0])
+TILTS_DEG = (10.0, 30.0, 45.0)
+
+
+def _params(rho, m0=1.5, m=0.755, l=1.0):
+    return SystemParams(m0, np.diag([0.2, 0.3, 0.4]), rho, m, QuadParams.paper().J, l)
+
+
+def _balance(p, q, T):
+    """Net force and moment (about the CoM) on the payload at R0 = I: gravity + links."""
+    F = p.m0 * p.g * E3 - np.sum(T[:, None] * q, axis=0)
+    M = -np.sum(np.cross(p.rho, T[:, None] * q), axis=0)
+    return F, M
+
+
+# =========================================================================== equilibrium
+@pytest.mark.parametrize("n", [1, 2, 3, 6])
+def test_zero_tilt_is_the_vertical_path_bit_for_bit(n):
+    p = SystemParams.paper_example(n)
+    ref = dyn.hover_state(p)
+    assert np.array_equal(dyn.hover_state(p, link_tilt=0.0).data, ref.data)
+    assert np.array_equal(dyn.hover_state(p, link_tilt=0).data, ref.data)
+    assert np.array_equal(dyn.hover_state(p, q=np.tile(E3, (n, 1))).data, ref.data)
+    assert np.array_equal(dyn.hover_thrusts(p, link_tilt=0.0), p.m * p.g + dyn.hover_tensions(p))
+    assert np.array_equal(ref.q, np.tile(E3, (n, 1))) and np.array_equal(ref.R[0], np.eye(3))
+
+
+@pytest.mark.parametrize("n", range(2, 17))
+@pytest.mark.parametrize("deg", TILTS_DEG)
+def test_regular_tilted_equilibrium_hand_derived(n, deg):
+    # Regular layout, equal quads: the links q_i = cos(t) e3 - sin(t) u_i (u_i outward
+    # unit radial) carry equal tensions T with n T cos(t) = m0 g (vertical balance); the
+    # horizontal pulls sum T sin(t) u_i = 0 and the moments cancel by symmetry. Each quad
+    # needs f R e3 = m g e3 + T q, |.| = hypot(m g + m0 g / n, m0 g tan(t) / n), and sits
+    # at rho_i - l q_i: on the circle of radius r + l sin(t), l cos(t) above the top face.
+    p = SystemParams.paper_example(n)
+    t = math.radians(deg)
+    T = p.m0 * p.g / (n * math.cos(t))
+    s = dyn.hover_state(p, link_tilt=t)
+    r = np.hypot(p.rho[:, 0], p.rho[:, 1])
+    u = np.stack([p.rho[:, 0] / r, p.rho[:, 1] / r, np.zeros(n)], axis=1)
+    np.testing.assert_allclose(s.q, math.cos(t) * E3 - math.sin(t) * u, rtol=0, atol=1e-15)
+    f = dyn.hover_thrusts(p, link_tilt=t)
+    np.testing.assert_allclose(f, math.hypot(p.m[0] * G + p.m0 * G / n,
+                                             p.m0 * G * math.tan(t) / n), rtol=1e-14)
+    # the acceptance check: the simulator's tensions at the equilibrium, to 1e-12
+    np.testing.assert_allclose(dyn.tensions(p, s, f), T, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(dyn.hover_tensions(p, link_tilt=t), T, rtol=0, atol=1e-12)
+    # attitudes: R e3 along the required thrust, heading = e1 projected (max R e1 . e1)
+    b3 = p.m[:, None] * G * E3 + T * s.q
+    b3 /= np.linalg.norm(b3, axis=1, keepdims=True)
+    np.testing.assert_allclose(s.R[:, :, 2], b3, rtol=0, atol=1e-15)
+    b1 = np.array([1.0, 0, 0]) - b3[:, :1] * b3
+    np.testing.assert_allclose(s.R[:, :, 0], b1 / np.linalg.norm(b1, axis=1, keepdims=True),
+                               rtol=0, atol=1e-15)
+    np.testing.assert_allclose(np.swapaxes(s.R, 1, 2) @ s.R, np.broadcast_to(np.eye(3), s.R.shape),
+                               atol=1e-15)
+    np.testing.assert_allclose(np.linalg.det(s.R), 1.0, atol=1e-15)
+    x = dyn.quad_positions(p, s)
+    np.testing.assert_allclose(np.hypot(x[:, 0], x[:, 1]), r + math.sin(t), rtol=1e-14)
+    np.testing.assert_allclose(x[:, 2], p.rho[:, 2] - math.cos(t), rtol=1e-14)
+    # every derivative vanishes at the equilibrium (to rounding)
+    d = dyn.derivatives(p, s, f, np.zeros((n, 3)))
+    assert np.max(np.abs(d.data)) < 1e-13
+
+
+@pytest.mark.parametrize("deg", TILTS_DEG)
+def test_constant_thrust_holds_the_tilted_equilibrium(deg):
+    # the acceptance check: drift < 1e-10 over 10 s for n = 2..16 (the tilted equilibrium
+    # is a strict minimum of the potential of the constant forces: see docs)
+    for n in range(2, 17):
+        res = hover_check(SystemParams.paper_example(n), link_tilt=math.radians(deg))
+        assert res.passed, (n, deg, res.max_drift)
+        assert max(res.max_drift.values()) < 1e-10
+
+
+def test_negative_control_tilted_links_with_vertical_thrusts_drift():
+    # Tilted links with the vertical case's thrusts (magnitudes m g + T_vertical, level
+    # quads): nothing balances the inward horizontal pull of the links; it must FAIL, by
+    # far. With the tilted attitudes but the vertical magnitudes it fails too (too little
+    # lift along the tilted thrust axes).
+    n, t = 8, math.radians(30)
+    p = SystemParams.paper_example(n)
+    level = hover_check(p, link_tilt=t, f=dyn.hover_thrusts(p), R=np.broadcast_to(np.eye(3), (n, 3, 3)))
+    assert not level.passed and level.max_drift["link_direction"] > 0.1
+    short = hover_check(p, link_tilt=t, f=dyn.hover_thrusts(p))
+    assert not short.passed and short.max_drift["payload_position"] > 0.1
+
+
+def test_irregular_triangle_hand_derived():
+    # Links along q_i = -rho_i / |rho_i| all pass through the centre of mass, so their
+    # moments vanish; the force balance sum T_i q_i = m0 g e3 then reads, with
+    # T_i = W w_i |rho_i|: horizontal sum w_i rho_i,xy = 0 (w = barycentric coordinates of
+    # the origin in the triangle) and vertical W sum w_i (Z/2) = m0 g. For
+    # A = (0.3, 0), B = (-0.1, 0.2), C = (-0.1, -0.1): x: 0.3 wA = 0.1 (1 - wA) -> wA = 1/4;
+    # y: 0.2 wB = 0.1 wC, wB + wC = 3/4 -> wB = 1/4, wC = 1/2. Z/2 = 0.1 -> W = 10 m0 g.
+    # n = 3 unknowns, rank 3: the solution is unique (so also the minimum-norm one).
+    rho = np.array([[0.3, 0.0, -0.1], [-0.1, 0.2, -0.1], [-0.1, -0.1, -0.1]])
+    p = _params(rho)
+    q = -rho / np.linalg.norm(rho, axis=1, keepdims=True)
+    expect = 10 * p.m0 * G * np.array([0.25, 0.25, 0.5]) * np.linalg.norm(rho, axis=1)
+    T = dyn.hover_tensions(p, q=q)
+    np.testing.assert_allclose(T, expect, rtol=1e-13)
+    F, M = _balance(p, q, T)
+    assert np.max(np.abs(F)) < 1e-12 and np.max(np.abs(M)) < 1e-12
+    s = dyn.hover_state(p, q=q)
+    f = dyn.hover_thrusts(p, q=q)
+    np.testing.assert_allclose(f, np.linalg.norm(p.m[:, None] * G * E3 + expect[:, None] * q,
+                                                 axis=1), rtol=1e-13)
+    np.testing.assert_allclose(dyn.tensions(p, s, f), expect, rtol=0, atol=1e-12)
+    d = dyn.derivatives(p, s, f, np.zeros((3, 3)))
+    assert np.max(np.abs(d.data)) < 1e-12
+    # the same links tilted radially instead: the horizontal balance sum T_i u_i = 0 and
+    # the moment balance sum T_i rho_i,xy = 0 leave no solution for this triangle
+    with pytest.raises(ValueError, match="no non-negative link tensions"):
+        dyn.hover_tensions(p, link_tilt=0.2)
+
+
+def test_min_norm_among_many_tensions():
+    # n = 5 links through one point C = (0, 0, 0.3) below the CoM axis' attachment plane
+    # (every moment about C vanishes, so about the CoM too, since the weight passes through
+    # C): 3 force equations, 5 unknowns. The answer is the minimum-norm non-negative one:
+    # balance holds, and where all T > 0 it lies in the row space of the balance matrix.
+    rng = np.random.default_rng(3)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, 5))
+    rho = np.stack([0.3 * np.cos(ang), 0.25 * np.sin(ang), np.full(5, -0.1)], axis=1)
+    p = _params(rho)
+    C = np.array([0.0, 0.0, 0.3])
+    q = (C - rho) / np.linalg.norm(C - rho, axis=1, keepdims=True)
+    T = dyn.hover_tensions(p, q=q)
+    F, M = _balance(p, q, T)
+    assert np.max(np.abs(F)) < 1e-12 and np.max(np.abs(M)) < 1e-12
+    A = np.vstack([q.T, np.cross(rho, q).T])
+    if np.all(T > 0):
+        y = np.linalg.lstsq(A.T, T, rcond=None)[0]
+        np.testing.assert_allclose(A.T @ y, T, atol=1e-12)
+    assert np.all(T >= 0)
+
+
+def test_no_equilibrium_for_unequal_tilts_of_two_links():
+    # n = 2 at (-a, 0) and (a, 0), tilted outward in the x-z plane by t1 != t2: horizontal
+    # balance T1 sin t1 = T2 sin t2 and the y-moment z (T1 s1 - T2 s2) + a (T1 c1 - T2 c2)
+    # = 0 give T1 c1 = T2 c2 too, so tan t1 = tan t2: no tensions exist.
+    p = _params(np.array([[-0.4, 0.0, -0.1], [0.4, 0.0, -0.1]]))
+    t1, t2 = 0.2, 0.3
+    q = np.array([[math.sin(t1), 0, math.cos(t1)], [-math.sin(t2), 0, math.cos(t2)]])
+    with pytest.raises(ValueError, match="no non-negative link tensions along the given"):
+        dyn.hover_tensions(p, q=q)
+    with pytest.raises(ValueError, match="no non-negative"):
+        dyn.hover_state(p, q=q)
+    q[1] = [-math.sin(t1), 0, math.cos(t1)]                    # equal tilts: fine
+    np.testing.assert_allclose(dyn.hover_tensions(p, q=q), p.m0 * G / (2 * math.cos(t1)),
+                               rtol=1e-13)
+
+
+@pytest.mark.parametrize("bad", [-0.01, math.pi / 2, 2.0, math.nan, math.inf, "0.1", True, None])
+def test_bad_tilt_raises_naming_link_tilt_and_range(bad):
+    p = SystemParams.paper_example(3)
+    for fn in (dyn.hover_state, dyn.hover_thrusts, dyn.hover_tensions):
+        with pytest.raises(ValueError, match=r"link_tilt must be a finite angle in \[0, pi/2\)"):
+            fn(p, link_tilt=bad)
+
+
+def test_bad_directions_and_degenerate_layouts_raise():
+    p = SystemParams.paper_example(3)
+    with pytest.raises(ValueError, match=r"shape \(3, 3\)"):
+        dyn.hover_thrusts(p, q=np.ones((2, 3)))
+    with pytest.raises(ValueError, match="unit vectors"):
+        dyn.hover_thrusts(p, q=np.ones((3, 3)))
+    with pytest.raises(ValueError, match="either link_tilt or q"):
+        dyn.hover_thrusts(p, link_tilt=0.1, q=np.tile(E3, (3, 1)))
+    with pytest.raises(ValueError, match="off the vertical through the payload's centre"):
+        dyn.hover_state(SystemParams.paper_example(1), link_tilt=0.1)
+    np.testing.assert_allclose(dyn.hover_thrusts(SystemParams.paper_example(1)),
+                               (1.5 + 0.755) * G, rtol=1e-15)
