@@ -13,6 +13,11 @@ import pytest
 
 from agents.constant_thrust import hover_check
 from slung_env import dynamics as dyn
+from slung_env.design.cli import main as size_cli
+from slung_env.design.engine_out import engine_out
+from slung_env.design.layouts import (attachment_points, fit_tilt, link_directions,
+                                      quad_polygon_side, side_length)
+from slung_env.design.sizing import size_swarm, thrust_need
 from slung_env.params import G, QuadParams, SystemParams
 
 E3 = np.array([0.0, 0.0, 1.0])
@@ -190,3 +195,173 @@ def test_bad_directions_and_degenerate_layouts_raise():
         dyn.hover_state(SystemParams.paper_example(1), link_tilt=0.1)
     np.testing.assert_allclose(dyn.hover_thrusts(SystemParams.paper_example(1)),
                                (1.5 + 0.755) * G, rtol=1e-15)
+
+
+# =========================================================================== sizing
+# The README worked example: payload 0.3 x 0.3 x 0.1 m, 3 kg; quads 0.12 m, 0.755 kg, 15 N.
+EX = dict(thrust=15.0, quad_radius=0.12, quad_weight=0.755 * G, payload_weight=3.0 * G,
+          dims=(0.3, 0.3, 0.1))
+
+
+def test_worked_example_vertical_fits_too_few():
+    # n0 = ceil(29.43 / (15 - 7.40655) = 3.876) = 4, ns = round(4.8) = 5; d_safe = 0.36 m.
+    # Paper layout: r = 0.15 (n != 3): side(5) = 0.3 sin 36 = 0.1763, side(4) = 0.2121,
+    # and even n = 2 (0.3) and n = 3 (0.3) are too close: n_fit = 1, not feasible.
+    res = size_swarm(**EX)
+    assert (res.n, res.n_min, res.n_safety, res.n_fit, res.scenario) == (0, 4, 5, 1, "infeasible")
+    assert res.link_tilt_deg == 0.0 and res.tilt_note is None
+
+
+def test_worked_example_with_tilt():
+    # ns = 5 needs a quad circumradius 0.36 / (2 sin 36) = 0.306239 m = 0.15 + sin(t):
+    # t = asin(0.156239) = 8.9884 deg <= 30. Thrust need there: T = P / (5 cos t), each quad
+    # hypot(w + P/5, P tan(t) / 5) = hypot(13.29255, 0.93066) = 13.3251 N <= 15: "ok".
+    res = size_swarm(**EX, max_tilt_deg=30.0)
+    t = math.asin(0.36 / (2 * math.sin(math.pi / 5)) - 0.15)
+    assert (res.n, res.scenario) == (5, "ok")
+    assert res.link_tilt_deg == pytest.approx(math.degrees(t), abs=1e-12)
+    assert res.quad_side >= res.d_safe and res.quad_side == pytest.approx(0.36, abs=1e-12)
+    P, w = EX["payload_weight"], EX["quad_weight"]
+    assert res.thrust_need == pytest.approx(math.hypot(w + P / 5, P * math.tan(t) / 5), rel=1e-14)
+    assert res.thrust_need == pytest.approx(13.3251, abs=1e-4)
+    assert res.thrust_margin == pytest.approx(15.0 - res.thrust_need, rel=1e-14)
+    # static balance in the simulator's model, every tension >= 0 and the thrusts in range
+    p = res.system_params()
+    tr = math.radians(res.link_tilt_deg)
+    q = link_directions(p.rho, tr)
+    T = dyn.static_tensions(p, q)
+    assert np.all(T >= 0)
+    F, M = _balance(p, q, T)
+    assert np.max(np.abs(F)) < 1e-12 and np.max(np.abs(M)) < 1e-12
+    np.testing.assert_allclose(dyn.hover_thrusts(p, link_tilt=tr), res.thrust_need, rtol=1e-13)
+    assert np.all(dyn.hover_thrusts(p, link_tilt=tr) <= EX["thrust"])
+    x = dyn.quad_positions(p, dyn.hover_state(p, link_tilt=tr))
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(5, 1)]
+    assert d.min() >= res.d_safe - 1e-12
+    assert "links tilted 8.9884 deg" in res.message and "margin 1.6749 N" in res.message
+    assert "link tilt of n" in res.table()
+    with pytest.raises(ValueError, match="link length"):
+        res.system_params(l=2.0)
+
+
+def test_zero_max_tilt_is_the_paper_algorithm():
+    for kw in (EX, dict(thrust=10.0, quad_radius=0.12, quad_weight=7.4066, payload_weight=14.715)):
+        a, b = size_swarm(**kw), size_swarm(**kw, max_tilt_deg=0.0, link_length=3.0)
+        assert a == b and a.message == b.message and a.table() == b.table()
+
+
+def test_tilt_turns_caution_into_ok_and_reports_failures():
+    # paper example, T = 10 N, r_q = 0.12: vertical "caution" (ns = 7 has side 0.3471 <
+    # 0.36). Tilted: r7 = 0.4 -> 0.36 / (2 sin(pi/7)) = 0.414833 = 0.4 + sin t: t = 0.8499 deg
+    # (l = 1), thrust hypot(7.4066 + 2.1021, 2.1021 tan t) = 9.5087 <= 10: "ok".
+    kw = dict(thrust=10.0, quad_radius=0.12, quad_weight=7.4066, payload_weight=14.715)
+    res = size_swarm(**kw, max_tilt_deg=5.0)
+    assert (res.n, res.scenario) == (7, "ok")
+    assert res.link_tilt_deg == pytest.approx(math.degrees(math.asin(
+        0.36 / (2 * math.sin(math.pi / 7)) - 0.4)), abs=1e-12)
+    # a maximum below that tilt: ns does not fit, and n0 = 6 fits vertically: caution, 0 deg
+    res = size_swarm(**kw, max_tilt_deg=0.5)
+    assert (res.n, res.scenario, res.link_tilt_deg) == (6, "caution", 0.0)
+    assert "ns = 7 does not fit within 0.5 deg (it needs 0.8" in res.message
+    # T = 9.4 N: n0 = ceil(14.715 / 1.9934 = 7.38) = 8, ns = round(9.6) = 10; vertical
+    # side(10) = 0.2472 and side(8) = 0.3061 < 0.36: infeasible. Tilt for 10:
+    # 0.36 / (2 sin 18) = 0.58249 = 0.4 + sin t -> t = 10.515 deg; thrust
+    # hypot(7.4066 + 1.4715, 1.4715 tan t) = 8.883 N <= 9.4: "ok" at 10.515 deg.
+    res = size_swarm(**{**kw, "thrust": 9.4}, max_tilt_deg=20.0)
+    assert (res.n, res.scenario) == (10, "ok")
+    assert res.link_tilt_deg == pytest.approx(math.degrees(math.asin(
+        0.36 / (2 * math.sin(math.pi / 10)) - 0.4)), abs=1e-12)
+
+
+def test_tilt_search_reports_too_little_thrust():
+    # 2 quads of 0.2 m radius on a 0.2 x 0.2 box, P = 2 N, w = 1 N, T = 2.05 N: n0 = 2,
+    # ns = 2; side(2) = 0.2 < d_safe = 0.6: needs 2 (0.1 + sin t) = 0.6 -> t = 11.54 deg;
+    # thrust hypot(1 + 1, 1 tan t) = hypot(2, 0.2041) = 2.0104 <= 2.05 fits; with T = 2.005:
+    # too little.
+    kw = dict(quad_radius=0.2, quad_weight=1.0, payload_weight=2.0, dims=(0.2, 0.2, 0.1))
+    ok = size_swarm(2.05, **kw, max_tilt_deg=20.0)
+    t = math.asin(0.2)
+    assert (ok.n, ok.scenario) == (2, "ok")
+    assert ok.thrust_need == pytest.approx(math.hypot(2.0, math.tan(t)), rel=1e-14)
+    bad = size_swarm(2.005, **kw, max_tilt_deg=20.0)
+    assert bad.n == 0 and "ns = 2 fits at 11.5370 deg but needs 2.0104 N per quad > 2.0050 N" in bad.message
+    assert "n0 = 2" not in bad.tilt_note                      # n0 == ns: tried once
+
+
+@pytest.mark.parametrize("kw, name", [({"max_tilt_deg": -1.0}, "max_tilt_deg"),
+                                      ({"max_tilt_deg": 90.0}, "max_tilt_deg"),
+                                      ({"max_tilt_deg": math.nan}, "max_tilt_deg"),
+                                      ({"link_length": 0.0}, "link_length")])
+def test_sizing_bad_tilt_input(kw, name):
+    with pytest.raises(ValueError, match=name):
+        size_swarm(**EX, **kw)
+
+
+def test_fit_tilt_is_the_least_float_that_fits():
+    for n in (7, 8, 12, 16):
+        t = fit_tilt(n, (1.0, 0.8, 0.2), 0.375, max_tilt=math.radians(80))
+        assert quad_polygon_side(n, (1.0, 0.8, 0.2), "paper", t) >= 0.375
+        assert quad_polygon_side(n, (1.0, 0.8, 0.2), "paper", math.nextafter(t, 0)) < 0.375
+    assert fit_tilt(4, (1.0, 0.8, 0.2), 0.375) == 0.0          # side(4) = 0.5657 fits
+    assert fit_tilt(1, (0.1, 0.1, 0.1), 5.0) == 0.0
+    assert fit_tilt(12, (1.0, 0.8, 0.2), 0.375, max_tilt=0.1) is None
+    assert fit_tilt(12, (1.0, 0.8, 0.2), 5.0, max_tilt=1.5) is None   # beyond 90 deg
+    assert quad_polygon_side(5, (1, 0.8, 0.2)) == side_length(5, (1, 0.8, 0.2))
+
+
+def test_cli_max_tilt(capsys, tmp_path):
+    args = ["--thrust", "15", "--radius", "0.12", "--quad-mass", "0.755", "--payload-mass",
+            "3", "--dims", "0.3", "0.3", "0.1"]
+    assert size_cli(args) == 0
+    assert "NOT FEASIBLE" in capsys.readouterr().out
+    fig = tmp_path / "tilt.png"
+    assert size_cli(args + ["--max-tilt", "30", "--plot", str(fig)]) == 0
+    out = capsys.readouterr().out
+    assert "OK: use n = 5 quads on links tilted 8.9884 deg" in out
+    assert "thrust margin" in out and "1.6749 N per quad" in out
+    assert fig.stat().st_size > 10_000
+    csv = tmp_path / "t.csv"
+    csv.write_text("thrust,radius\n15,0.12\n")
+    assert size_cli(["--table", str(csv), "--quad-mass", "0.755", "--payload-mass", "3",
+                     "--dims", "0.3", "0.3", "0.1", "--max-tilt", "30"]) == 0
+    out = capsys.readouterr().out
+    assert "tilt (deg)" in out and "    8.9884     1.6749" in out
+    with pytest.raises(SystemExit):
+        size_cli(args + ["--max-tilt", "90"])
+    assert "--max-tilt must be a finite angle in [0, 90) degrees" in capsys.readouterr().err
+
+
+# =========================================================================== engine out
+def test_engine_out_vertical_directions_match_the_vertical_lp():
+    for n in (4, 6, 8):
+        rho = attachment_points(n, (1.0, 0.8, 0.2))
+        a = engine_out(rho, 1.5, 0.755, 20.0)
+        b = engine_out(rho, 1.5, 0.755, 20.0, q=np.tile(E3, (n, 1)))
+        assert a.min_thrust == pytest.approx(b.min_thrust, rel=1e-7) or (
+            math.isinf(a.min_thrust) and math.isinf(b.min_thrust))
+        assert not a.tilted and b.tilted
+
+
+def test_engine_out_tilted_massless_hand_derived():
+    # Paper layout n = 4 (vertices at -45, 45, 135, 225 deg), links tilted t, massless
+    # quads. Quad 0 fails: the horizontal balance of the three others along u at 45, 135,
+    # 225 deg forces T(45) = T(225), T(135) = 0; vertical 2 T cos t = m0 g. The least
+    # capability is that T = m0 g / (2 cos t), and the moments cancel (opposite links).
+    t = math.radians(10)
+    rho = attachment_points(4, (1.0, 0.8, 0.2))
+    res = engine_out(rho, 1.5, 0.0, 20.0, failures=(0,), q=link_directions(rho, t))
+    assert res.min_thrust == pytest.approx(1.5 * G / (2 * math.cos(t)), rel=1e-8)
+    T = res.cases[0].tensions
+    np.testing.assert_allclose(T, [0.0, 1.5 * G / (2 * math.cos(t)), 0.0,
+                                   1.5 * G / (2 * math.cos(t))], atol=1e-6)
+
+
+def test_engine_out_tilted_weighty_quads_never_survive():
+    # Radial links cannot balance the moment of a hanging quad without a net horizontal
+    # force (docs/tilted_links.md): no failure is survivable at fixed tilted directions.
+    rho = attachment_points(8, (1.0, 0.8, 0.2))
+    res = engine_out(rho, 1.5, 0.755, 1e3, failures=(0,), q=link_directions(rho, 0.2))
+    assert math.isinf(res.min_thrust) and not res.survives
+    assert "held at their tilted directions" in res.summary()
+    with pytest.raises(ValueError, match="q \\(link directions\\)"):
+        engine_out(rho, 1.5, 0.755, 20.0, q=np.ones((3, 3)))

@@ -11,9 +11,10 @@ link of length l sits at ``rho_i - l e3``.
 
 Modules
 -------
-``layouts``: ``attachment_points``, ``side_length``
+``layouts``: ``attachment_points``, ``side_length``, ``link_directions``, ``fit_tilt``
     The hover layouts: ``"paper"`` (spec section 1, the default) and ``"max_spread"`` (the
-    largest centred regular polygon, over rotations, inside the top face; section 3).
+    largest centred regular polygon, over rotations, inside the top face; section 3); links
+    tilted outward and the least tilt at which n quads fit (``docs/tilted_links.md``).
 ``sizing``: ``size_swarm``
     The seed paper's count rules made exact (section 2) -> ``SizingResult``, which also
     carries the least thrust that really gives "ok" and an engine-out verdict.
@@ -33,9 +34,10 @@ is: call ``slung_env.design.engine_out.engine_out`` (or import it from there).
 import importlib
 
 _EXPORTS = {
-    "layouts": ("LAYOUTS", "attachment_points", "side_length"),
+    "layouts": ("LAYOUTS", "attachment_points", "check_link_tilt", "fit_tilt",
+                "link_directions", "quad_polygon_side", "side_length"),
     "sizing": ("MAX_COUNT", "RADIUS_DIVISOR", "SCENARIOS", "THRUST_MARGIN", "SizingResult",
-               "n_min_count", "n_safety_count", "round_half_up", "size_swarm"),
+               "n_min_count", "n_safety_count", "round_half_up", "size_swarm", "thrust_need"),
     "engine_out": ("EngineOutResult", "FailureCase"),
     "plots": ("plot_sizing",),
     "cli": ("main",),

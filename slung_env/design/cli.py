@@ -17,12 +17,13 @@ from .plots import plot_sizing
 from .sizing import SizingResult, size_swarm
 
 
-def _table_header() -> str:
+def _table_header(tilt: bool = False) -> str:
     return (f"{'T (N)':>9} {'r_q (m)':>8} {'n0':>5} {'ns':>5} {'n':>5}  {'scenario':<10} "
-            f"{'max r (m)':>10} {'min T (N)':>10} {'min T ok (N)':>12}  engine out")
+            + (f"{'tilt (deg)':>10} {'margin (N)':>10} " if tilt else "")
+            + f"{'max r (m)':>10} {'min T (N)':>10} {'min T ok (N)':>12}  engine out")
 
 
-def _table_row(r: SizingResult) -> str:
+def _table_row(r: SizingResult, tilt: bool = False) -> str:
     def fmt(x, spec):  # "-" for None, right-aligned like the numbers
         width = int(spec.split(".")[0].rstrip("df") or 0)
         return f"{'-':>{width}}" if x is None else format(x, spec)
@@ -35,8 +36,10 @@ def _table_row(r: SizingResult) -> str:
         need = f"{_ceil_to(r.engine_out.min_thrust, 2):.2f} N"
         eo = f"survives (>= {need})" if r.engine_out.survives else f"fails (needs {need})"
     ok = "-" if r.min_thrust_ok is None else f"{_ceil_to(r.min_thrust_ok, 4):.4f}"
+    tilted = (f"{r.link_tilt_deg:10.4f} {fmt(r.thrust_margin, '10.4f')} " if tilt else "")
     return (f"{r.thrust:9.4g} {r.quad_radius:8.4g} {fmt(r.n_min, '5d')} "
-            f"{fmt(r.n_safety, '5d')} {r.n:5d}  {r.scenario:<10} {fmt(r.max_radius, '10.6f')} "
+            f"{fmt(r.n_safety, '5d')} {r.n:5d}  {r.scenario:<10} {tilted}"
+            f"{fmt(r.max_radius, '10.6f')} "
             f"{fmt(r.min_thrust, '10.2f')} {ok:>12}  {eo}")
 
 
@@ -85,8 +88,13 @@ def _parser() -> argparse.ArgumentParser:
                    help="attachment layout; default %(default)s")
     p.add_argument("--g", type=float, default=G, metavar="G",
                    help="gravity (m/s^2), turns masses into weights; default %(default)s")
+    p.add_argument("--max-tilt", type=float, default=0.0, metavar="DEG",
+                   help="largest outward link tilt (degrees, in [0, 90)) the sizing may use "
+                        "when the vertical layout is too tight; default %(default)s (vertical "
+                        "links only, the paper's algorithm)")
     p.add_argument("--link-length", type=float, default=1.0, metavar="M",
-                   help="link length for the --plot 3D view (m); default %(default)s")
+                   help="link length (m): spreads the quads with --max-tilt, and the --plot "
+                        "3D view; default %(default)s")
     p.add_argument("--plot", metavar="FILE",
                    help="save the layout figure (PNG) for the single --thrust/--radius case")
     p.add_argument("--table", metavar="CSV",
@@ -99,7 +107,7 @@ def _parser() -> argparse.ArgumentParser:
 _OPTION = {"thrust": "--thrust", "quad_radius": "--radius", "quad_weight": "--quad-weight",
            "payload_weight": "--payload-weight", "dims": "--dims",
            "safety_factor": "--safety-factor", "layout": "--layout", "g": "--g",
-           "l": "--link-length"}
+           "l": "--link-length", "link_length": "--link-length", "max_tilt_deg": "--max-tilt"}
 
 
 def _cli_message(exc: Exception) -> str:
@@ -130,7 +138,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         P = (a.payload_weight if a.payload_mass is None
              else _check_number("--payload-mass", a.payload_mass, "kg") * g)
         common = dict(quad_weight=w, payload_weight=P, dims=a.dims,
-                      safety_factor=a.safety_factor, layout=a.layout, g=g)
+                      safety_factor=a.safety_factor, layout=a.layout, g=g,
+                      max_tilt_deg=a.max_tilt, link_length=a.link_length)
+        tilt = a.max_tilt != 0.0
         if a.table is not None:
             rows = _read_table(a.table)
             results = []
@@ -141,10 +151,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     raise ValueError(f"{a.table}:{line}: {exc}") from None
             print(f"Swarm sizing table: P = {P:.4f} N, w = {w:.4f} N, payload "
                   f"{' x '.join(f'{d:g}' for d in a.dims)} m, SF = {a.safety_factor:g}, "
-                  f"layout '{a.layout}'")
-            print(_table_header())
+                  f"layout '{a.layout}'"
+                  + (f", links tilted up to {a.max_tilt:g} deg (l = {a.link_length:g} m)"
+                     if tilt else ""))
+            print(_table_header(tilt))
             for res in results:
-                print(_table_row(res))
+                print(_table_row(res, tilt))
             return 0
         res = size_swarm(a.thrust, a.radius, **common)
         if a.plot:

@@ -5,7 +5,9 @@ when an LP is solved).
 Units: forces in newtons (N), masses in kilograms (kg), lengths in metres (m), gravity in
 m/s^2; ``thrust`` is the *capability* of one quadrotor (its maximum total thrust). Frames:
 attachment points ``rho`` are in the payload body frame (origin at the payload centre of
-mass, e3 pointing DOWN); only their x, y enter the moment balance.
+mass, e3 pointing DOWN); with vertical links (the default) only their x, y enter the moment
+balance. With given link directions ``q`` (tilted links, ``docs/tilted_links.md``) the full
+force and moment balance is solved, horizontal components included.
 """
 
 from __future__ import annotations
@@ -60,6 +62,8 @@ class EngineOutResult:
     survives: bool
     min_thrust: float
     cases: tuple[FailureCase, ...]
+    #: True when the working links were held at given (tilted) directions ``q``
+    tilted: bool = False
 
     @property
     def worst(self) -> FailureCase:
@@ -74,6 +78,10 @@ class EngineOutResult:
         head = "Engine out (one quad loses all thrust and hangs from its link):"
         if self.n == 1:
             return f"{head} NOT survivable: a single quad has no backup."
+        if math.isinf(self.min_thrust) and self.tilted:
+            return (f"{head} NOT survivable at any thrust with the working links held at "
+                    "their tilted directions: no non-negative tensions along them balance the "
+                    "force and moment of the payload plus the hanging quad.")
         if math.isinf(self.min_thrust):
             return (f"{head} NOT survivable at any thrust: the load point (payload plus the "
                     "hanging quad) lies outside the support polygon of the remaining "
@@ -130,8 +138,106 @@ def _failure_case(rho_xy: np.ndarray, m0g: float, wg: np.ndarray, thrust: float,
     return FailureCase(k, s, thrust - s, limiting, _readonly(tensions))
 
 
+def _row_space(A: np.ndarray, b: np.ndarray):
+    """An equivalent, well-conditioned form ``(A', b')`` of ``A x = b`` (orthonormal rows:
+    the numerically zero rows of a rank-deficient A dropped), or None where ``b`` is not in
+    the range of ``A`` (no x at all, whatever its sign)."""
+    U, S, Vt = np.linalg.svd(A, full_matrices=False)
+    keep = S > 1e-12 * max(float(S[0]), 1e-300)
+    c = U.T @ b
+    scale = max(float(np.max(np.abs(b))), 1e-300)
+    if np.linalg.norm(b - U[:, keep] @ c[keep]) > 1e-9 * scale:
+        return None
+    return Vt[keep], c[keep] / S[keep]
+
+
+def _thrust_bounds(wg: np.ndarray, qz: np.ndarray, s: float):
+    """Interval ``[lo, hi]`` of tensions ``T >= 0`` with ``|w e3 + T q| <= s`` per link
+    (``|w e3 + T q|^2 = T^2 + 2 w q_z T + w^2``); ``lo > hi`` where none."""
+    disc = s * s - wg * wg * (1.0 - qz * qz)
+    root = np.sqrt(np.maximum(disc, 0.0))
+    lo = np.maximum(-wg * qz - root, 0.0)
+    hi = np.where(disc >= 0.0, -wg * qz + root, -1.0)
+    return lo, hi
+
+
+def _feasible(A, b, lo, hi):
+    from scipy.optimize import linprog
+
+    if np.any(lo > hi):
+        return None
+    res = linprog(np.zeros(A.shape[1]), A_eq=A, b_eq=b, bounds=list(zip(lo, hi)),
+                  method="highs")
+    return np.maximum(res.x, 0.0) if res.status == 0 else None
+
+
+def _min_max_thrust_tilted(rho: np.ndarray, q: np.ndarray, wg: np.ndarray, load: float,
+                           moment: np.ndarray):
+    """Least ``s`` with ``|w_i e3 + T_i q_i| <= s``, ``T_i >= 0``, ``sum T_i q_i = load e3``
+    and ``sum T_i rho_i x q_i = moment`` (the 6-row balance). Each bound is an interval of
+    ``T_i``, so for a fixed ``s`` feasibility is one LP; ``s`` is found by bisection to a
+    relative 1e-12. Returns ``(s, T)`` or ``(inf, None)`` where no ``T >= 0`` balances."""
+    A = np.vstack([q.T, np.cross(rho, q).T])
+    b = np.concatenate([[0.0, 0.0, load], moment])
+    reduced = _row_space(A, b)
+    if reduced is None:
+        return math.inf, None
+    A, b = reduced
+    T = _feasible(A, b, np.zeros(len(wg)), np.full(len(wg), np.inf))
+    if T is None:
+        return math.inf, None
+    need = lambda T: np.hypot(wg + T * q[:, 2], T * np.hypot(q[:, 0], q[:, 1]))  # noqa: E731
+    hi_s = float(np.max(need(T)))
+    # least |w e3 + T q| over T >= 0: w (at T = 0) for a link pointing down (q_z >= 0)
+    lo_s = float(np.max(np.where(q[:, 2] >= 0.0, wg,
+                                 wg * np.sqrt(np.maximum(1.0 - q[:, 2] ** 2, 0.0)))))
+    best = T
+    for _ in range(200):
+        if hi_s - lo_s <= 1e-12 * hi_s:
+            break
+        mid = 0.5 * (lo_s + hi_s)
+        T = _feasible(A, b, *_thrust_bounds(wg, q[:, 2], mid))
+        if T is None:
+            lo_s = mid
+        else:
+            best, hi_s = T, min(mid, float(np.max(need(T))))
+    return float(np.max(need(best))), best
+
+
+def _failure_case_tilted(rho: np.ndarray, q: np.ndarray, m0g: float, wg: np.ndarray,
+                         thrust: float, k: int) -> FailureCase:
+    n = len(wg)
+    work = np.flatnonzero(np.arange(n) != k)
+    if work.size == 0:
+        return FailureCase(k, math.inf, -math.inf, None, None)
+    # the failed quad hangs straight down from rho_k: load w_k e3 there
+    moment = np.cross(rho[k], np.array([0.0, 0.0, wg[k]]))
+    s, T = _min_max_thrust_tilted(rho[work], q[work], wg[work], m0g + wg[k], moment)
+    if T is None:
+        return FailureCase(k, math.inf, -math.inf, None, None)
+    tensions = np.zeros(n)
+    tensions[work] = T
+    tensions[k] = wg[k]
+    need = np.hypot(wg[work] + T * q[work, 2], T * np.hypot(q[work, 0], q[work, 1]))
+    limiting = int(work[np.argmax(need)])
+    return FailureCase(k, s, thrust - s, limiting, _readonly(tensions))
+
+
+def _check_q(q, n: int) -> np.ndarray:
+    try:
+        q = np.array(q, dtype=np.float64)
+    except (TypeError, ValueError):
+        q = np.full((0, 0), np.nan)
+    if q.shape != (n, 3) or not np.all(np.isfinite(q)):
+        raise ValueError(f"q (link directions) must be a finite array of shape ({n}, 3), got "
+                         f"shape {q.shape}")
+    if np.any(np.abs(np.linalg.norm(q, axis=1) - 1.0) > 1e-9):
+        raise ValueError("q (link directions) must be unit vectors (|q_i| = 1 to 1e-9)")
+    return q
+
+
 def engine_out(rho, m0: float, m, thrust: float, g: float = G,
-               failures: Iterable[int] | None = None) -> EngineOutResult:
+               failures: Iterable[int] | None = None, q=None) -> EngineOutResult:
     """Does a static hover survive the loss of any one quad? (spec section 3)
 
     ``rho`` (n, 3) m: attachment points (payload frame); ``m0`` kg: payload mass; ``m`` kg:
@@ -148,6 +254,17 @@ def engine_out(rho, m0: float, m, thrust: float, g: float = G,
     them. Geometrically, the load point must lie in the convex hull of the remaining
     attachment points: a regular triangle never survives, nor a square once the failed
     quad has weight.
+
+    ``q`` (n, 3), optional: the link directions (unit, FROM quad TO attachment point;
+    ``design.layouts.link_directions`` for tilted links). The working links keep them, and
+    the balance is the full one, horizontal components included:
+    ``sum_{i != k} T_i q_i = (m0 g + m_k g) e3`` and
+    ``sum_{i != k} T_i rho_i x q_i = rho_k x (m_k g e3)``; each working quad needs the
+    thrust ``|m_i g e3 + T_i q_i|``, and ``min_thrust`` is the least largest one (an LP per
+    trial thrust, bisected). ``q`` None (the default) is the vertical case above, unchanged.
+    With radial tilts and weighty quads no failure is survivable at fixed directions (the
+    radial links cannot balance the hanging quad's moment without a net horizontal force;
+    ``docs/tilted_links.md``).
     """
     try:
         rho = np.asarray(rho, dtype=np.float64)
@@ -174,6 +291,12 @@ def engine_out(rho, m0: float, m, thrust: float, g: float = G,
                      or not 0 <= k < n for k in ks):
         raise ValueError(f"failures must be quad indices in [0, {n - 1}], got {failures!r}")
     wg = m_arr * g
+    if q is not None:
+        q = _check_q(q, n)
+        cases = tuple(_failure_case_tilted(rho, q, m0 * g, wg, thrust, int(k)) for k in ks)
+        min_thrust = max(c.required_thrust for c in cases)
+        return EngineOutResult(n, thrust, bool(min_thrust <= thrust), min_thrust, cases,
+                               tilted=True)
     cases = tuple(_failure_case(rho[:, :2], m0 * g, wg, thrust, int(k)) for k in ks)
     min_thrust = max(c.required_thrust for c in cases)
     return EngineOutResult(n, thrust, bool(min_thrust <= thrust), min_thrust, cases)
