@@ -42,6 +42,13 @@ The chain (evaluated for all B systems and n quads at once with numpy)
    down from its quad. This is the documented behaviour when infeasible: force first, then
    as much moment as keeps the links taut; ``feasible`` is False where even ``s = 0``
    fails (only if ``F`` itself does not point up enough).
+   **Tilted links** (``hover_link_tilt_deg > 0``, ``docs/tilted_links.md``): the
+   min-norm solution of the hover wrench is ``nu_i = F / n``, vertical links, which would
+   pull the spread quads together. The allocation adds, as a constant feed-forward, the
+   null-space part of the static tilted link forces, ``nu_N = (I - P^+ P) nu*`` with
+   ``nu*_i = -T_i q_i`` (the tilted hover's tensions and directions, payload frame):
+   ``P nu_N = 0``, so the wrench is unchanged, and at hover ``nu = nu*`` exactly (the
+   links' desired directions are the tilted ones). ``allocate(..., internal=nu_N)``.
 3. **Link loop** (PD on S^2 for each link, as in Lee 2013)::
 
        q_d = -mu_i / |mu_i|,  e_q = q_d x q_i,  e_w = omega_i + hat(q_i)^2 omega_d
@@ -233,7 +240,29 @@ def allocation_gains(rho: np.ndarray, rcond: float = 1e-10, force_priority: bool
     return GF, BM
 
 
-def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None) -> Allocation:
+def internal_forces(rho, nu) -> np.ndarray:
+    """The null-space part ``(I - P^+ P) nu`` (n, 3) of payload-frame link forces ``nu``
+    (n, 3): the internal forces, which add no wrench (``P`` = ``allocation_matrix``)."""
+    P = allocation_matrix(rho)
+    v = np.asarray(nu, dtype=np.float64).reshape(-1)
+    return (v - np.linalg.pinv(P) @ (P @ v)).reshape(-1, 3)
+
+
+def tilted_internal_forces(params, link_tilt: float) -> Optional[np.ndarray]:
+    """The allocation's feed-forward for links tilted by ``link_tilt`` (rad): the internal
+    part of the static tilted link forces ``-T_i q_i`` (payload frame, R0 = I); None for
+    vertical links."""
+    if not link_tilt:
+        return None
+    from slung_env.dynamics import hover_state, hover_tensions
+
+    q = hover_state(params, link_tilt=link_tilt).q
+    T = hover_tensions(params, link_tilt=link_tilt)
+    return internal_forces(params.rho, -T[:, None] * q)
+
+
+def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None,
+             internal=None) -> Allocation:
     """Desired link forces on the payload from the desired payload wrench.
 
     ``rho`` (n, 3) attachment points (payload frame), ``R0`` (..., 3, 3) payload attitude,
@@ -244,7 +273,9 @@ def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None) -> All
 
     ``min_lift`` (N): if given, the moment command is scaled by the largest ``s`` in
     [0, 1] keeping ``-mu_i . e3 >= min_lift`` for every link (force kept exact).
-    ``gains``: precomputed ``allocation_gains(rho)`` (for speed).
+    ``gains``: precomputed ``allocation_gains(rho)`` (for speed). ``internal`` (n, 3):
+    payload-frame internal forces (``internal_forces``: no wrench) added to the force part,
+    e.g. the spread of tilted links (``tilted_internal_forces``).
     """
     rho = np.asarray(rho, dtype=np.float64)
     n = rho.shape[0]
@@ -254,6 +285,8 @@ def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None) -> All
     M = np.asarray(M, dtype=np.float64)
     Fb = np.einsum("...ji,...j->...i", R0, F)                # R0^T F
     nuF = (Fb @ GF.T).reshape(Fb.shape[:-1] + (n, 3))
+    if internal is not None:
+        nuF = nuF + internal
     nuM = (M @ GM.T).reshape(M.shape[:-1] + (n, 3))
     muF = np.einsum("...ij,...nj->...ni", R0, nuF)
     muM = np.einsum("...ij,...nj->...ni", R0, nuM)
@@ -336,6 +369,7 @@ class GeometricController(Policy):
                  "J0": np.array(p.J0), "J0inv": np.linalg.inv(p.J0), "m0": float(p.m0),
                  "g": float(p.g),
                  "alloc": allocation_gains(p.rho, force_priority=self.gains.force_priority),
+                 "internal": tilted_internal_forces(p, task.config.system.link_tilt),
                  "min_lift": self.gains.min_lift_ratio * p.m0 * p.g / p.n}
             k = self.gains
             if k.rate_cap_margin > 0 and k.kR > 0:
@@ -376,7 +410,8 @@ class GeometricController(Policy):
         Md = dOm0d @ J0.T + np.cross(Om0, Om0 @ J0.T)
 
         # 2. allocation
-        al = allocate(rho, R0, Fd, Md, min_lift=c["min_lift"], gains=c["alloc"])
+        al = allocate(rho, R0, Fd, Md, min_lift=c["min_lift"], gains=c["alloc"],
+                      internal=c["internal"])
         mu = al.mu
         # the payload angular acceleration the allocated (possibly scaled) moment gives
         dOm0d = (al.scale[:, None] * Md - np.cross(Om0, Om0 @ J0.T)) @ c["J0inv"].T
@@ -502,4 +537,5 @@ class GeometricController(Policy):
 
 
 __all__ = ["GeometricGains", "GeometricController", "Allocation", "allocate",
-           "allocation_gains", "allocation_matrix", "hat", "vee"]
+           "allocation_gains", "allocation_matrix", "hat", "internal_forces",
+           "tilted_internal_forces", "vee"]

@@ -73,7 +73,11 @@ class SystemConfig:
     """n quads; payload box ``dims`` (x, y, z; m) and ``payload_mass`` (kg); identical quads
     of ``quad_mass`` (kg) and diagonal ``quad_inertia`` (kg m^2); ``link_length`` (m);
     ``layout`` (``slung_env.design.layouts.LAYOUTS``). ``params`` (a ``SystemParams``)
-    overrides all of these (any layout, unequal masses); its n must equal ``n``."""
+    overrides all of these (any layout, unequal masses); its n must equal ``n``.
+    ``hover_link_tilt_deg`` in [0, 90): the hover the tasks start from (and perturb
+    around) has its links tilted that far outward (``docs/tilted_links.md``; 0: vertical
+    links, the original hover). It widens the quads' polygon, so a layout too tight for
+    vertical links can pass ``EnvConfig.check()``; the hover shares follow it."""
 
     n: int = 3
     dims: tuple = PAPER_DIMS
@@ -83,6 +87,7 @@ class SystemConfig:
     link_length: float = 1.0
     layout: str = "paper"
     params: Optional[SystemParams] = None
+    hover_link_tilt_deg: float = 0.0
 
     def __post_init__(self):
         n = self.n
@@ -96,6 +101,7 @@ class SystemConfig:
                  "three finite principal inertias > 0 (kg m^2)", J)
         _scalar(self, ("payload_mass", "quad_mass", "link_length"), "a finite number > 0",
                 lambda v: v > 0)
+        _scalar(self, ("hover_link_tilt_deg",), "in [0, 90) degrees", lambda v: 0 <= v < 90)
         from .design.layouts import LAYOUTS
 
         _require(self.layout in LAYOUTS, "layout", f"one of {LAYOUTS}", self.layout)
@@ -116,6 +122,11 @@ class SystemConfig:
             cached = self._build_params()
             object.__setattr__(self, "_system_params", cached)
         return cached
+
+    @property
+    def link_tilt(self) -> float:
+        """``hover_link_tilt_deg`` in radians (0.0 exactly for vertical links)."""
+        return math.radians(float(self.hover_link_tilt_deg))
 
     def _build_params(self) -> SystemParams:
         try:
@@ -372,7 +383,8 @@ class EnvConfig:
 
     @property
     def hover_thrusts(self) -> np.ndarray:
-        """Hover share f_i (N) of each quad (``dynamics.hover_thrusts``; computed once)."""
+        """Hover share f_i (N) of each quad (``dynamics.hover_thrusts``, at the links' tilt
+        ``hover_link_tilt_deg``; computed once)."""
         return _hover_thrusts(self.system).copy()
 
     @property
@@ -405,13 +417,13 @@ class EnvConfig:
     def check(self) -> "EnvConfig":
         """The checks that need the dynamics (run when a task is built): the hover thrusts
         exist, ``max_thrust`` exceeds the largest hover share, and the hover configuration
-        is not itself terminal (quad spacing >= the collision distance). Returns self."""
-        from .dynamics import hover_state, quad_positions
-
+        (tilted by ``hover_link_tilt_deg``) is not itself terminal (quad spacing >= the
+        collision distance). Returns self."""
         try:
             f_hover = _hover_thrusts(self.system)
         except ValueError as exc:
-            raise ValueError(f"EnvConfig.params: {exc}") from exc
+            name = "hover_link_tilt_deg" if self.system.link_tilt else "params"
+            raise ValueError(f"EnvConfig.{name}: {exc}") from exc
         mt = self.actuation.max_thrust
         if mt is not None:
             _require(float(mt) > float(np.max(f_hover)), "max_thrust",
@@ -419,13 +431,25 @@ class EnvConfig:
                      mt)
         n = self.n
         if n >= 2:
-            p = self.system_params
-            x = quad_positions(p, hover_state(p))
-            d = np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(n, 1)].min()
+            d = self.hover_spacing
+            hint = ("" if self.system.link_tilt else
+                    ", or tilt the links: hover_link_tilt_deg")
             _require(d >= self.collision_distance, "min_quad_distance",
                      f"at most the closest quad spacing at hover, {d:.4f} m (lower quad_radius, "
-                     "min_quad_distance, or n)", self.collision_distance)
+                     f"min_quad_distance, or n{hint})", self.collision_distance)
         return self
+
+    @property
+    def hover_spacing(self) -> float:
+        """Closest distance (m) between two quads at the (tilted, ``hover_link_tilt_deg``)
+        hover; inf for n = 1."""
+        from .dynamics import hover_state, quad_positions
+
+        if self.n < 2:
+            return math.inf
+        p = self.system_params
+        x = quad_positions(p, hover_state(p, link_tilt=self.system.link_tilt))
+        return float(np.linalg.norm(x[:, None] - x[None], axis=-1)[np.triu_indices(self.n, 1)].min())
 
     # ------------------------------------------------------------------ (de)serialisation
     def replace(self, **changes) -> "EnvConfig":
@@ -533,7 +557,7 @@ def _hover_thrusts(system: SystemConfig) -> np.ndarray:
     if cached is None:
         from .dynamics import hover_thrusts
 
-        cached = hover_thrusts(system.system_params)
+        cached = hover_thrusts(system.system_params, link_tilt=system.link_tilt)
         cached.setflags(write=False)
         object.__setattr__(system, "_hover_thrusts", cached)
     return cached

@@ -149,7 +149,9 @@ class Renderer:
                          else _box_dims(self.params))
             self.quad_radius = float(source.quad_radius)
             default_target = source.target
+            self._link_tilt = source.system.link_tilt
         elif isinstance(source, SystemParams):
+            self._link_tilt = 0.0
             self.params = source
             self.dims = _box_dims(source)
             self.quad_radius = 0.125
@@ -201,7 +203,7 @@ class Renderer:
         # ground below the payload bottom; scale to fit the hover scene
         from .dynamics import hover_state
 
-        hov = hover_state(self.params, centre)
+        hov = hover_state(self.params, centre, link_tilt=self._link_tilt)
         X = quad_positions(self.params, hov)
         span = float(np.max(self.params.l)) + float(np.max(np.linalg.norm(self.params.rho, axis=1)))
         self.ground_z = centre[2] + 0.5 * self.dims[2] + 0.3 * span

@@ -365,3 +365,183 @@ def test_engine_out_tilted_weighty_quads_never_survive():
     assert "held at their tilted directions" in res.summary()
     with pytest.raises(ValueError, match="q \\(link directions\\)"):
         engine_out(rho, 1.5, 0.755, 20.0, q=np.ones((3, 3)))
+
+
+# =========================================================================== config, tasks
+def _cfg(n, **kw):
+    from slung_env.config import EnvConfig
+
+    return EnvConfig(n=n, **kw)
+
+
+def _sized_tilt_deg(n):
+    # the extended sizing's least tilt for the paper payload and the env's quads:
+    # d_safe = 3 x quad_radius (0.125 m) = 0.375 m, links of 1 m
+    return math.degrees(fit_tilt(n, (1.0, 0.8, 0.2), 0.375, max_tilt=math.radians(80)))
+
+
+@pytest.mark.parametrize("bad", [-1.0, 90.0, 120.0, math.nan, (1.0, 2.0)])
+def test_config_bad_tilt(bad):
+    with pytest.raises(ValueError, match=r"EnvConfig.hover_link_tilt_deg must be in \[0, 90\)"):
+        _cfg(3, hover_link_tilt_deg=bad)
+
+
+def test_config_tilt_builds_crowded_swarms():
+    # n = 10 vertical: side 0.8 sin 18 = 0.2472 m < 0.25 m: refused (with a hint); tilted
+    # by the sized tilt the quads are 0.375 m apart and it builds, for n = 10..16
+    with pytest.raises(ValueError, match="hover_link_tilt_deg"):
+        _cfg(10).check()
+    for n in range(10, 17):
+        cfg = _cfg(n, hover_link_tilt_deg=_sized_tilt_deg(n)).check()
+        assert cfg.hover_spacing == pytest.approx(0.375, abs=1e-12)
+        p = cfg.system_params
+        np.testing.assert_array_equal(cfg.hover_thrusts,
+                                      dyn.hover_thrusts(p, link_tilt=cfg.system.link_tilt))
+    cfg = _cfg(3)
+    assert cfg.system.link_tilt == 0.0
+    np.testing.assert_array_equal(cfg.hover_thrusts, dyn.hover_thrusts(cfg.system_params))
+    with pytest.raises(ValueError, match="EnvConfig.hover_link_tilt_deg: link_tilt"):
+        _cfg(1, hover_link_tilt_deg=5.0).check()          # n = 1 has no outward direction
+
+
+def test_task_starts_around_the_tilted_hover():
+    from slung_env.dynamics import SlungState, vector_angle
+    from slung_env.tasks import make_task
+
+    n, deg = 10, _sized_tilt_deg(10)
+    cfg = _cfg(n, hover_link_tilt_deg=deg, target=(0.0, 0.0, -1.0))
+    task = make_task(cfg, 64)
+    p, t = cfg.system_params, math.radians(deg)
+    task.reset(perturb=False)
+    np.testing.assert_array_equal(task.S[3], dyn.hover_state(p, (0.0, 0.0, -1.0), link_tilt=t).data)
+    np.testing.assert_array_equal(task.hover_f[0], dyn.hover_thrusts(p, link_tilt=t))
+    task.reset(seeds=range(64))
+    st, h = SlungState.from_array(task.S), task.hover_equilibrium()
+    # links within the link-tilt range (10 deg) of the TILTED q_i, thrust axes within the
+    # quad-tilt range (5 deg) of the tilted R_i e3; constraints hold
+    assert np.degrees(vector_angle(st.q, h.q[None])).max() <= 10.0 + 1e-9
+    assert np.degrees(vector_angle(st.q, h.q[None])).max() > 5.0    # and they do spread
+    cos = np.sum(st.R[..., 2] * h.R[None, :, :, 2], axis=-1)
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() <= 5.0 + 1e-9
+    assert np.max(np.abs(np.sum(st.q * st.omega, axis=-1))) < 1e-15
+    assert np.max(np.abs(np.linalg.norm(st.q, axis=-1) - 1)) < 1e-15
+    RtR = np.swapaxes(st.R, -1, -2) @ st.R
+    assert np.max(np.abs(RtR - np.eye(3))) < 1e-14
+    assert np.all(task.code == 0)
+
+
+def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
+    from slung_env.tasks import make_task
+    from slung_env.tasks.hover import quad_clearance, sample_perturbed
+
+    cfg = _cfg(6)                                      # vertical: hover spacing 0.4 m
+    task = make_task(cfg, 50)
+    need = task.start_clearance
+    assert need == pytest.approx(0.25 + 0.05)          # min(0.05, (0.4 - 0.25) / 2)
+    task.reset(seeds=range(50))
+    assert np.all(quad_clearance(task.S, task.P) >= need)
+    # the raw draws from the same seeds: the rows that were too close came back as the
+    # same draw with every range times 0.9^k (payload offset ratio), the others unchanged
+    raw = sample_perturbed(cfg.reset, task.hover_start(np.arange(50)),
+                           [np.random.default_rng(s) for s in range(50)])
+    close = quad_clearance(raw, task.P) < need
+    assert 0 < close.sum() < 50
+    np.testing.assert_array_equal(task.S[~close], raw[~close])
+    ratio = task.S[close, 0] / raw[close, 0]            # x0 offsets (target at the origin)
+    k = np.log(ratio) / np.log(0.9)
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    assert np.all(np.round(k) >= 1)
+    # deterministic: the same seeds give the same starts; the streams advance as for one draw
+    again = make_task(cfg, 50)
+    again.reset(seeds=range(50))
+    np.testing.assert_array_equal(again.S, task.S)
+    nxt = [np.random.default_rng(s) for s in range(50)]
+    for g in nxt:
+        g.random(11 + 10 * 6)
+    assert all(a.random() == b.random() for a, b in zip(task.rngs, nxt))
+
+
+def test_default_hover_starts_are_the_raw_draws():
+    # n = 3: the starts stay >= 0.45 m apart, so the clearance rule never touches them
+    from slung_env.tasks import make_task
+    from slung_env.tasks.hover import sample_perturbed
+
+    cfg = _cfg(3)
+    task = make_task(cfg, 200)
+    task.reset(seeds=range(200))
+    raw = sample_perturbed(cfg.reset, task.hover_start(np.arange(200)),
+                           [np.random.default_rng(s) for s in range(200)])
+    np.testing.assert_array_equal(task.S, raw)
+
+
+def test_constant_thrust_holds_the_tilted_hover_in_the_env():
+    from agents.constant_thrust import ConstantThrustPolicy
+    from slung_env.tasks import make_task
+
+    for action_mode in ("normalized", "physical"):
+        cfg = _cfg(12, hover_link_tilt_deg=_sized_tilt_deg(12), action_mode=action_mode)
+        task = make_task(cfg, 1)
+        task.reset(perturb=False)
+        S0 = task.S.copy()
+        pol = ConstantThrustPolicy()
+        for _ in range(1000):                          # 10 s
+            task.step(pol.act_task(task))
+        assert task.code[0] == 0 and np.max(np.abs(task.S - S0)) < 1e-10
+
+
+def test_allocation_holds_the_tilted_link_forces():
+    # at the hover wrench (F = -m0 g e3, M = 0, R0 = I) min-norm + the internal feed-forward
+    # gives exactly the static tilted link forces -T_i q_i; the feed-forward adds no wrench
+    from agents.geometric import allocate, allocation_matrix, tilted_internal_forces
+
+    p = SystemParams.paper_example(12)
+    t = math.radians(_sized_tilt_deg(12))
+    nu_N = tilted_internal_forces(p, t)
+    assert np.max(np.abs(allocation_matrix(p.rho) @ nu_N.ravel())) < 1e-12
+    al = allocate(p.rho, np.eye(3), -p.m0 * G * E3, np.zeros(3), internal=nu_N)
+    q = dyn.hover_state(p, link_tilt=t).q
+    np.testing.assert_allclose(al.mu, -dyn.hover_tensions(p, link_tilt=t)[:, None] * q,
+                               atol=1e-12)
+    assert tilted_internal_forces(p, 0.0) is None
+
+
+def test_geometric_controller_is_still_at_the_exact_tilted_hover():
+    from agents.geometric import GeometricController
+    from slung_env.tasks import make_task
+
+    cfg = _cfg(10, hover_link_tilt_deg=_sized_tilt_deg(10), action_mode="physical")
+    task = make_task(cfg, 1)
+    task.reset(perturb=False)
+    a = GeometricController(cfg).act_task(task)
+    np.testing.assert_allclose(a[0, :, 0], cfg.hover_thrusts, rtol=0, atol=1e-9)
+    assert np.max(np.abs(a[0, :, 1:])) < 1e-9
+
+
+def test_geometric_controller_recovers_tilted_hover_quick():
+    from agents.geometric import GeometricController
+    from slung_env.evaluation import evaluate
+
+    cfg = _cfg(12, hover_link_tilt_deg=_sized_tilt_deg(12))
+    assert evaluate(GeometricController(cfg), cfg, episodes=8)["success_rate"] == 1.0
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [8, 10, 12])
+def test_geometric_controller_crowding_acceptance(n):
+    # the acceptance: >= 95 % on the evaluation protocol at the sized tilt
+    from agents.geometric import GeometricController
+    from slung_env.evaluation import evaluate
+
+    cfg = _cfg(n, hover_link_tilt_deg=_sized_tilt_deg(n))
+    assert evaluate(GeometricController(cfg), cfg, episodes=50)["success_rate"] >= 0.95
+
+
+@pytest.mark.slow
+def test_worked_example_in_simulation():
+    from agents.geometric import GeometricController
+    from slung_env.evaluation import evaluate
+
+    res = size_swarm(**EX, max_tilt_deg=30.0)
+    cfg = _cfg(res.n, dims=EX["dims"], payload_mass=3.0, quad_radius=EX["quad_radius"],
+               max_thrust=EX["thrust"], hover_link_tilt_deg=res.link_tilt_deg)
+    assert evaluate(GeometricController(cfg), cfg, episodes=50)["success_rate"] >= 0.95

@@ -275,7 +275,7 @@ class Task:
             if p.n != self.n:
                 raise ValueError(f"params must have n = {self.n}, got n = {p.n}")
             self.P[b] = packed_params(p)[0]
-            self.hover_f[b] = hover_thrusts(p)
+            self.hover_f[b] = hover_thrusts(p, link_tilt=self.config.system.link_tilt)
 
     def cap_quads(self, b, quads, thrust=None, moment=None) -> None:
         """Cap the thrust (N) and/or moments (N m, per axis) of ``quads`` of system(s) ``b``
@@ -315,10 +315,19 @@ class Task:
         raise NotImplementedError
 
     def hover_start(self, idx: np.ndarray) -> np.ndarray:
-        """The unperturbed start states (len(idx), D): the hover at each system's target."""
-        S = np.repeat(hover_state(self.params).data[None], len(idx), axis=0)
+        """The unperturbed start states (len(idx), D): the hover at each system's target
+        (links tilted by the config's ``hover_link_tilt_deg``, ``hover_equilibrium``)."""
+        S = np.repeat(self.hover_equilibrium().data[None], len(idx), axis=0)
         S[:, F.PAYLOAD_FIELDS["x0"][0]:F.PAYLOAD_FIELDS["x0"][0] + 3] = self.target[idx]
         return S
+
+    def hover_equilibrium(self) -> SlungState:
+        """The hover equilibrium at the origin (``dynamics.hover_state`` with the config's
+        link tilt; built once; shared parameters ``self.params``)."""
+        h = self.__dict__.get("_hover")
+        if h is None:
+            h = self._hover = hover_state(self.params, link_tilt=self.config.system.link_tilt)
+        return h
 
     def before_physics(self) -> None:
         """Per-step changes before the physics step (default: nothing)."""

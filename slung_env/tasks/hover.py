@@ -312,6 +312,43 @@ def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
     return S
 
 
+def about_hover(S: np.ndarray, hover) -> np.ndarray:
+    """Move perturbations drawn about the vertical hover (``sample_perturbed``) to the hover
+    equilibrium ``hover`` (a ``SlungState``, e.g. tilted links): per quad, the link
+    direction and rate are rotated by ``Q_i``, the least rotation taking e3 to the hover's
+    ``q_i`` (so ``q`` is tilted from ``q_i`` by the drawn angle, about a random axis normal
+    to it, and ``omega`` stays normal to ``q``), and the attitude becomes ``R_i^hover R``
+    (the drawn tilt, applied in the hover attitude's body frame: the thrust axis leaves
+    ``R_i^hover e3`` by the drawn angle). In place on S (E, D); returns S."""
+    for i in range(hover.n):
+        o = K.PAYLOAD + K.QUAD * i
+        Q = _least_rotation(hover.q[i])
+        S[:, o + K.Q:o + K.Q + 3] = S[:, o + K.Q:o + K.Q + 3] @ Q.T
+        S[:, o + K.W:o + K.W + 3] = S[:, o + K.W:o + K.W + 3] @ Q.T
+        R = S[:, o + K.R_:o + K.R_ + 9].reshape(-1, 3, 3)
+        S[:, o + K.R_:o + K.R_ + 9] = (hover.R[i] @ R).reshape(-1, 9)
+    return S
+
+
+def _least_rotation(v: np.ndarray) -> np.ndarray:
+    """The least rotation taking e3 to the unit vector v (v_z > -1), by Rodrigues."""
+    k = np.array([-v[1], v[0], 0.0])                 # e3 x v
+    Kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + Kx + (Kx @ Kx) / (1.0 + v[2])
+
+
+def quad_clearance(S: np.ndarray, P: np.ndarray) -> np.ndarray:
+    """Closest distance (m) between two quads of each packed state S (E, D) (``P`` the
+    packed parameters, 1 or E rows); inf for n = 1."""
+    n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
+    X = np.empty((S.shape[0], n, 3))
+    K.quad_pos_vel_batch(S, P, X, np.empty_like(X))
+    if n < 2:
+        return np.full(S.shape[0], np.inf)
+    i, j = np.triu_indices(n, 1)
+    return np.min(np.linalg.norm(X[:, i] - X[:, j], axis=-1), axis=1)
+
+
 # ----------------------------------------------------------------------------- the task
 class HoverTask(Task):
     """B independent systems of the hover task (see the module docstring for the tables)."""
@@ -337,10 +374,61 @@ class HoverTask(Task):
             math.cos(math.radians(term.max_quad_tilt_deg)), term.collision_distance,
             1.0 if term.terminate_on_slack else 0.0, term.min_tension])
 
+    #: Extra distance (m) over ``collision_distance`` that a perturbed start keeps between
+    #: every two quads (at most half the hover's own slack): closer starts are scaled down.
+    START_MARGIN = 0.05
+    #: Factor by which such a start's perturbation is shrunk per try (``_keep_quads_apart``).
+    START_SHRINK = 0.9
+
     # --- hooks
     def sample_state(self, idx):
-        return sample_perturbed(self.reset_ranges, self.hover_start(idx),
-                                [self.rngs[b] for b in idx])
+        saved = [self.rngs[b].bit_generator.state for b in idx]
+        S = self._perturbed_start(idx, [self.rngs[b] for b in idx])
+        return self._keep_quads_apart(idx, S, saved)
+
+    def _perturbed_start(self, idx, rngs, scale: float = 1.0):
+        """Perturbed hover starts of systems ``idx`` drawn from ``rngs`` (ranges times
+        ``scale``): the draws of ``sample_perturbed``, about the tilted hover
+        (``about_hover``) where the config tilts the links."""
+        ranges = self.reset_ranges if scale == 1.0 else self.reset_ranges.scaled(scale)
+        S = sample_perturbed(ranges, self.hover_start(idx), rngs)
+        if self.config.system.link_tilt:
+            about_hover(S, self.hover_equilibrium())
+        return S
+
+    def _keep_quads_apart(self, idx, S, saved):
+        """Scale down the starts in which two quads are closer than ``start_clearance``
+        (``collision_distance + min(START_MARGIN, slack / 2)``, slack = the hover spacing
+        minus the collision distance): the SAME draws (the generator states ``saved``
+        before them, replayed on copies) with every range times ``START_SHRINK**k``, for
+        the least k >= 1 that clears, and the exact hover after 60 tries. The streams
+        themselves advance as for one draw, so seeded resets repeat. It never triggers where
+        no draw comes that close (the paper's n = 3 start stays >= 0.45 m apart)."""
+        need = self.start_clearance
+        P = self.P if self.P.shape[0] == 1 else self.P[idx]
+        bad = np.flatnonzero(quad_clearance(S, P) < need)
+        for k in range(1, 61):
+            if not bad.size:
+                return S
+            rngs = []
+            for j in bad:
+                g = np.random.default_rng()
+                g.bit_generator.state = saved[j]
+                rngs.append(g)
+            S[bad] = self._perturbed_start(idx[bad], rngs, self.START_SHRINK ** k)
+            bad = bad[quad_clearance(S[bad], P if P.shape[0] == 1 else P[bad]) < need]
+        S[bad] = self.hover_start(idx[bad])
+        return S
+
+    @property
+    def start_clearance(self) -> float:
+        """Least quad distance (m) of a perturbed start (see ``_keep_quads_apart``)."""
+        c = self.__dict__.get("_clearance")
+        if c is None:
+            d = self.config.collision_distance
+            slack = self.config.hover_spacing - d if self.n > 1 else 0.0
+            c = self._clearance = d + min(self.START_MARGIN, 0.5 * slack)
+        return c
 
     def observe(self, v):
         run_rows(observe_rows, v.B, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
