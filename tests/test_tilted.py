@@ -441,15 +441,21 @@ def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
     task.reset(seeds=range(50))
     assert np.all(quad_clearance(task.S, task.P) >= need)
     # the raw draws from the same seeds: the rows that were too close came back as the
-    # same draw with every range times 0.9^k (payload offset ratio), the others unchanged
+    # same draw with the link-tilt angles times 0.9^k (one k per start, same axes) and every
+    # other draw unchanged (payload offset, velocity, rate; quad attitudes and rates)
+    from slung_env.dynamics import SlungState, vector_angle
+
     raw = sample_perturbed(cfg.reset, task.hover_start(np.arange(50)),
                            [np.random.default_rng(s) for s in range(50)])
     close = quad_clearance(raw, task.P) < need
     assert 0 < close.sum() < 50
     np.testing.assert_array_equal(task.S[~close], raw[~close])
-    ratio = task.S[close, 0] / raw[close, 0]            # x0 offsets (target at the origin)
+    a, b = SlungState.from_array(task.S[close]), SlungState.from_array(raw[close])
+    for f in ("x0", "v0", "R0", "Omega0", "R", "Omega"):
+        np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
+    ratio = vector_angle(a.q, E3) / vector_angle(b.q, E3)
     k = np.log(ratio) / np.log(0.9)
-    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    np.testing.assert_allclose(k, np.round(k[:, :1]) * np.ones_like(k), atol=1e-6)
     assert np.all(np.round(k) >= 1)
     # deterministic: the same seeds give the same starts; the streams advance as for one draw
     again = make_task(cfg, 50)

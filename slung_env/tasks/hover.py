@@ -64,6 +64,7 @@ Termination (all quads together), checked after every step, first reason reporte
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -379,19 +380,26 @@ class HoverTask(Task):
     START_MARGIN = 0.05
     #: Factor by which such a start's perturbation is shrunk per try (``_keep_quads_apart``).
     START_SHRINK = 0.9
+    #: False: no clearance rule (only starts that are already terminal are redrawn, as
+    #: before issue 16); for comparisons (``benchmarks/eval_tilted.py``).
+    KEEP_QUADS_APART = True
 
     # --- hooks
     def sample_state(self, idx):
         saved = [self.rngs[b].bit_generator.state for b in idx]
         S = self._perturbed_start(idx, [self.rngs[b] for b in idx])
-        return self._keep_quads_apart(idx, S, saved)
+        return self._keep_quads_apart(idx, S, saved) if self.KEEP_QUADS_APART else S
 
     def _perturbed_start(self, idx, rngs, scale: float = 1.0):
-        """Perturbed hover starts of systems ``idx`` drawn from ``rngs`` (ranges times
-        ``scale``): the draws of ``sample_perturbed``, about the tilted hover
-        (``about_hover``) where the config tilts the links."""
-        ranges = self.reset_ranges if scale == 1.0 else self.reset_ranges.scaled(scale)
-        S = sample_perturbed(ranges, self.hover_start(idx), rngs)
+        """Perturbed hover starts of systems ``idx`` drawn from ``rngs``: the draws of
+        ``sample_perturbed``, about the tilted hover (``about_hover``) where the config
+        tilts the links; ``scale`` multiplies the link and payload tilt ranges (the only
+        draws that move quads relative to each other)."""
+        r = self.reset_ranges
+        if scale != 1.0:    # only the ranges that move quads relative to each other
+            r = dataclasses.replace(r, link_tilt_deg=r.link_tilt_deg * scale,
+                                    payload_tilt_deg=r.payload_tilt_deg * scale)
+        S = sample_perturbed(r, self.hover_start(idx), rngs)
         if self.config.system.link_tilt:
             about_hover(S, self.hover_equilibrium())
         return S
@@ -400,24 +408,24 @@ class HoverTask(Task):
         """Scale down the starts in which two quads are closer than ``start_clearance``
         (``collision_distance + min(START_MARGIN, slack / 2)``, slack = the hover spacing
         minus the collision distance): the SAME draws (the generator states ``saved``
-        before them, replayed on copies) with every range times ``START_SHRINK**k``, for
-        the least k >= 1 that clears, and the exact hover after 60 tries. The streams
-        themselves advance as for one draw, so seeded resets repeat. It never triggers where
-        no draw comes that close (the paper's n = 3 start stays >= 0.45 m apart)."""
+        before them, replayed on copies) with the link and payload tilt ranges times
+        ``START_SHRINK**k`` (every other draw unchanged), for the least k >= 1 that
+        clears; after 60 tries the links and payload start untilted (the hover geometry,
+        spacing >= the clearance). The streams themselves advance as for one draw, so
+        seeded resets repeat. It never triggers where no draw comes that close (the
+        paper's n = 3 start stays >= 0.45 m apart)."""
         need = self.start_clearance
         P = self.P if self.P.shape[0] == 1 else self.P[idx]
         bad = np.flatnonzero(quad_clearance(S, P) < need)
-        for k in range(1, 61):
+        for k in range(1, 62):
             if not bad.size:
-                return S
-            rngs = []
-            for j in bad:
-                g = np.random.default_rng()
-                g.bit_generator.state = saved[j]
-                rngs.append(g)
-            S[bad] = self._perturbed_start(idx[bad], rngs, self.START_SHRINK ** k)
+                break
+            rngs = [np.random.default_rng() for _ in bad]
+            for g, j in zip(rngs, bad):
+                g.bit_generator.state = saved[j]          # replay the same draws
+            scale = self.START_SHRINK ** k if k <= 60 else 0.0
+            S[bad] = self._perturbed_start(idx[bad], rngs, scale)
             bad = bad[quad_clearance(S[bad], P if P.shape[0] == 1 else P[bad]) < need]
-        S[bad] = self.hover_start(idx[bad])
         return S
 
     @property
