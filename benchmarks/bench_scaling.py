@@ -16,8 +16,9 @@ change the work per step), started at the exact hover and stepped with the hover
   reward, termination;
 * env: ``SlungParallelEnv.step`` (PettingZoo, dicts in and out) on top of it.
 
-Each part is a loop of calls timed with ``time.perf_counter``; the parts are timed in
-turn, ``--rounds`` times (interleaved), and the best round is kept (the median is printed
+Each part is a loop of calls timed with ``time.perf_counter``; every part of every n is
+timed in turn, ``--rounds`` times (interleaved over parts AND n, so a burst of load from
+other processes hits all n alike), and the best round is kept (the median is printed
 too). The machine (CPU, cores, load, versions) is printed with the numbers.
 """
 
@@ -65,7 +66,8 @@ def _timed(parts: dict, rounds: int) -> dict:
     return {k: (min(v), statistics.median(v)) for k, v in times.items()}
 
 
-def measure(n: int, rounds: int) -> tuple[float, dict]:
+def setup(n: int) -> tuple[float, dict]:
+    """The tilt (deg) and the timed parts of n quads: name -> (fn, calls, divisor)."""
     tilt = math.degrees(fit_tilt(n, PAPER_DIMS, 0.375, max_tilt=math.radians(80)))
     cfg = EnvConfig(n=n, hover_link_tilt_deg=tilt)
     p = cfg.system_params
@@ -96,7 +98,7 @@ def measure(n: int, rounds: int) -> tuple[float, dict]:
         "task: HoverTask.step (B = 1)": (task_step, 300, 1),
         "env: ParallelEnv.step": (env_step, 300, 1),
     }
-    return tilt, _timed(parts, rounds)
+    return tilt, parts
 
 
 def main(argv=None) -> int:
@@ -114,10 +116,13 @@ def main(argv=None) -> int:
             f"{info['numpy']}, python {info['python']}; load average at start "
             f"{[round(x, 2) for x in info['load_average']]}"]
     print("\n".join(head), flush=True)
+    built = {n: setup(n) for n in a.ns}
+    flat = {(n, name): part for n, (_, parts) in built.items() for name, part in parts.items()}
+    timed = _timed(flat, a.rounds)
     rows, data = [], {}
     for n in a.ns:
-        tilt, res = measure(n, a.rounds)
-        data[n] = res
+        tilt = built[n][0]
+        res = data[n] = {name: timed[(n, name)] for name in built[n][1]}
         if not rows:
             rows.append("| n | tilt (deg) | " + " | ".join(res) + " |")
             rows.append("|---|---|" + "---|" * len(res))
