@@ -15,6 +15,43 @@ from .config_io import write_json
 from .evaluate import VALIDATION_SEED
 
 
+class CheckpointSaver(BaseCallback):
+    """Saves a crash-safe checkpoint (``agents.training.checkpoints``) once every
+    ``every`` timesteps, at the start of a rollout (so the PPO update of the samples counted
+    so far is in it), at the end of training, and right away when ``interrupt.set``
+    (SIGINT), stopping the run then. ``env`` is the slung_env vector env (its streams are
+    saved); ``last`` is the last checkpoint written."""
+
+    def __init__(self, out: str, env, every: int, interrupt=None):
+        super().__init__()
+        self.out, self.env, self.every, self.interrupt = out, env, max(1, int(every)), interrupt
+        self.last = None
+        self._next = None
+
+    def _on_training_start(self):
+        self._next = (self.num_timesteps // self.every + 1) * self.every
+
+    def _save(self):
+        from . import checkpoints
+
+        self.last = checkpoints.save(self.out, self.model, self.env)
+
+    def _on_step(self) -> bool:
+        if self.interrupt is not None and self.interrupt.set:
+            self._save()
+            return False
+        return True
+
+    def _on_rollout_start(self):
+        if self.num_timesteps >= self._next:
+            self._save()
+            self._next = (self.num_timesteps // self.every + 1) * self.every
+
+    def _on_training_end(self):
+        if self.interrupt is None or not self.interrupt.set:
+            self._save()
+
+
 class TrainingMonitor(BaseCallback):
     """Timing, validation every ``eval_freq`` timesteps, curriculum and time limit.
 

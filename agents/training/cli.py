@@ -86,7 +86,9 @@ def _train_parser() -> argparse.ArgumentParser:
                    help="validation every this many timesteps (default total / 20)")
     g.add_argument("--eval-episodes", type=int, default=50, help="validation episodes (default 50)")
     g.add_argument("--final-episodes", type=int, default=100, help="final evaluation episodes")
-    g.add_argument("--checkpoint-freq", type=int, default=None, help="timesteps between checkpoints")
+    g.add_argument("--checkpoint-freq", type=int, default=None,
+                   help="timesteps between crash-safe checkpoints (default total / 10; see "
+                        "agents/training/checkpoints.py)")
     return ap
 
 

@@ -83,7 +83,11 @@ def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_pa
             return 2
     policy = PPOPolicy.load(directory)
     results = evaluate_all(policy, config, episodes, seed, baselines=baselines)
-    path = json_path or os.path.join(directory, "eval.json")
+    # the run's recorded eval.json holds the protocol's own evaluation only; any other gets
+    # a file of its own (never silently replacing the published numbers)
+    protocol = episodes == 100 and seed == EVAL_SEED and task in (None, meta["env"].get("task", "hover"))
+    default = "eval.json" if protocol else f"eval_{config.task}_seed{seed}_episodes{episodes}.json"
+    path = json_path or os.path.join(directory, default)
     write_json(path, results)
     print(f"wrote {path}")
     if gif:

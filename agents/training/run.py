@@ -3,11 +3,9 @@ run directory (see ``train.py`` for what it holds)."""
 
 from __future__ import annotations
 
-import glob
 import importlib.util
 import json
 import os
-import re
 import shutil
 import sys
 import time
@@ -16,6 +14,8 @@ import numpy as np
 
 from slung_env.evaluation import EVAL_SEED
 
+from . import checkpoints
+from .callbacks import CheckpointSaver
 from .config_io import build_config, reward_weight_names, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
 from .gate import GateError, equilibrium_gate
@@ -38,15 +38,42 @@ def _schedule(hp):
     return lr
 
 
-def latest_checkpoint(out: str):
-    """(model.zip, vecnormalize.pkl or None, steps) of the newest checkpoint, or None."""
-    best = None
-    for path in glob.glob(os.path.join(out, "checkpoints", "rl_model_*_steps.zip")):
-        m = re.search(r"rl_model_(\d+)_steps\.zip$", path)
-        if m and (best is None or int(m.group(1)) > best[2]):
-            stats = os.path.join(out, "checkpoints", f"rl_model_vecnormalize_{m.group(1)}_steps.pkl")
-            best = (path, stats if os.path.exists(stats) else None, int(m.group(1)))
-    return best
+def latest_checkpoint(out: str, report=print):
+    """(model.zip, vecnormalize.pkl, timesteps) of the newest checkpoint that verifies
+    (``checkpoints.latest_valid``: newer corrupt or partial ones are reported), or None."""
+    found = checkpoints.latest_valid(out, report)
+    if found is None:
+        return None
+    d, manifest = found
+    return (os.path.join(d, "model.zip"), os.path.join(d, "vecnormalize.pkl"),
+            int(manifest["timesteps"]))
+
+
+class _InterruptFlag:
+    """While active (``with``), SIGINT sets ``set`` instead of raising; the checkpoint
+    callback then saves and stops the run. The previous handler is restored on exit."""
+
+    def __init__(self):
+        self.set = False
+        self._old = None
+
+    def _handle(self, signum, frame):
+        self.set = True
+
+    def __enter__(self):
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        return self
+
+    def __exit__(self, *exc):
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+        return False
 
 
 def train(args) -> int:
@@ -88,10 +115,10 @@ def train(args) -> int:
     # training-only changes: reward shaping and smaller perturbations (curriculum). The
     # evaluation config (config.json "env") keeps the protocol's reward and perturbations.
     reward = dict(hp.get("reward", {}))
-    for item in args.reward or []:
-        k, _, v = item.partition("=")
-        reward[k.strip()] = float(v)
     try:
+        for item in args.reward or []:
+            k, _, v = item.partition("=")
+            reward[k.strip()] = float(v)
         bad = sorted(set(reward) - reward_weight_names(config))
         if bad:
             raise GateError(f"--reward takes the task's reward weights "
@@ -108,7 +135,7 @@ def train(args) -> int:
         train_config = scaled_perturbations(train_config, args.perturb_scale)
 
     from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -124,10 +151,10 @@ def train(args) -> int:
     ckpt = latest_checkpoint(out) if args.resume else None
     history = {"evals": [], "eval_episodes": args.eval_episodes, "validation_seed": VALIDATION_SEED}
     if ckpt:
-        print(f"resuming from {ckpt[0]} ({ckpt[2]} steps)")
-        venv = VecNormalize.load(ckpt[1], venv) if ckpt[1] else VecNormalize(venv)
-        venv.training = True
-        model = PPO.load(ckpt[0], env=venv, device=args.device, tensorboard_log=tb_dir)
+        print(f"resuming from {os.path.dirname(ckpt[0])} ({ckpt[2]} steps: model, optimizer, "
+              "normalisation statistics and random generators)", flush=True)
+        model, venv = checkpoints.load(os.path.dirname(ckpt[0]), venv, device=args.device,
+                                       tensorboard_log=tb_dir, env=raw)
         if os.path.exists(os.path.join(out, "eval_log.json")):
             with open(os.path.join(out, "eval_log.json")) as fh:
                 history = json.load(fh)
@@ -167,18 +194,24 @@ def train(args) -> int:
                               total_timesteps=args.total_timesteps,
                               perturb_scale=args.perturb_scale, curriculum=args.curriculum,
                               max_minutes=args.max_minutes)
-    ckpt_freq = max(1, (args.checkpoint_freq or max(samples, args.total_timesteps // 10)) // venv.num_envs)
-    callbacks = CallbackList([
-        CheckpointCallback(ckpt_freq, os.path.join(out, "checkpoints"), save_vecnormalize=True),
-        monitor])
+    ckpt_freq = int(args.checkpoint_freq or max(samples, args.total_timesteps // 10))
+    interrupt = _InterruptFlag()
+    saver = CheckpointSaver(out, raw, ckpt_freq, interrupt)
+    callbacks = CallbackList([saver, monitor])
     remaining = args.total_timesteps - model.num_timesteps
     print(f"\nPPO ({mode}): {args.num_envs} systems -> {venv.num_envs} SB3 envs, {samples} samples "
           f"per update, {args.total_timesteps} timesteps ({remaining} to go); output in {out}"
           + ("" if tb else "  [tensorboard not installed: no TB logs]"), flush=True)
     t_train = time.perf_counter()
     if remaining > 0:
-        model.learn(remaining, callback=callbacks, progress_bar=args.progress,
-                    reset_num_timesteps=not ckpt)
+        with interrupt:
+            model.learn(remaining, callback=callbacks, progress_bar=args.progress,
+                        reset_num_timesteps=not ckpt)
+    if interrupt.set:
+        print(f"\ninterrupted (SIGINT): checkpoint {saver.last} saved; continue with --resume",
+              file=sys.stderr)
+        venv.close()
+        return 130
     monitor.validate("final")
     train_seconds = time.perf_counter() - t_train
     thr = monitor.stats()
@@ -210,4 +243,6 @@ def train(args) -> int:
     print(f"model.zip <- {meta['selected']['from']} model ({meta['selected']['timesteps']} steps)")
     plot_learning_curve(out, history, os.path.join(out, "learning_curve.png"))
     venv.close()
-    return run_eval(out, args.final_episodes, EVAL_SEED, None, gif=not args.no_gif)
+    # the run's own final evaluation is its record (eval.json), whatever its episode count
+    return run_eval(out, args.final_episodes, EVAL_SEED, os.path.join(out, "eval.json"),
+                    gif=not args.no_gif)

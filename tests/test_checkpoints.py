@@ -1,0 +1,129 @@
+"""Training survives a crash: SIGKILL mid-run then --resume continues from the last
+checkpoint (model, optimizer, normalisation statistics, step counter); a corrupt
+checkpoint is refused by name and the one before it is used; SIGINT saves one; and
+``train.py eval`` never overwrites the recorded eval.json with another protocol."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+import zipfile
+
+import pytest
+
+from agents.training import checkpoints
+from agents.training.cli import main
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+#: A tiny run: 8 systems x 3 quads = 24 SB3 envs, 768 samples per rollout (3 minibatches).
+TINY = ["--num-envs", "8", "--n-steps", "32", "--batch-size", "256", "--n-epochs", "1",
+        "--net", "16,16", "--episode-seconds", "1", "--eval-freq", "100000000",
+        "--eval-episodes", "2", "--final-episodes", "2", "--checkpoint-freq", "768",
+        "--no-progress", "--no-gif", "--seed", "3"]
+
+
+def _start(out, total):
+    return subprocess.Popen([sys.executable, "train.py", "--total-timesteps", str(total),
+                             "--out", str(out), *TINY], cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)
+
+
+def _wait_for(out, count, proc, timeout=240.0):
+    t0 = time.time()
+    while len(checkpoints.checkpoints(str(out))) < count:
+        if proc.poll() is not None:
+            pytest.fail(f"training exited early ({proc.returncode}):\n{proc.stdout.read()}")
+        if time.time() - t0 > timeout:
+            proc.kill()
+            pytest.fail("no checkpoint in time")
+        time.sleep(0.1)
+
+
+def _stats(directory):
+    """(obs_rms count, Adam step count, timesteps) of a checkpoint directory."""
+    import pickle
+
+    import torch
+
+    with open(os.path.join(directory, "vecnormalize.pkl"), "rb") as fh:
+        vn = pickle.load(fh)
+    with zipfile.ZipFile(os.path.join(directory, "model.zip")) as z:
+        with z.open("policy.optimizer.pth") as fh:
+            opt = torch.load(fh, weights_only=False)
+    step = float(next(iter(opt["state"].values()))["step"])
+    return float(vn.obs_rms.count), step, checkpoints.verify(directory)["timesteps"]
+
+
+def test_sigkill_then_resume_continues_from_the_checkpoint(tmp_path, capsys):
+    out = tmp_path / "k"
+    proc = _start(out, 10_000_000)
+    _wait_for(out, 2, proc)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    d, manifest = checkpoints.latest_valid(str(out))
+    count0, adam0, steps0 = _stats(d)
+    assert steps0 >= 2 * 768
+    # resume for two more rollouts
+    assert main(["--total-timesteps", str(steps0 + 2 * 768), "--out", str(out), "--resume",
+                 *TINY]) == 0
+    assert f"resuming from {d} ({steps0} steps" in capsys.readouterr().out
+    d1, _ = checkpoints.latest_valid(str(out))
+    count1, adam1, steps1 = _stats(d1)
+    assert steps1 == steps0 + 2 * 768                      # the step counter went on
+    # the statistics went on: the steps since, plus the first observation of the 24 sub-envs
+    # that the resumed run's reset adds (a restart would have begun again from ~0)
+    assert count1 - count0 == pytest.approx(steps1 - steps0 + 24)
+    assert adam1 == adam0 + 2 * 3                          # the optimizer went on (3 / update)
+
+
+def test_corrupt_checkpoint_is_refused_and_the_previous_used(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert main(["--total-timesteps", str(3 * 768), "--out", str(out), *TINY]) == 0
+    found = checkpoints.checkpoints(str(out))
+    assert len(found) == 3
+    newest, previous = found[0][1], found[1][1]
+    with open(os.path.join(newest, "model.zip"), "r+b") as fh:      # a torn write
+        fh.truncate(100)
+    with pytest.raises(checkpoints.CheckpointError, match="model.zip does not match"):
+        checkpoints.verify(newest)
+    messages = []
+    assert checkpoints.latest_valid(str(out), messages.append)[0] == previous
+    assert "checkpoint refused" in messages[0] and newest in messages[0]
+    os.remove(os.path.join(previous, "manifest.json"))               # a partial one
+    with pytest.raises(checkpoints.CheckpointError, match="partial"):
+        checkpoints.verify(previous)
+    capsys.readouterr()
+    assert main(["--total-timesteps", str(4 * 768), "--out", str(out), "--resume", *TINY]) == 0
+    text = capsys.readouterr().out
+    assert "does not match its SHA-256" in text and "no manifest.json" in text
+    assert f"resuming from {found[2][1]} ({found[2][0]} steps" in text
+
+
+def test_sigint_saves_a_checkpoint_and_exits(tmp_path):
+    out = tmp_path / "i"
+    proc = _start(out, 10_000_000)
+    _wait_for(out, 1, proc)
+    before = checkpoints.checkpoints(str(out))[0][0]
+    proc.send_signal(signal.SIGINT)
+    text, _ = proc.communicate(timeout=120)
+    assert proc.returncode == 130, text
+    assert "interrupted (SIGINT)" in text
+    after = checkpoints.latest_valid(str(out))
+    assert after is not None and after[1]["timesteps"] >= before
+
+
+def test_eval_with_other_seeds_does_not_overwrite_the_record(tmp_path):
+    import shutil
+
+    src = os.path.join(ROOT, "agents", "pretrained", "shared_n3")
+    run = tmp_path / "run"
+    shutil.copytree(src, run)
+    recorded = (run / "eval.json").read_text()
+    assert main(["eval", str(run), "--episodes", "3", "--seed", "7", "--no-baselines"]) == 0
+    assert (run / "eval.json").read_text() == recorded
+    other = json.loads((run / "eval_hover_seed7_episodes3.json").read_text())
+    assert other["ppo_shared"]["episodes"] == 3 and other["ppo_shared"]["seed"] == 7
