@@ -275,6 +275,121 @@ def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None) -> All
     return Allocation(mu, np.linalg.norm(mu, axis=-1), lift, scale, feasible)
 
 
+# ----------------------------------------------------------------------------- failures
+# The failure-aware path (issue 11). A task with a failure (``engine_out``) exposes
+# ``health`` (B, n): 1 healthy, 0 dead or released, a fraction for a partial failure, from
+# the failure step on; ``failure_mode``; and ``attached``. Only systems with a failure are
+# re-allocated, so every other system (and every task without failures) is computed
+# exactly as before, bit for bit.
+def failure_of(task):
+    """``(rows, health)`` of the systems of ``task`` that have a failed quad now (rows a
+    (B,) mask), or None (no failure anywhere, or a task without failures)."""
+    health = getattr(task, "health", None)
+    if health is None:
+        return None
+    rows = np.any(health < 1.0, axis=1)
+    if not np.any(rows):
+        return None
+    return rows, health
+
+
+def weighted_allocation_gains(rho, weights, rcond: float = 1e-10, force_priority: bool = True):
+    """``allocation_gains`` with per-quad weights ``w_i >= 0``: the link forces minimise
+    ``sum |nu_i|^2 / w_i`` (the same two-stage force-priority solution), so a quad of
+    weight 0 is given no force and a weaker one a share proportional to its weight
+    (``nu = S (P S)^+ w`` with ``S = diag(sqrt w_i) (x) I_3``)."""
+    w = np.sqrt(np.maximum(np.asarray(weights, dtype=np.float64), 0.0))
+    Sd = np.repeat(w, 3)
+    P = allocation_matrix(rho) * Sd[None, :]
+    if not force_priority:
+        Pp = np.linalg.pinv(P, rcond=rcond)
+        return Sd[:, None] * Pp[:, :3], Sd[:, None] * Pp[:, 3:]
+    PF, PM = P[:3], P[3:]
+    AF = np.linalg.pinv(PF, rcond=rcond)
+    N = np.eye(P.shape[1]) - AF @ PF
+    BM = N @ np.linalg.pinv(PM @ N, rcond=rcond)
+    GF = AF - BM @ PM @ AF
+    return Sd[:, None] * GF, Sd[:, None] * BM
+
+
+def failure_weights(task, health: np.ndarray, c: dict) -> np.ndarray:
+    """Allocation weights (B, n) from the health flags: 0 for a dead or released quad; for
+    a partial one its spare lift ``h f_max - m g`` over a healthy quad's ``f_max - m g``."""
+    fmax = float(task.config.thrust_limit)
+    wg = c["m"] * c["g"]
+    spare = np.clip((health * fmax - wg[None]) / (fmax - wg[None]), 0.0, 1.0)
+    return np.where(health >= 1.0, 1.0, np.where(health <= 0.0, 0.0, spare))
+
+
+def _failure_allocation(ctrl, task, c, failure, R0, Fd, Md, al):
+    """The allocation of the failed systems, re-solved over their surviving quads: the
+    dead quad's link force ``-T_k q_k`` (T_k predicted from the state at the desired
+    payload motion: no thrust, its weight, swing and the payload's acceleration) is
+    carried by the others (force and moment), a released quad is absent, a partial one
+    gets its weighted share (``failure_weights``). Tension positivity by an active set
+    instead of moment scaling (a failure's moment must be balanced, not dropped): a
+    survivor whose lift would fall below ``min_lift`` is fixed at ``min_lift`` (upward)
+    and the rest re-solved, until all lifts are >= ``min_lift``; only if fewer than 3
+    quads stay free does it fall back to ``allocate``'s moment scaling. Returns
+    ``(Allocation, off)`` with ``off`` (B, n) the quads to command nothing (dead or
+    released)."""
+    rows, health = failure
+    B, n = health.shape
+    W = failure_weights(task, health, c)
+    off = np.zeros((B, n), dtype=bool)
+    off[rows] = health[rows] <= 0.0
+    mu, scale = al.mu.copy(), al.scale.copy()
+    mode = getattr(task, "failure_mode", "dead_weight")
+    q = SlungState.from_array(task.S).q
+    rho, lmin = c["rho"], c["min_lift"]
+    cache = ctrl._cache.setdefault("failure_gains", {})
+
+    def gains_for(w):
+        key = w.tobytes()
+        gn = cache.get(key)
+        if gn is None:
+            gn = cache[key] = weighted_allocation_gains(
+                rho, w, force_priority=ctrl.gains.force_priority)
+        return gn
+
+    up = -lmin * E3
+    for b in np.flatnonzero(rows):
+        F, M = Fd[b].copy(), Md[b].copy()
+        if mode == "dead_weight":
+            st = SlungState.from_array(task.S[b])
+            for k in np.flatnonzero(off[b]):
+                # the dead link's tension with no thrust, at the desired payload motion:
+                # T_k = m_k q_k . (F_d / m0 + R0 Omega0 x (Omega0 x rho_k)) + m_k l_k |w_k|^2
+                acc = Fd[b] / c["m0"] + R0[b] @ np.cross(st.Omega0, np.cross(st.Omega0, rho[k]))
+                Tk = c["m"][k] * (q[b, k] @ acc) + c["m"][k] * c["l"][k] * (st.omega[k] @ st.omega[k])
+                Fk = -Tk * q[b, k]                                   # on the payload
+                F -= Fk
+                M -= np.cross(rho[k], R0[b].T @ Fk)
+        w = W[b].copy()
+        fixed = np.zeros(n, dtype=bool)
+        m_b, s_b = None, 1.0
+        for _ in range(n):
+            Ff = F - up * fixed.sum()
+            Mf = M - np.cross(rho[fixed], R0[b].T @ up).sum(axis=0)
+            a = allocate(rho, R0[b], Ff, Mf, gains=gains_for(w))
+            free = w > 0
+            low = free & (a.lift < lmin)
+            if not low.any():
+                m_b = a.mu.copy()
+                m_b[fixed] = up
+                break
+            if free.sum() - low.sum() < 3:
+                break
+            worst = np.flatnonzero(low)[np.argmin(a.lift[low])]
+            fixed[worst], w[worst] = True, 0.0
+        if m_b is None:                                             # fallback: moment scaling
+            a = allocate(rho, R0[b], F, M, min_lift=lmin, gains=gains_for(W[b]))
+            m_b, s_b = a.mu.copy(), float(a.scale)
+        m_b[off[b]] = up                                            # placeholder: not commanded
+        mu[b], scale[b] = m_b, s_b
+    return Allocation(mu, np.linalg.norm(mu, axis=-1), -mu[..., 2], scale, al.feasible), off
+
+
 # ----------------------------------------------------------------------------- controller
 class GeometricController(Policy):
     """Hierarchical geometric controller for the hover family of tasks (see the module
@@ -377,6 +492,9 @@ class GeometricController(Policy):
 
         # 2. allocation
         al = allocate(rho, R0, Fd, Md, min_lift=c["min_lift"], gains=c["alloc"])
+        failure = failure_of(task)
+        if failure is not None:               # re-solved over the survivors, failed rows only
+            al, off = _failure_allocation(self, task, c, failure, R0, Fd, Md, al)
         mu = al.mu
         # the payload angular acceleration the allocated (possibly scaled) moment gives
         dOm0d = (al.scale[:, None] * Md - np.cross(Om0, Om0 @ J0.T)) @ c["J0inv"].T
@@ -441,6 +559,8 @@ class GeometricController(Policy):
         rp = np.max(np.abs(Mq[..., :2]) / lim[:2], axis=-1, keepdims=True)
         out[..., 1:3] = Mq[..., :2] / np.maximum(rp, 1.0)
         out[..., 3] = np.clip(Mq[..., 2], -lim[2], lim[2])
+        if failure is not None:
+            out[off] = 0.0                    # dead / released quads: nothing to command
         bad = ~np.all(np.isfinite(out), axis=(1, 2))
         if np.any(bad):
             out[bad] = 0.0

@@ -48,6 +48,8 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     in_window_ok = np.ones(B, dtype=bool)
     pos_err = np.linalg.norm(st.x0 - task.target, axis=1)
     tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
+    task_metrics = getattr(task, "evaluation_metrics", None)
+    err_hist = np.full((T, B), np.nan) if task_metrics is not None else None
     for t in range(T):
         terminated, _ = task.step(policy.act_task(task))
         ret[alive] += task.reward[alive]
@@ -58,12 +60,17 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         now_tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
         upd = alive & finite
         pos_err[upd], tilt[upd] = now_err[upd], now_tilt[upd]
+        if err_hist is not None:
+            err_hist[t, alive] = pos_err[alive]
         if t >= T - last:
             in_window_ok &= ~alive | ((pos_err < position_tol) & (tilt < tilt_tol_deg))
         ended = alive & terminated
         reason[ended] = task.code[ended]
         alive &= ~terminated
     success = (reason == 0) & in_window_ok
+    extra = {}
+    if task_metrics is not None:
+        success, extra = _task_metrics(task_metrics, success, reason, err_hist, steps)
     counts = Counter(task.REASONS[r] if r else "time_limit" for r in reason)
     return {
         "task": config.task,
@@ -80,7 +87,18 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         "position_tol_m": position_tol,
         "tilt_tol_deg": tilt_tol_deg,
         "max_return": float(T),
+        **extra,
     }
+
+
+def _task_metrics(hook, success, reason, err_hist, steps):
+    """A task's own success test and metrics: its optional ``evaluation_metrics(success,
+    reason, position_error, alive_steps)`` returns ``(success (B,), {name: value})``, with
+    ``position_error`` (T, B) the payload's error from ``task.target`` per step (NaN after
+    an episode ended). ``engine_out`` and ``track`` define one."""
+    ok, extra = hook(success=success, reason=reason, position_error=err_hist,
+                     alive_steps=steps)
+    return np.asarray(ok, dtype=bool), dict(extra)
 
 
 def format_table(results: dict) -> str:

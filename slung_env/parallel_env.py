@@ -92,7 +92,15 @@ class TaskRow:
         return {"reason": reason, "tensions": self.tensions.copy(), "thrusts": U[:, 0],
                 "moments": U[:, 1:], "quad_positions": self.quad_pos.copy(),
                 "payload_position": x0,
-                "reward_terms": dict(zip(self.task.REWARD_TERMS, self.terms.tolist()))}
+                "reward_terms": dict(zip(self.task.REWARD_TERMS, self.terms.tolist())),
+                **_episode_info(self.task)}
+
+
+def _episode_info(task) -> dict:
+    """A task's own info keys for system 0 (its optional ``episode_info(b)``, e.g.
+    ``engine_out``'s LP verdict); {} for tasks without one."""
+    hook = getattr(task, "episode_info", None)
+    return {} if hook is None else hook(0)
 
 
 class TaskRendering:

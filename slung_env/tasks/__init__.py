@@ -15,6 +15,8 @@ Gymnasium ``VectorEnv``, ``evaluation.evaluate`` and ``train.py --task``. The re
 name             scenario
 ================ =================================================================
 ``hover``        hold the payload at ``config.target`` from a perturbed hover
+``engine_out``   hover while one quad fails mid-flight (dead weight, release, partial)
+``track``        the payload follows a moving reference (circle, figure-eight, random)
 ================ =================================================================
 """
 
@@ -24,6 +26,7 @@ import importlib
 
 _REGISTRY: dict = {
     "hover": "slung_env.tasks.hover:HoverTask",
+    "engine_out": "slung_env.tasks.engine_out:EngineOutTask",
 }
 
 

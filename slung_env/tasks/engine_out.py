@@ -1,0 +1,364 @@
+"""``engine_out``: hold the payload while one quad fails mid-flight (issue 11).
+
+The hover task (``slung_env.tasks.hover``: start state, reward, target, frames, actions)
+plus one failure per episode. At reset each system draws, from its own stream and in this
+order, the failed quad ``k`` (``failure_quad``; None: uniform over the n quads) and the
+failure time ``t_f`` uniform in ``failure_window`` (s), rounded to a control step ``s_f``.
+From the step that starts at ``s_f`` on (``before_physics``), quad k has failed:
+
+=============== ===========================================================================
+``failure_mode`` what happens to quad k
+=============== ===========================================================================
+``dead_weight`` the motor is dead: ``f = M = 0`` (``cap_quads(b, k, 0, 0)``, and the inputs
+                of the failure step itself are zeroed). The quad stays on its rigid link as
+                a passive mass: it falls over (a link above the payload is an inverted
+                pendulum) and swings down to hang below the attachment point. **The links
+                and quads do not collide with the payload body** (or with the other
+                links): the dead quad passes through the payload, as in the LP's static
+                picture of a quad hanging from its link. Undamped, a rigid link released
+                from the top is a pendulum on its separatrix: it would loop forever,
+                pulling up to ~5 m_k g at the bottom. ``dead_link_damping`` c (1/s) adds
+                joint friction at the dead quad's link, the force ``-m_k c (v_k -
+                v_attach)`` on the dead quad and its opposite on the payload (internal:
+                momentum is kept), through the external-wrench input; the swing then
+                settles to the hanging quad the LP assumes. ``0`` gives the undamped
+                model.
+``release``     the quad and its link leave the system (a cut cable, ``release(b, k)``):
+                its tension is 0 and it no longer enters the payload's equations.
+``partial``     thrust and moment capability drop to ``partial_fraction`` of nominal
+                (``cap_quads``); the quad keeps flying.
+=============== ===========================================================================
+
+Options (flat keywords, e.g. ``parallel_env(task="engine_out", n=6, max_thrust=20.0,
+failure_mode="release")``): ``failure_mode`` (above, default ``"dead_weight"``),
+``failure_quad`` (None or an index in [0, n)), ``failure_window`` (s, ``(t_min, t_max)``
+with 0 <= t_min <= t_max, default (2, 4)), ``partial_fraction`` (in (0, 1), default 0.5),
+``observe_failure`` (default True), ``dead_link_damping`` (1/s, default 15; see below),
+``settle_tol`` (m, default 0.3) and ``settle_window``
+(s, default 2) of the success test.
+
+Observation: the hover observation of quad i (``obs_dim_hover = 43 + 6 (n - 1)``) followed by
+n **health flags** ``health[(i + k) mod n]`` for k = 0 .. n-1 (own first, then the others in
+the order of the hover observation's ``others`` block): 1.0 healthy, 0.0 dead or released,
+``partial_fraction`` for a partial failure, from the failure step on (the observation after
+the failure step is the first to show it: fault detection within one control period). With
+``observe_failure=False`` the flags stay 1.0 (the same space; the policy is not told).
+``observation_structure`` names them ``"health"`` (the block), ``"own_health"`` and
+``"others[k].health"``. The global state appends ``health[0..n-1]`` (``"health"``).
+
+Termination: hover's reasons, adjusted for a failed quad k (documented unfairness):
+
+* ``quad_tilt``: not checked for a dead or released quad (it has no attitude control);
+  a ``partial`` quad still flies and is checked.
+* ``quad_collision``: pairs with a released quad are skipped (the hover kernel's
+  ``is_attached``), and so are pairs with a dead quad (it swings through the formation
+  on its link; bodies do not collide in this model).
+* ``link_slack``: not checked for a released quad (tension 0) or a dead one (its rigid
+  link is in compression while the dead quad sits above the payload).
+
+The reward is hover's, unchanged (the failed quad's per-quad terms are a constant the
+policy cannot change).
+
+``info["lp"]`` (every adapter built on ``TaskRow``: ``parallel_env``, ``env``,
+``gym_env``): the static verdict of this episode's failure
+(``slung_env.design.engine_out.failure_verdict`` at the config's masses, layout and
+``thrust_limit``): ``feasible``, ``required_thrust`` (N), ``margin`` (N),
+``margin_fraction``, plus ``mode`` and ``failed`` (quad k), and ``failure_time`` (s).
+
+Success (``evaluation.evaluate``): no termination before the time limit, and over the last
+``settle_window`` seconds the payload stays within ``settle_tol`` of the target (no tilt
+bound: a dead weight may leave a static tilt). ``evaluate`` also reports ``survival_rate``
+(no termination) and ``lp_feasible_rate``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from numba import njit
+
+from .. import kernel as K
+from ..config import TaskOptions
+from .base import OK
+from .hover import (COLLISION, PAYLOAD_TILT, POSITION, QUAD_TILT, SLACK, HoverTask,
+                    _JIT)
+from .. import fields as F
+
+FAILURE_MODES = ("dead_weight", "release", "partial")
+
+
+@dataclass(frozen=True)
+class EngineOutOptions(TaskOptions):
+    """The failure's options (see the module docstring)."""
+
+    failure_mode: str = "dead_weight"
+    failure_quad: Optional[int] = None
+    failure_window: tuple = (2.0, 4.0)
+    partial_fraction: float = 0.5
+    observe_failure: bool = True
+    settle_tol: float = 0.3
+    settle_window: float = 2.0
+    dead_link_damping: float = 15.0
+
+    def __post_init__(self):
+        super().__post_init__()
+        if self.failure_mode not in FAILURE_MODES:
+            raise ValueError(f"EnvConfig.failure_mode must be one of {FAILURE_MODES}, got "
+                             f"{self.failure_mode!r}")
+        k = self.failure_quad
+        if k is not None and (isinstance(k, bool) or not isinstance(k, (int, np.integer))
+                              or k < 0):
+            raise ValueError(f"EnvConfig.failure_quad must be None or a quad index >= 0 "
+                             f"(< n), got {k!r}")
+        try:
+            w = tuple(float(x) for x in self.failure_window)
+        except (TypeError, ValueError):
+            w = ()
+        if len(w) != 2 or not np.all(np.isfinite(w)) or not 0.0 <= w[0] <= w[1]:
+            raise ValueError(f"EnvConfig.failure_window must be (t_min, t_max) in seconds with "
+                             f"0 <= t_min <= t_max, got {self.failure_window!r}")
+        object.__setattr__(self, "failure_window", w)
+        f = self.partial_fraction
+        if isinstance(f, bool) or not isinstance(f, (int, float, np.floating)) or not 0.0 < f < 1.0:
+            raise ValueError(f"EnvConfig.partial_fraction must be a number in (0, 1), got {f!r}")
+        if not isinstance(self.observe_failure, (bool, np.bool_)):
+            raise ValueError(f"EnvConfig.observe_failure must be a bool, got "
+                             f"{self.observe_failure!r}")
+        d = self.dead_link_damping
+        if isinstance(d, bool) or not isinstance(d, (int, float, np.floating)) or not (
+                np.isfinite(d) and d >= 0):
+            raise ValueError(f"EnvConfig.dead_link_damping must be a finite number >= 0 "
+                             f"(1/s), got {d!r}")
+        for name in ("settle_tol", "settle_window"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (
+                    np.isfinite(v) and v > 0):
+                raise ValueError(f"EnvConfig.{name} must be a finite number > 0, got {v!r}")
+
+
+# ----------------------------------------------------------------------------- kernels
+@njit(**_JIT)
+def health_rows(lo, hi, args):
+    """Append the health flags to each quad's observation and to the global state."""
+    H, observed, code, O, G, o_off, g_off = args
+    n = H.shape[1]
+    for b in range(lo, hi):
+        if code[b] == 1:          # NON_FINITE: keep the last finite buffers
+            continue
+        for i in range(n):
+            for k in range(n):
+                O[b, i, o_off + k] = H[b, (i + k) % n] if observed else 1.0
+        for k in range(n):
+            G[b, g_off + k] = H[b, k] if observed else 1.0
+
+
+@njit(**_JIT)
+def terminate_failure_rows(lo, hi, args):
+    """Hover's termination (``hover.terminate_rows``) with the failed-quad adjustments:
+    quads with health 0 (dead or released) skip tilt, collision and slack checks."""
+    S, TGT, lim, X, T, A, H, code = args
+    n = X.shape[1]
+    maxpos, cospt, cosqt, mind, slack, mint = lim[0], lim[1], lim[2], lim[3], lim[4], lim[5]
+    for b in range(lo, hi):
+        if code[b] != OK:
+            continue
+        s, x = S[b], X[b]
+        att = K.row(A, b)
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        c = OK
+        if K.dot(ex, ex) > maxpos * maxpos:
+            c = POSITION
+        elif s[K.R0_ + 8] < cospt:
+            c = PAYLOAD_TILT
+        for i in range(n):
+            if c == OK and H[b, i] > 0.0 and s[K.PAYLOAD + K.QUAD * i + K.R_ + 8] < cosqt:
+                c = QUAD_TILT
+        if c == OK:
+            d2 = mind * mind
+            for i in range(n):
+                for j in range(i + 1, n):
+                    dx = (x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2])
+                    if K.dot(dx, dx) < d2:
+                        if (K.is_attached(att, i) and K.is_attached(att, j)
+                                and H[b, i] > 0.0 and H[b, j] > 0.0):
+                            c = COLLISION
+        if c == OK and slack > 0.0:
+            for i in range(n):
+                if T[b, i] < mint and K.is_attached(att, i) and H[b, i] > 0.0:
+                    c = SLACK
+        code[b] = c
+
+
+# ----------------------------------------------------------------------------- the task
+class EngineOutTask(HoverTask):
+    """Hover with one quad failing mid-flight (see the module docstring)."""
+
+    name = "engine_out"
+    Options = EngineOutOptions
+    _PER_SYSTEM = HoverTask._PER_SYSTEM + ("health",)
+
+    @classmethod
+    def observation_dim(cls, n: int) -> int:
+        return F.obs_dim(n) + n
+
+    @classmethod
+    def observation_structure(cls, n: int) -> dict:
+        out = dict(F.observation_structure(n))
+        base = F.obs_dim(n)
+        out["health"] = slice(base, base + n)
+        out["own_health"] = slice(base, base + 1)
+        for k in range(n - 1):
+            out[f"others[{k}].health"] = slice(base + 1 + k, base + 2 + k)
+        return out
+
+    @classmethod
+    def global_state_dim(cls, n: int) -> int:
+        return F.global_state_dim(n) + n
+
+    @classmethod
+    def global_state_structure(cls, n: int) -> dict:
+        out = dict(F.global_state_structure(n))
+        base = F.global_state_dim(n)
+        out["health"] = slice(base, base + n)
+        return out
+
+    def __init__(self, config, num_envs: int = 1):
+        super().__init__(config, num_envs)
+        o = config.options
+        n, B = self.n, self.B
+        if o.failure_quad is not None and o.failure_quad >= n:
+            raise ValueError(f"EnvConfig.failure_quad must be None or a quad index in "
+                             f"[0, {n - 1}], got {o.failure_quad!r}")
+        self.failure_mode = o.failure_mode
+        self.partial_fraction = float(o.partial_fraction)
+        #: (B, n) 1.0 healthy, 0.0 dead/released, partial_fraction partial (from the failure on)
+        self.health = np.ones((B, n))
+        #: (B,) the failed quad and the control step of the failure (drawn at reset)
+        self.failure_quad = np.zeros(B, dtype=np.int64)
+        self.failure_step = np.zeros(B, dtype=np.int64)
+        #: (B,) whether the failure has happened in the current episode
+        self.failed = np.zeros(B, dtype=bool)
+        self._verdicts = {}
+
+    # --- hooks
+    def sample_systems(self, idx):
+        super().sample_systems(idx)
+        o = self.config.options
+        t0, t1 = o.failure_window
+        hz = self.config.control_hz
+        for b in idx:
+            rng = self.rngs[b]
+            k = int(rng.integers(self.n))
+            t = rng.uniform(t0, t1)
+            self.failure_quad[b] = k if o.failure_quad is None else int(o.failure_quad)
+            self.failure_step[b] = int(round(t * hz))
+        self.health[idx] = 1.0
+        self.failed[idx] = False
+
+    def before_physics(self):
+        due = np.flatnonzero(~self.failed & (self.t == self.failure_step))
+        if due.size:
+            self._fail(due)
+        if self.failure_mode == "dead_weight" and self.config.options.dead_link_damping > 0:
+            self._damp_dead_links()
+
+    def _damp_dead_links(self):
+        """Joint friction at a dead quad's link: the force ``-m_k c (v_k - v_att)`` on the
+        dead quad (its velocity relative to its attachment point, ``-l_k omega_k x q_k``)
+        and the opposite force on the payload at ``rho_k`` (internal: momentum kept), held
+        over the step. Zero for every other quad."""
+        rows = np.flatnonzero(self.failed)
+        if self.wrench is None:
+            if not rows.size:
+                return
+            self.enable_wrench()
+        W = self.wrench
+        W[:] = 0.0
+        if not rows.size:
+            return
+        c = float(self.config.options.dead_link_damping)
+        p = self.params
+        R0o = F.PAYLOAD_FIELDS["R0"][0]
+        for b in rows:
+            k = int(self.failure_quad[b])
+            o = F.PAYLOAD_DIM + F.QUAD_DIM * k
+            q = self.S[b, o + K.Q:o + K.Q + 3]
+            w = self.S[b, o + K.W:o + K.W + 3]
+            vrel = -p.l[k] * np.cross(w, q)
+            f = -p.m[k] * c * vrel                                  # on the dead quad
+            e = F.WRENCH_PAYLOAD_DIM + F.WRENCH_QUAD_DIM * k
+            W[b, e + K.EF:e + K.EF + 3] = f
+            R0 = self.S[b, R0o:R0o + 9].reshape(3, 3)
+            W[b, K.EF0:K.EF0 + 3] = -f
+            W[b, K.EM0:K.EM0 + 3] = np.cross(p.rho[k], R0.T @ (-f))
+
+    def _fail(self, due):
+        mode = self.failure_mode
+        for b in due:
+            k = int(self.failure_quad[b])
+            if mode == "dead_weight":
+                self.cap_quads(b, k, 0.0, 0.0)
+                self.inputs[b, k] = 0.0
+                self.health[b, k] = 0.0
+            elif mode == "release":
+                self.release(b, k)
+                self.cap_quads(b, k, 0.0, 0.0)
+                self.inputs[b, k] = 0.0
+                self.health[b, k] = 0.0
+            else:
+                c = self.partial_fraction
+                fcap = c * float(np.broadcast_to(self.f_max, (self.B, self.n))[b, k])
+                mcap = c * np.broadcast_to(self.M_max, (self.B, self.n, 3))[b, k]
+                self.cap_quads(b, k, fcap, mcap)
+                self.inputs[b, k, 0] = min(self.inputs[b, k, 0], fcap)
+                self.inputs[b, k, 1:] = np.clip(self.inputs[b, k, 1:], -mcap, mcap)
+                self.health[b, k] = c
+        self.failed[due] = True
+
+    def observe(self, v):
+        return (*super().observe(v),
+                (health_rows, (v.health, bool(self.config.options.observe_failure), v.code,
+                               v.obs, v.global_state, F.obs_dim(self.n),
+                               F.global_state_dim(self.n))))
+
+    def terminate(self, v):
+        return ((terminate_failure_rows, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
+                                          v.attached, v.health, v.code)),)
+
+    # --- the LP's verdict
+    def verdict(self, b: int):
+        """The static ``FailureVerdict`` of system b's failure (cached per failed quad)."""
+        from ..design.engine_out import failure_verdict
+
+        k = int(self.failure_quad[b])
+        v = self._verdicts.get(k)
+        if v is None:
+            p = self.params
+            v = self._verdicts[k] = failure_verdict(
+                p.rho, p.m0, p.m, self.config.thrust_limit, k, self.failure_mode,
+                self.partial_fraction, p.g)
+        return v
+
+    def episode_info(self, b: int) -> dict:
+        """``{"lp": verdict dict + failure_time (s)}`` for system b (``info``)."""
+        d = self.verdict(b).as_dict()
+        d["failure_time"] = float(self.failure_step[b] / self.config.control_hz)
+        return {"lp": d}
+
+    def evaluation_metrics(self, success, reason, position_error, alive_steps):
+        """Task-level evaluation (``evaluation.evaluate``): success = no termination and the
+        payload within ``settle_tol`` of the target over the last ``settle_window`` s.
+        ``position_error`` (T, B) per step (NaN after the end)."""
+        o = self.config.options
+        last = max(1, int(round(o.settle_window * self.config.control_hz)))
+        tail = position_error[-last:]
+        survived = reason == 0
+        settled = np.all(np.nan_to_num(tail, nan=np.inf) < o.settle_tol, axis=0)
+        ok = survived & settled
+        lp = np.array([self.verdict(b).feasible for b in range(self.B)])
+        return ok, {"survival_rate": float(np.mean(survived)),
+                    "lp_feasible_rate": float(np.mean(lp)),
+                    "settle_tol_m": float(o.settle_tol),
+                    "failure_mode": self.failure_mode}
