@@ -1,0 +1,239 @@
+"""The ``engine_out`` task (issue 11): the failure modes, the LP verdict per mode, the
+adjusted terminations, the health flags and the failure-aware geometric controller."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agents import GeometricController
+from slung_env import EnvConfig
+from slung_env import fields as F
+from slung_env.design.engine_out import engine_out, failure_verdict
+from slung_env.dynamics import advance, packed_params
+from slung_env.evaluation import evaluate
+from slung_env.params import SystemParams
+from slung_env.parallel_env import parallel_env
+from slung_env.tasks import make_task
+
+
+def _task(**kw):
+    kw = {"n": 4, "failure_window": (0.05, 0.05), "failure_quad": 1, **kw}
+    t = make_task(task="engine_out", **kw)
+    t.reset(seeds=[3])
+    return t
+
+
+def test_keyword_form_and_lp_verdict_in_info():
+    e = parallel_env(task="engine_out", n=6, max_thrust=20.0, failure_mode="release")
+    obs, infos = e.reset(seed=1)
+    lp = infos["quad_0"]["lp"]
+    assert set(lp) >= {"feasible", "required_thrust", "margin", "margin_fraction", "mode",
+                       "failed", "failure_time"}
+    assert lp["mode"] == "release" and 2.0 <= lp["failure_time"] <= 4.0
+    ref = failure_verdict(e.task.params.rho, 1.5, 0.755, 20.0, lp["failed"], "release")
+    assert lp["required_thrust"] == pytest.approx(ref.required_thrust)
+    assert lp["margin"] == pytest.approx(20.0 - ref.required_thrust) and lp["feasible"]
+    assert obs["quad_0"].shape == (e.task.observation_dim(6),)
+
+
+def test_failure_draws_are_seeded_and_in_the_window():
+    a = make_task(task="engine_out", n=5, num_envs=8, failure_window=(1.0, 2.0))
+    b = make_task(task="engine_out", n=5, num_envs=8, failure_window=(1.0, 2.0))
+    a.reset(seeds=range(8))
+    b.reset(seeds=range(8))
+    np.testing.assert_array_equal(a.failure_quad, b.failure_quad)
+    np.testing.assert_array_equal(a.failure_step, b.failure_step)
+    assert np.all((a.failure_step >= 100) & (a.failure_step <= 200))
+    assert len(set(a.failure_quad.tolist())) > 1
+
+
+def test_dead_motor_gives_zero_thrust_and_moment_from_the_failure_step():
+    t = _task(failure_mode="dead_weight")
+    rng = np.random.default_rng(0)
+    fs = int(t.failure_step[0])
+    for s in range(fs + 30):
+        t.step(rng.uniform(0.5, 1.0, (1, 4, 4)))      # big actions for every quad
+        if t.code[0]:
+            break
+        if s >= fs:
+            np.testing.assert_array_equal(t.inputs[0, 1], 0.0)
+            assert t.health[0, 1] == 0.0
+        else:
+            assert t.inputs[0, 1, 0] > 0 and t.health[0, 1] == 1.0
+    assert s >= fs + 5
+
+
+def test_partial_failure_caps_at_the_fraction():
+    t = _task(failure_mode="partial", partial_fraction=0.4)
+    fs = int(t.failure_step[0])
+    for s in range(fs + 3):
+        t.step(np.ones((1, 4, 4)))
+    fmax, mmax = t.config.thrust_limit, t.config.moment_limits
+    assert t.inputs[0, 1, 0] == pytest.approx(0.4 * fmax)
+    np.testing.assert_allclose(np.abs(t.inputs[0, 1, 1:]), 0.4 * mmax)
+    assert t.inputs[0, 0, 0] == pytest.approx(fmax)
+    assert t.health[0, 1] == pytest.approx(0.4)
+
+
+def test_released_quad_leaves_the_payload_to_1e9():
+    """After the release, the payload moves as the (n-1)-quad system started from the
+    same post-failure state with the same inputs for the others."""
+    n, k = 4, 1
+    t = _task(failure_mode="release", n=n, failure_quad=k)
+    fs = int(t.failure_step[0])
+    hover = np.zeros((1, n, 4))
+    for _ in range(fs + 1):
+        t.step(hover)
+    assert t.attached[0, k] == 0.0 and t.tensions[0, k] == 0.0
+    p = t.params
+    keep = [i for i in range(n) if i != k]
+    p3 = SystemParams(p.m0, p.J0, p.rho[keep], p.m[keep], p.J[keep], p.l[keep], p.g)
+    S = t.S[0]
+    quads = S[F.PAYLOAD_DIM:].reshape(n, F.QUAD_DIM)[keep].ravel()
+    S3 = np.concatenate([S[:F.PAYLOAD_DIM], quads])[None].copy()
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        a = rng.uniform(-0.2, 0.2, (1, n, 4))
+        t.step(a)
+        assert t.tensions[0, k] == 0.0
+        U3 = np.ascontiguousarray(t.inputs[:, keep])
+        advance(S3, U3, packed_params(p3), t.config.physics_dt, t.config.timing.substeps)
+    np.testing.assert_allclose(t.S[0, :F.PAYLOAD_DIM], S3[0, :F.PAYLOAD_DIM], rtol=0, atol=1e-9)
+    others = t.S[0, F.PAYLOAD_DIM:].reshape(n, F.QUAD_DIM)[keep].ravel()
+    np.testing.assert_allclose(others, S3[0, F.PAYLOAD_DIM:], rtol=0, atol=1e-9)
+
+
+def test_health_flags_are_observed_in_order_or_hidden():
+    t = _task(failure_mode="dead_weight")
+    fs = int(t.failure_step[0])
+    s = t.observation_structure(4)
+    base = F.obs_dim(4)
+    assert s["health"] == slice(base, base + 4) and s["own_health"] == slice(base, base + 1)
+    for _ in range(fs + 1):
+        t.step(np.zeros((1, 4, 4)))
+    for i in range(4):
+        flags = t.obs[0, i, s["health"]]
+        expect = [0.0 if (i + j) % 4 == 1 else 1.0 for j in range(4)]
+        np.testing.assert_array_equal(flags, expect)
+    np.testing.assert_array_equal(t.global_state[0, t.global_state_structure(4)["health"]],
+                                  [1, 0, 1, 1])
+    h = _task(failure_mode="dead_weight", observe_failure=False)
+    for _ in range(fs + 1):
+        h.step(np.zeros((1, 4, 4)))
+    assert h.health[0, 1] == 0.0 and np.all(h.obs[0, :, s["health"]] == 1.0)
+
+
+def test_dead_quad_does_not_trigger_tilt_or_slack():
+    """The dead link is in compression (tension < 0) while its quad sits above the payload,
+    which hover's slack check would end; the engine_out checks skip the dead quad."""
+    t = _task(failure_mode="dead_weight", n=6, max_thrust=25.0, failure_quad=0,
+              reset=EnvConfig().reset.scaled(0.25))
+    ctrl = GeometricController(t.config)
+    ctrl.reset(t)
+    fs = int(t.failure_step[0])
+    low = np.inf
+    for _ in range(fs + 150):
+        t.step(ctrl.act_task(t))
+        assert t.code[0] == 0, t.reason(0)
+        low = min(low, t.tensions[0, 0])
+    assert low < 0.0
+
+
+@pytest.mark.parametrize("bad, match", [
+    ({"failure_mode": "boom"}, "EnvConfig.failure_mode"),
+    ({"failure_quad": -1}, "EnvConfig.failure_quad"),
+    ({"failure_quad": 9, "n": 3}, r"EnvConfig.failure_quad .*\[0, 2\]"),
+    ({"failure_window": (3.0, 1.0)}, "EnvConfig.failure_window"),
+    ({"failure_window": (-1.0, 1.0)}, "EnvConfig.failure_window"),
+    ({"partial_fraction": 1.5}, "EnvConfig.partial_fraction"),
+    ({"partial_fraction": 0.0}, "EnvConfig.partial_fraction"),
+    ({"observe_failure": 1}, "EnvConfig.observe_failure"),
+    ({"dead_link_damping": -1.0}, "EnvConfig.dead_link_damping"),
+    ({"settle_tol": 0.0}, "EnvConfig.settle_tol"),
+])
+def test_bad_options_name_the_parameter(bad, match):
+    with pytest.raises(ValueError, match=match):
+        make_task(task="engine_out", **bad)
+
+
+# ---------------------------------------------------------------------------- the LP per mode
+def test_failure_verdict_dead_weight_is_engine_out():
+    for n in (3, 4, 6, 8):
+        p = EnvConfig.make(n=n).system_params
+        r = engine_out(p.rho, p.m0, p.m, 20.0)
+        for k in range(n):
+            v = failure_verdict(p.rho, p.m0, p.m, 20.0, k)
+            assert v.required_thrust == r.cases[k].required_thrust
+            assert v.feasible == (r.cases[k].margin >= 0)
+            if v.tensions is not None:
+                assert v.tensions[k] == pytest.approx(-p.m[k] * p.g)
+
+
+def test_failure_verdict_release_and_partial():
+    p = EnvConfig.make(n=6).system_params
+    wg, m0g = p.m[0] * p.g, p.m0 * p.g
+    rel = failure_verdict(p.rho, p.m0, p.m, 20.0, 0, "release")
+    dead = failure_verdict(p.rho, p.m0, p.m, 20.0, 0, "dead_weight")
+    assert rel.required_thrust < dead.required_thrust
+    assert rel.tensions[0] == 0.0 and rel.tensions.sum() == pytest.approx(m0g)
+    # hexagon minus one vertex: the opposite quad carries nothing, the neighbours of the
+    # missing one carry m0 g / 4 ... the LP optimum keeps the moment balance
+    T = rel.tensions
+    np.testing.assert_allclose((T[:, None] * p.rho[:, :2]).sum(axis=0), 0.0, atol=1e-9)
+    assert rel.required_thrust == pytest.approx(np.max(T + wg), rel=1e-9)
+    part = failure_verdict(p.rho, p.m0, p.m, 20.0, 0, "partial", fraction=0.5)
+    assert part.required_thrust >= wg / 0.5 - 1e-9      # quad 0 must still carry itself
+    assert part.margin == pytest.approx(20.0 - part.required_thrust)
+    assert part.margin_fraction == pytest.approx(part.margin / 20.0)
+    three = failure_verdict(EnvConfig.make(n=3).system_params.rho, 1.5, 0.755, 50.0, 0, "release")
+    assert not three.feasible and math.isinf(three.required_thrust)
+    with pytest.raises(ValueError, match="mode"):
+        failure_verdict(p.rho, p.m0, p.m, 20.0, 0, "nope")
+    with pytest.raises(ValueError, match="failed"):
+        failure_verdict(p.rho, p.m0, p.m, 20.0, 6)
+    with pytest.raises(ValueError, match="fraction"):
+        failure_verdict(p.rho, p.m0, p.m, 20.0, 0, "partial", fraction=2.0)
+
+
+def test_engine_out_default_results_unchanged():
+    """``engine_out`` itself is untouched: a regular hexagon's numbers as before."""
+    p = EnvConfig.make(n=6).system_params
+    r = engine_out(p.rho, p.m0, p.m, 20.0)
+    assert r.min_thrust == pytest.approx(16.6402125, rel=1e-9) and r.survives
+
+
+# ---------------------------------------------------------------------------- the controller
+def test_failure_aware_controller_no_failure_path_is_identical():
+    """Before the failure the controller's inputs are those of a hover task's, bit for bit."""
+    cfg_h = EnvConfig.make(task="hover", n=4)
+    t_e = _task(n=4, failure_window=(5.0, 5.0))
+    t_h = make_task(cfg_h, 1)
+    t_h.reset(seeds=[3])
+    t_e.S[:] = t_h.S                     # the failure draws come first in engine_out's stream
+    t_e.update()
+    c_e, c_h = GeometricController(t_e.config), GeometricController(cfg_h)
+    for _ in range(50):
+        a, b = c_e.physical_inputs(t_e), c_h.physical_inputs(t_h)
+        np.testing.assert_array_equal(a, b)
+        t_e.step(c_e.act_task(t_e))
+        t_h.step(c_h.act_task(t_h))
+
+
+@pytest.mark.parametrize("mode", ["release", "dead_weight", "partial"])
+def test_geometric_controller_survives_a_feasible_failure(mode):
+    cfg = EnvConfig.make(task="engine_out", n=6, max_thrust=24.0, failure_mode=mode,
+                         episode_seconds=6.0, failure_window=(1.0, 2.0),
+                         reset=EnvConfig().reset.scaled(0.25))
+    m = evaluate(GeometricController(cfg), cfg, episodes=4)
+    assert m["lp_feasible_rate"] == 1.0
+    assert m["survival_rate"] == 1.0 and m["success_rate"] == 1.0, m
+
+
+def test_infeasible_release_is_not_survived():
+    cfg = EnvConfig.make(task="engine_out", n=3, failure_mode="release", episode_seconds=5.0,
+                         failure_window=(1.0, 2.0))
+    m = evaluate(GeometricController(cfg), cfg, episodes=3)
+    assert m["lp_feasible_rate"] == 0.0 and m["success_rate"] == 0.0
