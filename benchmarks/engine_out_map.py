@@ -1,0 +1,309 @@
+"""The engine-out map: the static LP against the dynamics (issue 11, item 4).
+
+For n in {3, ..., 8} at the paper's masses and layout, both ``dead_weight`` and
+``release``, and three thrust capabilities around the LP's threshold ``s*`` (the least
+capability that survives the loss of ANY one quad, ``failure_verdict`` maximised over k):
+below (0.85 s*, but at least 1.03 x the hover share so the swarm can hover before the
+failure), near (1.05 s*) and well above (1.3 s*). Where no thrust survives (``s* = inf``),
+the capabilities are 2, 3 and 4 x the hover share. Each cell runs ``--episodes`` seeded
+episodes of ``engine_out`` with the failure-aware ``GeometricController``: a random quad
+fails at a random time in (1, 2.5) s of a 6 s episode, from small start perturbations
+(0.25 x hover's reset ranges, so the cell measures the failure, not the reset).
+
+A cell's "survived" is the task's success: no termination and the payload within 0.3 m of
+the target over the last 2 s (a static hover exists and was reached). "no term" is the
+weaker rate of episodes without any termination.
+
+    PYTHONPATH=. python benchmarks/engine_out_map.py [--episodes 10] [--out docs]
+
+writes ``docs/engine_out.md`` (the table) and ``docs/engine_out_map.png`` (the heat map).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+from agents import GeometricController  # noqa: E402
+from slung_env import EnvConfig  # noqa: E402
+from slung_env.design.engine_out import failure_verdict  # noqa: E402
+from slung_env.evaluation import evaluate  # noqa: E402
+
+NS = (3, 4, 5, 6, 7, 8)
+MODES = ("dead_weight", "release")
+LEVELS = ("below", "near", "above")
+FACTORS = {"below": 0.85, "near": 1.05, "above": 1.3}
+SEED = 20_000
+
+
+def threshold(n: int, mode: str) -> tuple[float, float]:
+    """(s*, hover share) for n quads at the paper's masses: s* = max_k required thrust."""
+    cfg = EnvConfig.make(n=n)
+    p = cfg.system_params
+    s = max(failure_verdict(p.rho, p.m0, p.m, 100.0, k, mode, g=p.g).required_thrust
+            for k in range(n))
+    return s, float(np.max(cfg.hover_thrusts))
+
+
+def thrusts(n: int, mode: str) -> dict:
+    s, hover = threshold(n, mode)
+    if math.isinf(s):
+        return {"below": 2.0 * hover, "near": 3.0 * hover, "above": 4.0 * hover}
+    return {"below": max(FACTORS["below"] * s, 1.03 * hover), "near": FACTORS["near"] * s,
+            "above": FACTORS["above"] * s}
+
+
+def run_cell(n: int, mode: str, thrust: float, episodes: int) -> dict:
+    cfg = EnvConfig.make(task="engine_out", n=n, failure_mode=mode, max_thrust=thrust,
+                         episode_seconds=6.0, failure_window=(1.0, 2.5),
+                         reset=EnvConfig().reset.scaled(0.25))
+    p = cfg.system_params
+    verdicts = [failure_verdict(p.rho, p.m0, p.m, thrust, k, mode, g=p.g) for k in range(n)]
+    worst = min(verdicts, key=lambda v: v.margin)
+    m = evaluate(GeometricController(cfg), cfg, episodes=episodes, seed=SEED + 1000 * n)
+    return {"n": n, "mode": mode, "thrust": thrust, "lp_feasible": worst.feasible,
+            "required": worst.required_thrust, "margin_fraction": worst.margin_fraction,
+            "survived": m["success_rate"], "no_termination": m["survival_rate"],
+            "terminations": m["terminations"], "final_err": m["mean_final_position_error"]}
+
+
+def max_min_tension(n: int, mode: str, thrust: float, k: int) -> float:
+    """The largest minimum tension (N) over the surviving links of a static hover after quad
+    k fails (LP: maximise t with T_i >= t, T_i + m_i g <= thrust, force and moment balance);
+    -inf where none exists. Near 0: the hover needs a slack link (degenerate)."""
+    from scipy.optimize import linprog
+
+    p = EnvConfig.make(n=n).system_params
+    wg = p.m * p.g
+    work = [i for i in range(n) if i != k]
+    load = p.m0 * p.g + (wg[k] if mode == "dead_weight" else 0.0)
+    mom = wg[k] * p.rho[k, :2] if mode == "dead_weight" else np.zeros(2)
+    nw = len(work)
+    c = np.zeros(nw + 1)
+    c[-1] = -1.0
+    A_ub = np.hstack([-np.eye(nw), np.ones((nw, 1))])              # t - T_i <= 0
+    A_eq = np.zeros((3, nw + 1))
+    A_eq[0, :nw] = 1.0
+    A_eq[1:, :nw] = p.rho[work, :2].T
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(nw), A_eq=A_eq, b_eq=[load, *mom],
+                  bounds=[(0.0, thrust - wg[i]) for i in work] + [(None, None)], method="highs")
+    return float(res.x[-1]) if res.status == 0 else -math.inf
+
+
+def undamped(episodes: int) -> list:
+    """dead_weight with ``dead_link_damping=0`` (the undamped rigid link) for n = 6..8 at
+    1.3 s* and 2 s*: the transient the statics do not see."""
+    rows = []
+    for n in (6, 7, 8):
+        s, _ = threshold(n, "dead_weight")
+        for f in (1.3, 2.0):
+            cfg = EnvConfig.make(task="engine_out", n=n, failure_mode="dead_weight",
+                                 max_thrust=f * s, episode_seconds=6.0,
+                                 failure_window=(1.0, 2.5), dead_link_damping=0.0,
+                                 reset=EnvConfig().reset.scaled(0.25))
+            m = evaluate(GeometricController(cfg), cfg, episodes=episodes, seed=SEED + 1000 * n)
+            rows.append((n, f, f * s, m["success_rate"], m["terminations"]))
+    return rows
+
+
+def verdict_class(r: dict) -> str:
+    """What the acceptance expects of the cell: ``survive`` (feasible, margin >= 10%),
+    ``fail`` (infeasible), ``margin<10%`` (feasible but marginal: explained)."""
+    if not r["lp_feasible"]:
+        return "fail"
+    return "survive" if r["margin_fraction"] >= 0.10 else "margin<10%"
+
+
+def agrees(r: dict) -> bool:
+    c = verdict_class(r)
+    return (r["survived"] >= 0.95) if c == "survive" else (r["survived"] == 0.0) if c == "fail" else True
+
+
+def table(rows: list) -> str:
+    head = ("| n | mode | level | thrust (N) | LP s* (N) | LP verdict | margin | survived | "
+            "no term | terminations | agrees |")
+    out = [head, "|" + "---|" * 11]
+    for r in rows:
+        req = "never" if math.isinf(r["required"]) else f"{r['required']:.2f}"
+        mar = "-" if math.isinf(r["margin_fraction"]) else f"{100 * r['margin_fraction']:+.0f}%"
+        term = ", ".join(f"{k} {v}" for k, v in r["terminations"].items())
+        c = verdict_class(r)
+        ok = "yes" if agrees(r) and c != "margin<10%" else ("(marginal)" if c == "margin<10%" else "**NO**")
+        out.append(f"| {r['n']} | {r['mode']} | {r['level']} | {r['thrust']:.2f} | {req} | "
+                   f"{'feasible' if r['lp_feasible'] else 'infeasible'} | {mar} | "
+                   f"{100 * r['survived']:.0f}% | {100 * r['no_termination']:.0f}% | {term} | {ok} |")
+    return "\n".join(out)
+
+
+def figure(rows: list, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.8), constrained_layout=True)
+    for ax, mode in zip(axes, MODES):
+        grid = np.zeros((len(NS), len(LEVELS)))
+        for r in rows:
+            if r["mode"] == mode:
+                grid[NS.index(r["n"]), LEVELS.index(r["level"])] = r["survived"]
+        im = ax.imshow(grid, vmin=0, vmax=1, cmap="RdYlGn", origin="lower", aspect="auto")
+        for r in rows:
+            if r["mode"] != mode:
+                continue
+            i, j = NS.index(r["n"]), LEVELS.index(r["level"])
+            lp = ("LP: never" if math.isinf(r["required"]) else
+                  f"LP {'ok' if r['lp_feasible'] else 'no'} {100 * r['margin_fraction']:+.0f}%")
+            ax.text(j, i, f"{100 * r['survived']:.0f}%\n{lp}\n{r['thrust']:.1f} N",
+                    ha="center", va="center", fontsize=7.5)
+        ax.set_xticks(range(len(LEVELS)), ["below s*", "near s*", "above s*"])
+        ax.set_yticks(range(len(NS)), [f"n = {n}" for n in NS])
+        ax.set_title(f"{mode}: survived (geometric) vs LP")
+    fig.colorbar(im, ax=axes, shrink=0.8, label="survived (success rate)")
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--episodes", type=int, default=10)
+    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs"))
+    ap.add_argument("--n", type=int, nargs="*", default=list(NS))
+    args = ap.parse_args(argv)
+    t0 = time.time()
+    rows = []
+    for n in args.n:
+        for mode in MODES:
+            for level, thrust in thrusts(n, mode).items():
+                r = run_cell(n, mode, thrust, args.episodes)
+                r["level"] = level
+                rows.append(r)
+                print(f"n={n} {mode:<11} {level:<5} {thrust:6.2f} N  LP "
+                      f"{'feasible' if r['lp_feasible'] else 'infeasible':<10} "
+                      f"margin {100 * r['margin_fraction']:+6.1f}%  survived "
+                      f"{100 * r['survived']:3.0f}%  no-term {100 * r['no_termination']:3.0f}%  "
+                      f"{r['terminations']}", flush=True)
+    elapsed = time.time() - t0
+    print(f"{len(rows)} cells x {args.episodes} episodes in {elapsed:.0f} s")
+    und = undamped(args.episodes)
+    elapsed = time.time() - t0
+    os.makedirs(args.out, exist_ok=True)
+    figure(rows, os.path.join(args.out, "engine_out_map.png"))
+    with open(os.path.join(args.out, "engine_out.md"), "w") as fh:
+        fh.write(report(rows, und, args.episodes, elapsed))
+    return 0
+
+
+def explain(r: dict) -> str | None:
+    """One line on a cell the acceptance does not simply pass (None: nothing to explain)."""
+    c = verdict_class(r)
+    if c == "survive" and r["survived"] >= 0.95:
+        return None
+    if c == "fail" and r["survived"] == 0.0:
+        if r["no_termination"] > 0:
+            return (f"n = {r['n']} {r['mode']} {r['level']}: infeasible and never settled, as "
+                    f"the LP says; {100 * r['no_termination']:.0f}% of the episodes were not "
+                    "terminated within 6 s (the payload sags or drifts slowly: too little "
+                    "thrust or an unbalanced moment, but not yet past a termination bound).")
+        return None
+    tmin = min(max_min_tension(r["n"], r["mode"], r["thrust"], k) for k in range(r["n"]))
+    if tmin < 0.05:
+        return (f"n = {r['n']} {r['mode']} {r['level']} (survived {100 * r['survived']:.0f}%): "
+                f"**statically feasible but degenerate.** The best static hover leaves a "
+                f"surviving link at zero tension (largest achievable minimum tension "
+                f"{max(tmin, 0.0) + 0.0:.2f} N)"
+                + (": losing one corner of the square leaves the centre of mass ON the "
+                   "diagonal between its two neighbours, so the third quad can carry no "
+                   "tension at all" if r["n"] == 4 else "")
+                + ". The thrust margin is real, but the hover sits on "
+                "the slack boundary, and any transient slackens that link (``link_slack``; a "
+                "cable cannot push). The LP's thrust margin does not measure this; a tension "
+                "margin would.")
+    if c == "margin<10%":
+        return (f"n = {r['n']} {r['mode']} {r['level']}: feasible with a margin under 10% "
+                f"({100 * r['margin_fraction']:+.1f}%): no claim; survived "
+                f"{100 * r['survived']:.0f}%.")
+    return (f"n = {r['n']} {r['mode']} {r['level']}: LP {verdict_class(r)}, survived "
+            f"{100 * r['survived']:.0f}% ({r['terminations']}): a transient the statics do not "
+            "see.")
+
+
+def report(rows, und, episodes, elapsed) -> str:
+    surv = [r for r in rows if verdict_class(r) == "survive"]
+    fail = [r for r in rows if verdict_class(r) == "fail"]
+    ok_s = sum(r["survived"] >= 0.95 for r in surv)
+    ok_f = sum(r["survived"] == 0.0 for r in fail)
+    lines = [
+        "# The engine-out map: the LP against the dynamics",
+        "",
+        "![survival per cell, beside the LP verdict](engine_out_map.png)",
+        "",
+        "*(Written by `benchmarks/engine_out_map.py`: `PYTHONPATH=. python "
+        f"benchmarks/engine_out_map.py --episodes {episodes}`, {elapsed:.0f} s on one core.)*",
+        "",
+        "Each cell: n quads at the paper's masses and layout (`EnvConfig(n=n)`), one failure "
+        "mode, one thrust capability (per quad), "
+        f"{episodes} seeded episodes of the `engine_out` task with the failure-aware "
+        "`GeometricController`: a random quad fails at a random time in (1, 2.5) s of a 6 s "
+        "episode, from small start perturbations (0.25 x hover's reset ranges: the cell "
+        "measures the failure, not the reset). The thrust levels are around the LP threshold "
+        "s* (the least capability that survives the loss of ANY quad, "
+        "`failure_verdict` maximised over k): 0.85 s* (at least 1.03 x the hover share), "
+        "1.05 s* and 1.3 s*; where no thrust survives (s* = never), 2, 3 and 4 x the hover "
+        "share. Margin: the worst failed quad's `margin_fraction` = (thrust - s*) / thrust.",
+        "",
+        "**survived** = the task's success: no termination, and the payload within 0.3 m of "
+        "the target over the last 2 s (a static hover exists and was reached). **no term** "
+        "= the weaker rate of episodes with no termination at all. `dead_weight` runs at the "
+        "task's default `dead_link_damping = 15` 1/s (joint friction at the dead link; see "
+        "`slung_env/tasks/engine_out.py`); the undamped case is below.",
+        "",
+        f"**Acceptance.** Cells the LP calls feasible with >= 10% margin: {ok_s} of "
+        f"{len(surv)} survive >= 95%. Cells the LP calls infeasible: {ok_f} of {len(fail)} "
+        "survive in no episode. Every other cell is explained below.",
+        "",
+        table(rows),
+        "",
+        "## The cells that need a word",
+        "",
+    ]
+    for r in rows:
+        e = explain(r)
+        if e:
+            lines += [f"- {e}"]
+    lines += [
+        "",
+        "## The undamped dead weight (`dead_link_damping = 0`): a transient kills the statics",
+        "",
+        "With rigid links and no joint friction, a dead quad sitting on top of its link is an "
+        "inverted pendulum released from its unstable equilibrium: it falls, swings through "
+        "the payload (bodies do not collide in this model) and, with no dissipation, loops "
+        "round its attachment point for ever, pulling up to about 5 m_k g at the bottom of "
+        "each loop and sweeping through the formation. The LP's static picture (the quad "
+        "hanging still below its attachment point) is never reached:",
+        "",
+        "| n | thrust | survived | terminations |",
+        "|---|---|---|---|",
+    ]
+    for n, f, t, sr, term in und:
+        lines.append(f"| {n} | {t:.2f} N ({f:.1f} s*) | {100 * sr:.0f}% | "
+                     + ", ".join(f"{k} {v}" for k, v in term.items()) + " |")
+    lines += [
+        "",
+        "These cells are statically feasible with a 23% and a 50% margin and are all lost "
+        "(survivors' links go slack, or quads collide with the looping one's neighbours): the "
+        "transient, not the static load, decides. A real failed quad on a cable would drop "
+        "and hang, which the damped default models.",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
