@@ -390,6 +390,38 @@ def _failure_allocation(ctrl, task, c, failure, R0, Fd, Md, al):
     return Allocation(mu, np.linalg.norm(mu, axis=-1), -mu[..., 2], scale, al.feasible), off
 
 
+# ----------------------------------------------------------------------------- task references
+# A task with a moving reference (``track``) exposes ``target`` (the reference position at
+# the current time), ``ref_vel``, ``ref_acc`` (B, 3) and ``ref_yaw``, ``ref_yaw_rate`` (B,).
+# The controller then tracks it with feed-forward (reference velocity and acceleration, the
+# reference's link swing, the yaw rate); tasks without one are untouched.
+def task_reference(task):
+    """(x_d, v_d, a_d, ...) of a task with a moving reference, or None."""
+    if getattr(task, "ref_acc", None) is None:
+        return None
+    return task.target, task.ref_vel, task.ref_acc
+
+
+def task_yaw_reference(task):
+    """(psi, dpsi) (B,) of a task with a yaw reference, or None."""
+    if getattr(task, "ref_yaw", None) is None:
+        return None
+    return task.ref_yaw, task.ref_yaw_rate
+
+
+def _yaw_tracking(k, R0, Om0, psi, dpsi):
+    """The payload angular acceleration command for ``R0d = Rz(psi)``, ``Omega0d = dpsi e3``
+    (body of R0d): ``-kR0 e_R - kW0 (Omega0 - R0^T R0d Omega0d)``."""
+    c, s = np.cos(psi), np.sin(psi)
+    Rd = np.zeros(R0.shape)
+    Rd[:, 0, 0], Rd[:, 0, 1], Rd[:, 1, 0], Rd[:, 1, 1], Rd[:, 2, 2] = c, -s, s, c, 1.0
+    eR0 = _attitude_error(R0, Rd)
+    Omd = np.zeros((R0.shape[0], 3))
+    Omd[:, 2] = dpsi
+    Omd_b = np.einsum("bji,bjk,bk->bi", R0, Rd, Omd)            # R0^T R0d Omega0d
+    return -k.kR0 * eR0 - k.kW0 * (Om0 - Omd_b)
+
+
 # ----------------------------------------------------------------------------- controller
 class GeometricController(Policy):
     """Hierarchical geometric controller for the hover family of tasks (see the module
@@ -429,6 +461,10 @@ class GeometricController(Policy):
     def reference(self, task):
         """(x_d, v_d, a_d), each (B, 3), at the task's current times."""
         B = task.B
+        if self.trajectory is None and self.setpoint is None:
+            ref = task_reference(task)
+            if ref is not None:
+                return ref[:3]
         if self.trajectory is None:
             xd = task.target if self.setpoint is None else np.broadcast_to(self.setpoint, (B, 3))
             return xd, np.zeros((B, 3)), np.zeros((B, 3))
@@ -486,8 +522,12 @@ class GeometricController(Policy):
         a_c[:, :2] *= np.minimum(1.0, k.max_horizontal_accel / np.maximum(ah, 1e-12))
         a_c[:, 2] = np.clip(a_c[:, 2], -k.max_up_accel, k.max_down_accel)
         Fd = m0 * (a_c - g * E3)
-        eR0 = vee(R0 - np.swapaxes(R0, 1, 2)) * 0.5            # R0d = I
-        dOm0d = -k.kR0 * eR0 - k.kW0 * Om0
+        yaw = task_yaw_reference(task) if self.trajectory is None and self.setpoint is None else None
+        if yaw is None:
+            eR0 = vee(R0 - np.swapaxes(R0, 1, 2)) * 0.5            # R0d = I
+            dOm0d = -k.kR0 * eR0 - k.kW0 * Om0
+        else:                                                     # R0d = Rz(psi), task's yaw
+            dOm0d = _yaw_tracking(k, R0, Om0, *yaw)
         Md = dOm0d @ J0.T + np.cross(Om0, Om0 @ J0.T)
 
         # 2. allocation
@@ -505,7 +545,7 @@ class GeometricController(Policy):
         rot += np.cross(dOm0d[:, None, :], rho[None])
         a_i = Fd[:, None, :] / m0 + np.einsum("bij,bnj->bni", R0, rot)
         eq = np.cross(qd, q)
-        if k.link_feedforward and self.trajectory is not None:
+        if k.link_feedforward and (self.trajectory is not None or task_reference(task) is not None):
             # the reference's own link direction (no feedback): its rate, for every link
             qref = -(ad - g * E3)
             qref /= np.linalg.norm(qref, axis=-1, keepdims=True)

@@ -27,6 +27,7 @@ import importlib
 _REGISTRY: dict = {
     "hover": "slung_env.tasks.hover:HoverTask",
     "engine_out": "slung_env.tasks.engine_out:EngineOutTask",
+    "track": "slung_env.tasks.track:TrackTask",
 }
 
 
