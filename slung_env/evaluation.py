@@ -30,7 +30,10 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
 
     Metrics: ``success_rate`` in [0, 1], ``mean_return`` / ``std_return`` (sum of rewards),
     ``mean_final_position_error`` (m), ``mean_final_tilt_deg``, ``mean_survival_time`` (s),
-    ``terminations`` (reason -> count), and the protocol's settings.
+    ``terminations`` (reason -> count), and the protocol's settings. A task may define
+    its own success and add metrics (``evaluation_metrics``, see ``_task_metrics``):
+    ``engine_out`` (``survival_rate``, ``lp_feasible_rate``), ``track``
+    (``rms_position_error``, ``max_position_error``).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
         raise ValueError(f"episodes must be an integer >= 1, got {episodes!r}")
@@ -109,7 +112,27 @@ def format_table(results: dict) -> str:
         rows.append(f"{name:<20} {m['success_rate']:>8.0%} {m['mean_return']:>8.1f} ± {m['std_return']:<6.1f} "
                     f"{m['mean_final_position_error']:>12.3f} {m['mean_final_tilt_deg']:>11.2f} "
                     f"{m['mean_survival_time']:>13.2f}")
+    rows += _task_metric_rows(results)
     return "\n".join(rows)
+
+
+#: Task metrics ``format_table`` prints below the table, where a task reports them.
+TASK_METRICS = (("rms_position_error", "RMS pos err (m)", ".3f"),
+                ("max_position_error", "max pos err (m)", ".3f"),
+                ("survival_rate", "no termination", ".0%"),
+                ("lp_feasible_rate", "LP feasible", ".0%"))
+
+
+def _task_metric_rows(results: dict) -> list:
+    keys = [k for k in TASK_METRICS if any(k[0] in m for m in results.values())]
+    if not keys:
+        return []
+    head = f"{'policy':<20} " + " ".join(f"{label:>16}" for _, label, _ in keys)
+    rows = ["", head, "-" * len(head)]
+    for name, m in results.items():
+        cells = [format(m[k], fmt) if k in m else "-" for k, _, fmt in keys]
+        rows.append(f"{name:<20} " + " ".join(f"{c:>16}" for c in cells))
+    return rows
 
 
 __all__ = ["EVAL_SEED", "evaluate", "format_table"]
