@@ -237,3 +237,19 @@ def test_infeasible_release_is_not_survived():
                          failure_window=(1.0, 2.0))
     m = evaluate(GeometricController(cfg), cfg, episodes=3)
     assert m["lp_feasible_rate"] == 0.0 and m["success_rate"] == 0.0
+
+
+def test_training_gate_checks_the_hover_without_the_failure():
+    """train.py's equilibrium gate runs the task's hover; engine_out's failure is off there
+    (``disable_disturbances``), and on again in a fresh task."""
+    from agents.training.gate import equilibrium_gate
+
+    cfg = EnvConfig.make(task="engine_out", n=6, max_thrust=22.0, failure_mode="release",
+                         episode_seconds=5.0, failure_window=(0.5, 1.0))
+    equilibrium_gate(cfg, verbose=False)
+    t = make_task(cfg, 1)
+    t.reset(seeds=[0])
+    assert 50 <= t.failure_step[0] <= 100
+    t.disable_disturbances()
+    t.reset(seeds=[0])
+    assert t.failure_step[0] == -1

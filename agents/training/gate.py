@@ -25,6 +25,8 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
        env's action mapping (normalized 0 -> hover share) and stepping, measured as the
        maximal drift of payload position (m), payload attitude, link directions and quad
        attitudes (rad) from the start; it must stay below ``task_tol`` and not terminate.
+       A task with scheduled disturbances (``engine_out``'s failure) runs without them
+       (its ``disable_disturbances()``): the gate checks the hover, not the scenario.
     Returns the drifts.
     """
     from agents.constant_thrust import HOVER_TOL, ConstantThrustPolicy, hover_check
@@ -46,6 +48,9 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
 
     policy = ConstantThrustPolicy() if policy is None else policy
     task = make_task(config, 1)
+    undisturbed = getattr(task, "disable_disturbances", None)   # e.g. engine_out's failure
+    if undisturbed is not None:
+        undisturbed()
     task.reset(perturb=False)
     policy.reset(task)
     steps = int(round(duration * config.control_hz))

@@ -241,6 +241,11 @@ class EngineOutTask(HoverTask):
         #: (B,) whether the failure has happened in the current episode
         self.failed = np.zeros(B, dtype=bool)
         self._verdicts = {}
+        self._failures_on = True
+
+    def disable_disturbances(self) -> None:
+        """No failure from the next reset on (the training gate's hover check)."""
+        self._failures_on = False
 
     # --- hooks
     def sample_systems(self, idx):
@@ -253,7 +258,7 @@ class EngineOutTask(HoverTask):
             k = int(rng.integers(self.n))
             t = rng.uniform(t0, t1)
             self.failure_quad[b] = k if o.failure_quad is None else int(o.failure_quad)
-            self.failure_step[b] = int(round(t * hz))
+            self.failure_step[b] = int(round(t * hz)) if self._failures_on else -1
         self.health[idx] = 1.0
         self.failed[idx] = False
 
