@@ -253,3 +253,33 @@ def test_training_gate_checks_the_hover_without_the_failure():
     t.disable_disturbances()
     t.reset(seeds=[0])
     assert t.failure_step[0] == -1
+
+
+@pytest.mark.parametrize("mode", ["dead_weight", "release", "partial"])
+def test_api_checks_hold_after_the_failure(mode):
+    """The generic checkers (tests/test_all_tasks.py) run short episodes, mostly before the
+    default failure window: here the failure happens early, n = 1..3."""
+    from pettingzoo.test import parallel_api_test
+
+    from .test_parallel_env import run_checked
+
+    for n in (1, 2, 3):
+        e = parallel_env(task="engine_out", n=n, failure_mode=mode, failure_window=(0.05, 0.2))
+        run_checked(parallel_api_test, e, num_cycles=100)
+        obs, _ = e.reset(seed=n)
+        rng = np.random.default_rng(n)
+        for _ in range(60):
+            if not e.agents:
+                obs, _ = e.reset()
+            obs, rew, term, trunc, infos = e.step({a: rng.uniform(-1, 1, 4) for a in e.agents})
+            assert all(np.isfinite(o).all() for o in obs.values()) and np.isfinite(e.state()).all()
+            assert "lp" in infos[e.possible_agents[0]]
+
+
+def test_evaluate_switches_a_hover_config_to_the_task():
+    cfg = EnvConfig.make(n=6, max_thrust=24.0, episode_seconds=4.0,
+                         reset=EnvConfig().reset.scaled(0.25))
+    m = evaluate(GeometricController(cfg), cfg, episodes=2, task="engine_out")
+    assert m["task"] == "engine_out" and "survival_rate" in m and "lp_feasible_rate" in m
+    m = evaluate(GeometricController(cfg), cfg, episodes=2, task="track")
+    assert m["task"] == "track" and "rms_position_error" in m
