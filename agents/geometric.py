@@ -96,6 +96,23 @@ a step) or a trajectory ``trajectory(t) -> (x_d, v_d, a_d)`` with ``t`` the time
 reset in seconds (a float; called once per distinct time in the batch), each a (3,) array
 (inertial, m, m/s, m/s^2). The env's reward and termination measure the error from
 ``task.target``.
+
+Tasks the controller reads by itself (no constructor arguments; issue 11):
+
+* a moving reference (``track``: ``task.ref_vel``, ``task.ref_acc``, ``task.ref_yaw``,
+  ``task.ref_yaw_rate``, with ``task.target`` the reference position now) is tracked with
+  its velocity and acceleration as feed-forward (and the reference's link swing, as for a
+  ``trajectory``), and the payload attitude set-point becomes ``R0d = Rz(psi)`` with the
+  yaw rate fed forward (``_yaw_tracking``);
+* a failure (``engine_out``: ``task.health``, ``task.failure_mode``) re-solves the
+  allocation of the failed systems over their surviving quads (``_failure_allocation``):
+  a dead quad's predicted link force is carried by the others, a released quad is
+  absent, a partial one gets a share weighted by its spare lift, and tension positivity
+  is kept by an active set (a failure's moment must be balanced, not scaled away). The
+  failed quad is commanded nothing.
+
+Tasks without these attributes (``hover`` and its family) take exactly the code path of
+before, bit for bit.
 """
 
 from __future__ import annotations
