@@ -146,14 +146,22 @@ def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> di
         return {"reason": reasons, "tensions": task.tensions.copy(),
                 "thrusts": task.inputs[:, :, 0].copy(), "moments": task.inputs[:, :, 1:].copy(),
                 "quad_positions": task.quad_pos.copy(), "payload_position": x0,
-                "reward_terms": task.reward_terms.copy()}
+                "reward_terms": task.reward_terms.copy(), **_task_info(task, None)}
     part = _info(_Rows(task, rows), reasons[rows])
     out = {}
     for k, v in part.items():
         full = np.full(B, "", dtype=object) if k == "reason" else np.zeros((B, *v.shape[1:]), v.dtype)
         full[rows] = v
         out[k] = full
+    out.update(_task_info(task, rows))
     return out
+
+
+def _task_info(task, rows) -> dict:
+    """A task's own per-system info arrays (its optional ``episode_info_arrays(rows)``, e.g.
+    ``engine_out``'s LP verdict as ``lp_feasible``, ``lp_required_thrust``, ...); {} else."""
+    hook = getattr(task, "episode_info_arrays", None)
+    return {} if hook is None else hook(rows)
 
 
 class _Rows:

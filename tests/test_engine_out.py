@@ -283,3 +283,20 @@ def test_evaluate_switches_a_hover_config_to_the_task():
     assert m["task"] == "engine_out" and "survival_rate" in m and "lp_feasible_rate" in m
     m = evaluate(GeometricController(cfg), cfg, episodes=2, task="track")
     assert m["task"] == "track" and "rms_position_error" in m
+
+
+def test_vector_envs_carry_the_lp_verdict_per_system():
+    from slung_env.vector import SlungGymVectorEnv, SlungVecEnv
+
+    for venv in (SlungVecEnv(3, task="engine_out", n=6, max_thrust=20.0, failure_mode="release",
+                             failure_window=(0.02, 0.03)),
+                 SlungGymVectorEnv(3, task="engine_out", n=6, max_thrust=20.0,
+                                   failure_mode="release", failure_window=(0.02, 0.03))):
+        obs, info = venv.reset(seed=0)
+        assert info["lp_feasible"].shape == (3,) and info["lp_feasible"].all()
+        np.testing.assert_array_equal(info["failure_quad"], venv.task.failure_quad)
+        ref = venv.task.verdict(1)
+        assert info["lp_required_thrust"][1] == pytest.approx(ref.required_thrust)
+        for _ in range(5):
+            obs, r, term, trunc, info = venv.step(np.zeros((3, 6, 4)))
+        assert np.all(venv.task.health.min(axis=1) == 0.0)

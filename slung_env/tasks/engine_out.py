@@ -59,8 +59,10 @@ Termination: hover's reasons, adjusted for a failed quad k (documented unfairnes
 The reward is hover's, unchanged (the failed quad's per-quad terms are a constant the
 policy cannot change).
 
-``info["lp"]`` (every adapter built on ``TaskRow``: ``parallel_env``, ``env``,
-``gym_env``): the static verdict of this episode's failure
+``info["lp"]`` (the adapters built on ``TaskRow``: ``parallel_env``, ``env``, ``gym_env``;
+the vector envs ``SlungVecEnv`` / ``SlungGymVectorEnv`` carry the same as per-system arrays
+``lp_feasible``, ``lp_required_thrust``, ``lp_margin``, ``lp_margin_fraction``,
+``failure_quad``, ``failure_time``): the static verdict of this episode's failure
 (``slung_env.design.engine_out.failure_verdict`` at the config's masses, layout and
 ``thrust_limit``): ``feasible``, ``required_thrust`` (N), ``margin`` (N),
 ``margin_fraction``, plus ``mode`` and ``failed`` (quad k), and ``failure_time`` (s).
@@ -351,6 +353,25 @@ class EngineOutTask(HoverTask):
         d = self.verdict(b).as_dict()
         d["failure_time"] = float(self.failure_step[b] / self.config.control_hz)
         return {"lp": d}
+
+    def episode_info_arrays(self, rows=None) -> dict:
+        """The LP verdicts of every system as (B,) arrays (the vector envs' ``info``): keys
+        ``lp_feasible``, ``lp_required_thrust``, ``lp_margin``, ``lp_margin_fraction``,
+        ``failure_quad``, ``failure_time``; with ``rows``, only those rows are filled."""
+        B = self.B
+        rows = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
+        out = {"lp_feasible": np.zeros(B, dtype=bool), "lp_required_thrust": np.zeros(B),
+               "lp_margin": np.zeros(B), "lp_margin_fraction": np.zeros(B),
+               "failure_quad": np.zeros(B, dtype=np.int64), "failure_time": np.zeros(B)}
+        for b in rows:
+            v = self.verdict(int(b))
+            out["lp_feasible"][b] = v.feasible
+            out["lp_required_thrust"][b] = v.required_thrust
+            out["lp_margin"][b] = v.margin
+            out["lp_margin_fraction"][b] = v.margin_fraction
+        out["failure_quad"][rows] = self.failure_quad[rows]
+        out["failure_time"][rows] = self.failure_step[rows] / self.config.control_hz
+        return out
 
     def evaluation_metrics(self, success, reason, position_error, alive_steps):
         """Task-level evaluation (``evaluation.evaluate``): success = no termination and the
