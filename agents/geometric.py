@@ -156,6 +156,13 @@ class GeometricGains:
     max_link_rate_ff: float = 2.0
     force_priority: bool = True
     rate_cap_margin: float = 0.8
+    #: integral of the payload position error (1/s^3; 0 = off, the default) and the cap
+    #: on the integrated error (m s per axis); for unmodelled forces (wind, mass errors)
+    ki: float = 0.0
+    max_integral: float = 2.0
+    #: integral of the payload attitude error (1/s^3; 0 = off): for unmodelled torques (CoM
+    #: offset, unequal thrust coefficients); capped at ``max_integral`` rad s per axis
+    ki_att: float = 0.0
 
     def __post_init__(self):
         for name, v in self.__dict__.items():
@@ -357,7 +364,7 @@ class GeometricController(Policy):
         k = self.gains
         c = self._constants(task)
         cfg = task.config
-        st = SlungState.from_array(task.S)
+        st = SlungState.from_array(_state_seen(task))
         B, n = task.B, c["rho"].shape[0]
         m0, g, J0, rho = c["m0"], c["g"], c["J0"], c["rho"]
         m, l = c["m"][None, :, None], c["l"][None, :, None]
@@ -367,12 +374,16 @@ class GeometricController(Policy):
         # 1. payload loop
         xd, vd, ad = self.reference(task)
         a_c = ad - k.kx * (x0 - xd) - k.kv * (v0 - vd)
+        if k.ki > 0:
+            a_c -= k.ki * self._integral(task, x0 - xd, "x")
         ah = np.linalg.norm(a_c[:, :2], axis=1, keepdims=True)
         a_c[:, :2] *= np.minimum(1.0, k.max_horizontal_accel / np.maximum(ah, 1e-12))
         a_c[:, 2] = np.clip(a_c[:, 2], -k.max_up_accel, k.max_down_accel)
         Fd = m0 * (a_c - g * E3)
         eR0 = vee(R0 - np.swapaxes(R0, 1, 2)) * 0.5            # R0d = I
         dOm0d = -k.kR0 * eR0 - k.kW0 * Om0
+        if k.ki_att > 0:
+            dOm0d = dOm0d - k.ki_att * self._integral(task, eR0, "R0")
         Md = dOm0d @ J0.T + np.cross(Om0, Om0 @ J0.T)
 
         # 2. allocation
@@ -429,6 +440,7 @@ class GeometricController(Policy):
         if c["rate_cap"] is not None:
             corr = np.clip(corr, -c["rate_cap"], c["rate_cap"])
         eW = Om - Omd_b + corr
+        self._rate_cmd = Omd_b - corr          # the body-rate command (``ctbr`` mode)
         JOm = np.einsum("nij,bnj->bni", c["J"], Om)
         Mq = (np.einsum("nij,bnj->bni", c["J"], -k.kW * eW - np.cross(Om, Omd_b))
               + np.cross(Om, JOm))
@@ -496,10 +508,91 @@ class GeometricController(Policy):
 
     def act_task(self, task) -> np.ndarray:
         phys = self.physical_inputs(task)
-        if task.config.action_mode == "physical":
+        mode = task.config.action_mode
+        if mode == "physical":
             return phys
+        if mode in ("ctbr", "rotor_thrusts") or (mode == "normalized"
+                                                  and np.shape(task.hover_f)[0] > 1):
+            return _other_mode_actions(self, task, phys, mode)
         return physical_to_normalized(phys, task.config)
 
+    def _integral(self, task, ex: np.ndarray, name: str) -> np.ndarray:
+        """The integrated error ``name`` (B, 3), one control period per step (keyed on
+        ``task.t``; zero after a reset), capped at ``max_integral`` per axis."""
+        store = self.__dict__.setdefault("_int", {})
+        mem = store.get(name)
+        if mem is None or mem["task"] is not task or mem["I"].shape != ex.shape:
+            mem = store[name] = {"task": task, "I": np.zeros_like(ex),
+                                 "t": np.full(ex.shape[0], -10)}
+        t = np.asarray(task.t, dtype=np.int64)
+        fresh = t == 0
+        mem["I"][fresh] = 0.0
+        new = (mem["t"] != t) & ~fresh & np.all(np.isfinite(ex), axis=1)
+        cap = self.gains.max_integral
+        mem["I"][new] = np.clip(mem["I"][new] + ex[new] / task.config.control_hz, -cap, cap)
+        mem["t"] = t.copy()
+        return mem["I"]
 
-__all__ = ["GeometricGains", "GeometricController", "Allocation", "allocate",
+
+# ----------------------------------------------------------------------------- realism (issue 12)
+def _state_seen(task) -> np.ndarray:
+    """What the controller measures: the sensors' state where a task has sensors on
+    (``task.S_measured``, noisy and delayed), else the true state."""
+    Sm = getattr(task, "S_measured", None)
+    return task.S if Sm is None else Sm
+
+
+def realistic_gains() -> GeometricGains:
+    """Gains for ``preset="realistic"`` (latency, motor lag, sensor noise, wind, parameter
+    errors), measured on the evaluation protocol (docs/realism.md): integral terms on the
+    payload position (``ki`` = 1, for wind and mass errors) and attitude (``ki_att`` = 4,
+    for CoM offsets and unequal thrust coefficients), a slower quad attitude loop
+    (omega_n 8 rad/s instead of 20: 20 ms of latency and 25 ms of motor lag keep a phase
+    margin) and link loop (omega_n 3 rad/s instead of 5), and no finite-difference rate
+    feed-forward (it differentiates the sensor noise)."""
+    return GeometricGains(kR=64.0, kW=16.0, kq=9.0, kw=6.0, rate_feedforward=False, ki=1.0,
+                          ki_att=4.0)
+
+
+def _other_mode_actions(ctrl, task, phys: np.ndarray, mode: str) -> np.ndarray:
+    """The controller's command in ``ctbr`` / ``rotor_thrusts`` form.
+
+    ``ctbr``: the thrust as in ``normalized`` and the geometric chain's own body-rate
+    command ``Omega_c = R^T R_d Omega_d - (kR / kW) e_R`` (its cascade form), so the onboard
+    rate loop (gains ``rate_gain``) replaces the chain's ``kW`` loop: that is where the
+    inner loop differs. ``rotor_thrusts``: the mixer's inverse of the saturated ``(f, M)``,
+    each rotor clipped to its limits."""
+    am = task.action_map
+    out = np.zeros(phys.shape)
+    if mode in ("ctbr", "normalized"):     # normalized: the task's per-system hover shares
+        from slung_env.actions.base import map_ctbm
+
+        An = np.empty_like(phys)
+        U = np.empty_like(phys)
+        map_ctbm(np.ascontiguousarray(phys), True, task.hover_f, task.f_max, task.M_max,
+                 None, None, U, An)
+        if mode == "normalized":
+            return An
+        out[..., 0] = An[..., 0]
+        rc = getattr(ctrl, "_rate_cmd", None)
+        if rc is not None and rc.shape == phys[..., 1:].shape:
+            out[..., 1:] = np.clip(np.nan_to_num(rc) / am.max_rate, -1.0, 1.0)
+        return out
+    from slung_env.actions.rotor_thrusts import inverse
+
+    tmax = np.broadcast_to(am.rotor_limits(task), phys.shape[:2])[..., None]
+    u = phys.copy()
+    u[..., 0] = np.minimum(u[..., 0], 4.0 * tmax[..., 0])
+    parts = [u * m for m in (np.array([1.0, 0, 0, 0]), np.array([0, 1.0, 1.0, 0]),
+                             np.array([0, 0, 0, 1.0]))]
+    T = inverse(parts[0], am.A)
+    for part in parts[1:]:           # roll/pitch first, then yaw: as much as fits
+        dT = inverse(part, am.A)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            room = np.where(dT > 0, (tmax - T) / dT, np.where(dT < 0, -T / dT, np.inf))
+        T = T + np.clip(np.min(room, axis=-1, keepdims=True), 0.0, 1.0) * dT
+    return am.to_actions(T, task)
+
+
+__all__ = ["GeometricGains", "realistic_gains", "GeometricController", "Allocation", "allocate",
            "allocation_gains", "allocation_matrix", "hat", "vee"]

@@ -15,9 +15,11 @@ def _constant_thrust(config):
 
 
 def _geometric(config):
-    from .geometric import GeometricController
+    from .geometric import GeometricController, realistic_gains
 
-    return GeometricController(config)
+    # with the realism models on (issue 12): the integral term and the slower attitude loop
+    gains = realistic_gains() if config.realism.active else None
+    return GeometricController(config, gains=gains)
 
 
 #: name -> factory(config) -> Policy

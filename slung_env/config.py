@@ -283,9 +283,164 @@ class TaskOptions:
         _require(len(t) == 3 and _finite(t), "target", "3 finite numbers (m)", t)
 
 
+# ---------------------------------------------------------------------------- realism
+#: Named realism presets: ``preset="realistic"`` (any constructor, ``EnvConfig``) starts the
+#: ``realism`` group from these values (documented as a table in ``docs/realism.md``).
+REALISM_PRESETS = {
+    "none": {},
+    "realistic": dict(
+        wind_mean=(3.0, 0.0, 0.0), wind_direction_random=True,
+        turbulence_sigma=(0.3, 0.3, 0.15), turbulence_length=(36.0, 36.0, 5.0),
+        payload_drag=1.05, rotor_drag=0.2, push_rate=0.05, push_impulse=0.2,
+        payload_mass_range=0.2, payload_inertia_range=0.2, com_offset_range=0.02,
+        link_length_range=0.1, quad_mass_range=0.1, thrust_coeff_range=0.05,
+        motor_tau=0.025, motor_tau_range=0.2,
+        noise_position=0.001, noise_velocity=0.01, noise_attitude=0.005, noise_rate=0.01,
+        noise_link=0.005, noise_link_rate=0.01,
+        bias_position=0.002, bias_attitude=0.005, bias_rate=0.005, bias_link=0.005,
+        obs_latency=1, action_latency=1),
+}
+
+
+@dataclass(frozen=True)
+class RealismConfig:
+    """Sim-to-real options every task can switch on (``slung_env.realism``); all OFF by
+    default (then the task runs exactly as without them). ``preset`` names the
+    ``REALISM_PRESETS`` entry the group started from (a record; the fields rule).
+
+    Wind and drag (``slung_env.disturbances``): ``wind_mean`` (m/s, inertial; rotated about
+    e3 by a uniform angle per system and episode if ``wind_direction_random``), Dryden
+    turbulence ``turbulence_sigma`` (u, v, w intensities, m/s) and ``turbulence_length``
+    (L_u, L_v, L_w, m), ``turbulence_airspeed`` (m/s; 0: |wind_mean|, at least 1 m/s);
+    ``payload_drag`` (box drag coefficient C_d, faces from ``dims``), ``air_density``
+    (kg/m^3), ``rotor_drag`` (kg/s per quad, linear, in the rotor plane); pushes on the
+    payload at ``push_rate`` (Hz, Poisson) of ``push_impulse`` (N s, random direction).
+    Wind acts only through the drag models.
+
+    Randomisation at reset (``slung_env.randomization``; uniform, relative half-widths
+    unless noted): ``payload_mass_range``, ``payload_inertia_range``, ``com_offset_range``
+    (m per axis, shifts every rho), ``link_length_range``, ``quad_mass_range``,
+    ``thrust_coeff_range`` (per quad: applied = (1 + d) x commanded), ``motor_tau_range``.
+
+    Sensors (``slung_env.sensors``): Gaussian noise std per group ``noise_position`` (m),
+    ``noise_velocity`` (m/s), ``noise_attitude`` (rad), ``noise_rate`` (rad/s, payload and
+    quad body rates), ``noise_link`` (rad), ``noise_link_rate`` (rad/s); per-episode
+    constant biases ``bias_*`` (std, same groups); ``obs_latency`` (control steps).
+
+    Actuators (``slung_env.actuators``): ``motor_tau`` (s, first-order lag of every input at
+    the physics rate; 0 = off), ``action_latency`` (control steps).
+
+    CTBR (``action_mode="ctbr"``): ``rate_gain`` (1/s per body axis) and ``max_body_rate``
+    (rad/s per axis, the command range). ``realism_force``: run the realism pipeline even
+    with every model off (a test of its identity with the plain task).
+    """
+
+    preset: str = "none"
+    wind_mean: tuple = (0.0, 0.0, 0.0)
+    wind_direction_random: bool = False
+    turbulence_sigma: tuple = (0.0, 0.0, 0.0)
+    turbulence_length: tuple = (36.0, 36.0, 5.0)
+    turbulence_airspeed: float = 0.0
+    payload_drag: float = 0.0
+    air_density: float = 1.225
+    rotor_drag: float = 0.0
+    push_rate: float = 0.0
+    push_impulse: float = 0.0
+    payload_mass_range: float = 0.0
+    payload_inertia_range: float = 0.0
+    com_offset_range: float = 0.0
+    link_length_range: float = 0.0
+    quad_mass_range: float = 0.0
+    thrust_coeff_range: float = 0.0
+    motor_tau_range: float = 0.0
+    noise_position: float = 0.0
+    noise_velocity: float = 0.0
+    noise_attitude: float = 0.0
+    noise_rate: float = 0.0
+    noise_link: float = 0.0
+    noise_link_rate: float = 0.0
+    bias_position: float = 0.0
+    bias_velocity: float = 0.0
+    bias_attitude: float = 0.0
+    bias_rate: float = 0.0
+    bias_link: float = 0.0
+    bias_link_rate: float = 0.0
+    obs_latency: int = 0
+    motor_tau: float = 0.0
+    action_latency: int = 0
+    rate_gain: tuple = (40.0, 40.0, 20.0)
+    max_body_rate: tuple = (6.0, 6.0, 3.0)
+    realism_force: bool = False
+
+    def __post_init__(self):
+        _require(self.preset in REALISM_PRESETS, "preset", f"one of {tuple(REALISM_PRESETS)}",
+                 self.preset)
+        for name in ("wind_mean",):
+            v = _vector(self, name)
+            _require(len(v) == 3 and _finite(v), name, "3 finite numbers (m/s)", v)
+        for name in ("turbulence_sigma", "turbulence_length", "rate_gain", "max_body_rate"):
+            v = _vector(self, name)
+            ok = len(v) == 3 and _finite(v) and min(v) >= 0
+            if name != "turbulence_sigma":
+                ok = ok and min(v) > 0
+            _require(ok, name, "3 finite numbers >= 0 (> 0 for lengths, gains, rates)", v)
+        scal = [f.name for f in dataclasses.fields(self)
+                if f.type in ("float", float) and f.name not in ("air_density",)]
+        _scalar(self, scal, "a finite number >= 0", lambda v: v >= 0)
+        _scalar(self, ("air_density",), "a finite number > 0", lambda v: v > 0)
+        for name in ("payload_mass_range", "payload_inertia_range", "link_length_range",
+                     "quad_mass_range", "thrust_coeff_range", "motor_tau_range"):
+            _require(getattr(self, name) < 1.0, name, "in [0, 1) (relative half-width)",
+                     getattr(self, name))
+        for name in ("obs_latency", "action_latency"):
+            v = getattr(self, name)
+            _require(_integer(v) and 0 <= v <= 100, name, "an integer in [0, 100]", v)
+        for name in ("wind_direction_random", "realism_force"):
+            _require(isinstance(getattr(self, name), (bool, np.bool_)), name, "a bool",
+                     getattr(self, name))
+
+    @classmethod
+    def from_preset(cls, name: str, **fields) -> "RealismConfig":
+        """The group of preset ``name`` (``REALISM_PRESETS``), ``fields`` overriding it."""
+        _require(name in REALISM_PRESETS, "preset", f"one of {tuple(REALISM_PRESETS)}", name)
+        return cls(preset=name, **{**REALISM_PRESETS[name], **fields})
+
+    # which models are on (``slung_env.realism`` runs only those)
+    @property
+    def wind_on(self) -> bool:
+        return any(self.wind_mean) or max(self.turbulence_sigma) > 0
+
+    @property
+    def drag_on(self) -> bool:
+        return self.payload_drag > 0 or self.rotor_drag > 0
+
+    @property
+    def push_on(self) -> bool:
+        return self.push_rate > 0 and self.push_impulse > 0
+
+    @property
+    def randomization_on(self) -> bool:
+        return any(getattr(self, k) > 0 for k in (
+            "payload_mass_range", "payload_inertia_range", "com_offset_range",
+            "link_length_range", "quad_mass_range", "thrust_coeff_range", "motor_tau_range"))
+
+    @property
+    def sensors_on(self) -> bool:
+        return self.obs_latency > 0 or any(
+            getattr(self, f"{k}_{g}") > 0 for k in ("noise", "bias")
+            for g in ("position", "velocity", "attitude", "rate", "link", "link_rate"))
+
+    @property
+    def active(self) -> bool:
+        """Whether any realism model is on (or ``realism_force``)."""
+        return bool(self.realism_force or self.drag_on or self.push_on or self.randomization_on
+                    or self.sensors_on or self.motor_tau > 0 or self.action_latency > 0)
+
+
 #: The groups other than the task-dependent ``reward`` and ``options``.
 _FIXED_GROUPS = {"system": SystemConfig, "timing": TimingConfig, "actuation": ActuationConfig,
-                 "reset": ResetConfig, "termination": TerminationConfig}
+                 "reset": ResetConfig, "termination": TerminationConfig,
+                 "realism": RealismConfig}
 
 
 # ---------------------------------------------------------------------------- EnvConfig
@@ -301,14 +456,19 @@ class EnvConfig:
     actuation: ActuationConfig = dataclasses.field(default_factory=ActuationConfig)
     reset: ResetConfig = dataclasses.field(default_factory=ResetConfig)
     termination: TerminationConfig = dataclasses.field(default_factory=TerminationConfig)
+    realism: RealismConfig = dataclasses.field(default_factory=RealismConfig)
     reward: RewardConfig = None
     options: TaskOptions = None
 
     def __init__(self, task: str = "hover", system=None, timing=None, actuation=None,
-                 reset=None, termination=None, reward=None, options=None, **fields):
+                 reset=None, termination=None, reward=None, options=None, realism=None,
+                 **fields):
         cls = _task_class(task)
+        if "preset" in fields:              # the realism group starts from the preset
+            realism = RealismConfig.from_preset(fields.pop("preset"))
         groups = {"system": system, "timing": timing, "actuation": actuation, "reset": reset,
-                  "termination": termination, "reward": reward, "options": options}
+                  "termination": termination, "reward": reward, "options": options,
+                  "realism": realism}
         types = _group_types(cls)
         defaults = cls.default_groups()
         for name, value in groups.items():
@@ -329,7 +489,7 @@ class EnvConfig:
         if name.startswith("_"):
             raise AttributeError(name)
         for group in ("system", "timing", "actuation", "reset", "termination", "reward",
-                      "options"):
+                      "options", "realism"):
             g = self.__dict__.get(group)
             if g is not None and name in _field_names(type(g)):
                 return getattr(g, name)
@@ -434,6 +594,8 @@ class EnvConfig:
         task = changes.pop("task", self.task)
         groups = {name: changes.pop(name) for name in list(changes) if name in _GROUP_NAMES}
         current = {name: getattr(self, name) for name in _GROUP_NAMES}
+        if "preset" in changes:             # a preset replaces the realism group
+            current.pop("realism")
         if task != self.task:
             types = _group_types(_task_class(task))
             current = {k: v for k, v in current.items() if type(v) is types[k]}
@@ -483,7 +645,8 @@ class EnvConfig:
         return cls(**base)
 
 
-_GROUP_NAMES = ("system", "timing", "actuation", "reset", "termination", "reward", "options")
+_GROUP_NAMES = ("system", "timing", "actuation", "reset", "termination", "reward", "options",
+                "realism")
 
 
 # ---------------------------------------------------------------------------- helpers
@@ -539,5 +702,6 @@ def _hover_thrusts(system: SystemConfig) -> np.ndarray:
     return cached
 
 
-__all__ = ["ActuationConfig", "EnvConfig", "ResetConfig", "RewardConfig",
+__all__ = ["ActuationConfig", "EnvConfig", "REALISM_PRESETS", "RealismConfig", "ResetConfig",
+           "RewardConfig",
            "SystemConfig", "TaskOptions", "TerminationConfig", "TimingConfig"]

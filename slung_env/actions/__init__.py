@@ -9,6 +9,10 @@ name            action of one quad                                            mo
 ``normalized``  ``Box(-1, 1, (4,))``: thrust (-1 / 0 / +1 -> 0 N / hover     normalized
                 share / capability) and moments as fractions of the limits
 ``physical``    ``(f, M1, M2, M3)`` in N and N m, clipped to the limits      physical
+``ctbr``        ``Box(-1, 1, (4,))``: thrust as ``normalized``, body-rate     ctbr
+                commands tracked by an onboard rate loop (physics rate)
+``rotor_thrusts`` ``Box(-1, 1, (4,))``: four rotor thrusts through an X-frame rotor_thrusts
+                mixer (moment limits from the geometry)
 =============== ============================================================= ==========
 
 A new abstraction is one file with an ``ActionMap`` subclass plus one ``register_action_map``
@@ -23,6 +27,8 @@ import importlib
 _REGISTRY = {
     "normalized": "slung_env.actions.normalized:NormalizedActions",
     "physical": "slung_env.actions.physical:PhysicalActions",
+    "ctbr": "slung_env.actions.ctbr:CTBRActions",
+    "rotor_thrusts": "slung_env.actions.rotor_thrusts:RotorThrustActions",
 }
 
 

@@ -317,6 +317,28 @@ class Task:
         self.reset_ranges = config.reset
         self._dt, self._substeps = config.physics_dt, config.timing.substeps
         self._max_steps = config.max_steps
+        self._init_realism()
+
+    # ------------------------------------------------------------------ realism (issue 12)
+    def _init_realism(self) -> None:
+        """The realism pipeline (``slung_env.realism``) if the config switches a model on or
+        the action map has an onboard inner loop (``ctbr``); else None, and every path below
+        is the plain one. ``S_measured``: the sensors' measured state (None: sensors off,
+        the controllers read ``S``)."""
+        self.S_measured = None
+        self.realism = None
+        if self.config.realism.active or getattr(self.action_map, "inner_loop", False):
+            from ..realism import Realism
+
+            self.realism = Realism(self)
+
+    def _advance(self) -> None:
+        """One control period of physics (the realism pipeline where it is on)."""
+        if self.realism is None:
+            advance(self.S, self.inputs, self.P, self._dt, self._substeps, self.wrench,
+                    self.attached)
+        else:
+            self.realism.advance()
 
     # ------------------------------------------------------------------ per-system setters
     def set_reset_ranges(self, ranges) -> None:
@@ -441,6 +463,8 @@ class Task:
         self.last_action[idx] = 0.0
         self.t[idx] = 0
         self.sample_systems(idx)
+        if self.realism is not None:
+            self.realism.on_reset(idx)
         if state is not None or not perturb:
             self.S[idx] = state.data if state is not None else self.hover_start(idx)
             self.update(idx)
@@ -481,7 +505,7 @@ class Task:
         """
         self.apply_actions(actions)
         self.before_physics()
-        advance(self.S, self.inputs, self.P, self._dt, self._substeps, self.wrench, self.attached)
+        self._advance()
         self.t += 1
         self.update(None)
         terminated = self.code != OK
@@ -492,9 +516,12 @@ class Task:
         """Measure, observe, reward and terminate every system (rows None) or the index
         array ``rows`` (gathered, evaluated, scattered back)."""
         v = self if rows is None else _Rows(self, rows)
-        measure = (measure_rows, (v.S, v.inputs, v.P, v.wrench, v.attached, v.code,
+        ov, extra, E = (v, (), v.wrench) if self.realism is None else \
+            self.realism.observe_view(v, rows)
+        measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
                                   v.tensions, v.quad_pos, v.quad_vel))
-        run_jobs((measure, *self.observe(v), *self.compute_reward(v), *self.terminate(v)), v.B)
+        run_jobs((measure, *extra, *self.observe(ov), *self.compute_reward(v),
+                  *self.terminate(v)), v.B)
         self.after_update(v)
         if rows is not None:
             for k in self._OUTPUTS:

@@ -1,0 +1,329 @@
+"""Realism options (issue 12): each model against its definition, seeded and deterministic,
+and the identity of the pipeline with the plain task when every model is off."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from slung_env.config import REALISM_PRESETS, EnvConfig, RealismConfig
+from slung_env.tasks import make_task
+
+SEEDS = [101, 202, 303, 404]
+
+
+def _run(task, steps, policy=None, seeds=SEEDS, record=("S", "obs", "reward", "inputs")):
+    task.reset(seeds=seeds[:task.B])
+    out = {k: [getattr(task, k).copy()] for k in record if getattr(task, k) is not None}
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        a = (rng.uniform(-0.3, 0.3, (task.B, task.n, 4)) if policy is None
+             else policy.act_task(task))
+        task.step(a)
+        for k in out:
+            out[k].append(getattr(task, k).copy())
+    return {k: np.array(v) for k, v in out.items()}
+
+
+# ----------------------------------------------------------------------------- config
+def test_off_by_default_and_preset_roundtrip():
+    cfg = EnvConfig()
+    assert not cfg.realism.active
+    assert make_task(cfg, 2).realism is None
+    r = EnvConfig.make(preset="realistic")
+    assert r.realism.active and r.realism.preset == "realistic"
+    for k, v in REALISM_PRESETS["realistic"].items():
+        assert getattr(r, k) == (tuple(v) if isinstance(v, tuple) else v)
+    assert EnvConfig.from_dict(r.to_dict()) == r
+    old = cfg.to_dict()
+    old.pop("realism")                          # a config saved before issue 12
+    assert EnvConfig.from_dict(old) == cfg
+    # flat keywords route to the group; a preset with an override; replace keeps it
+    c = EnvConfig.make(preset="realistic", obs_latency=3, n=4)
+    assert c.obs_latency == 3 and c.realism.noise_position == 0.001 and c.n == 4
+    assert c.replace(w_position=3.0).realism == c.realism
+    assert c.replace(preset="none").realism == RealismConfig()
+    with pytest.raises(ValueError, match="preset"):
+        EnvConfig.make(preset="bogus")
+    with pytest.raises(ValueError, match="payload_mass_range"):
+        EnvConfig.make(payload_mass_range=1.5)
+
+
+# ----------------------------------------------------------------------------- identity
+@pytest.mark.parametrize("mode", ["normalized", "physical"])
+def test_pipeline_with_every_model_off_is_bit_identical(mode):
+    """``realism_force``: the whole pipeline runs (substeps one at a time, the sensor path
+    with zero noise, the measured-state observation) and changes nothing, bit for bit."""
+    plain = _run(make_task(num_envs=4, action_mode=mode), 120)
+    forced_task = make_task(num_envs=4, action_mode=mode, realism_force=True)
+    assert forced_task.realism is not None and forced_task.realism.per_substep
+    forced = _run(forced_task, 120)
+    for k in plain:
+        np.testing.assert_array_equal(plain[k], forced[k], err_msg=k)
+
+
+def test_zero_valued_options_change_nothing():
+    """Zero wind with drag coefficients of zero, ranges of zero, zero noise, zero latency
+    and zero lag are all OFF: the task is the plain one."""
+    cfg = EnvConfig.make(wind_mean=(0.0, 0.0, 0.0), payload_drag=0.0, obs_latency=0,
+                         action_latency=0, motor_tau=0.0, payload_mass_range=0.0)
+    assert not cfg.realism.active and make_task(cfg, 1).realism is None
+
+
+def test_randomisation_leaves_the_start_state_and_is_seeded():
+    """Draws come from a child of each system's seed sequence: the start states are the
+    plain task's; the same seeds give the same systems, whatever the batch."""
+    plain = make_task(num_envs=4)
+    plain.reset(seeds=SEEDS)
+    t = make_task(num_envs=4, payload_mass_range=0.2, link_length_range=0.1)
+    t.reset(seeds=SEEDS)
+    np.testing.assert_array_equal(plain.S, t.S)
+    u = make_task(num_envs=2, payload_mass_range=0.2, link_length_range=0.1)
+    u.reset(seeds=SEEDS[2:])
+    np.testing.assert_array_equal(t.P[2:], u.P)
+    assert not np.array_equal(t.P[0], t.P[1])
+
+
+def test_preset_is_deterministic_per_system():
+    a = _run(make_task(num_envs=3, preset="realistic"), 60, seeds=[7, 8, 9])
+    b = _run(make_task(num_envs=3, preset="realistic"), 60, seeds=[7, 8, 9])
+    for k in a:
+        np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+    # system with seed 8 alone: the same trajectory under the same actions is not
+    # guaranteed (the random actions are per batch), so compare constant actions
+    from agents.constant_thrust import ConstantThrustPolicy
+
+    c = _run(make_task(num_envs=3, preset="realistic"), 60, ConstantThrustPolicy(), seeds=[7, 8, 9])
+    d = _run(make_task(num_envs=1, preset="realistic"), 60, ConstantThrustPolicy(), seeds=[8])
+    # the same random streams; batched numpy (einsum, matmul) may round differently with
+    # the batch size, at 1e-16
+    np.testing.assert_allclose(c["S"][:, 1], d["S"][:, 0], rtol=0, atol=1e-12)
+
+
+# ----------------------------------------------------------------------------- wind
+def test_dryden_spectra_match_the_model_psd():
+    """Exactly discretised Dryden filters: Hann-windowed periodograms (32768 steps of
+    0.05 s) averaged over 64
+    seeded systems, in 8 log-spaced bands from 0.1 to 5 rad/s, within 12 % of the model
+    PSD (and the variances within 10 % of sigma^2). Numpy only, no env."""
+    from slung_env.disturbances import Dryden, psd
+
+    B, N, dt, V = 64, 32768, 0.05, 3.0
+    sigma, L = (1.0, 0.8, 0.5), (36.0, 36.0, 5.0)
+    d = Dryden(sigma, L, V, dt, B)
+    keys = np.arange(1, B + 1, dtype=np.uint64) * np.uint64(7919)
+    d.reset(np.arange(B), keys)
+    x = np.empty((N, B, 3))
+    for k in range(N):
+        x[k] = d.step(keys, np.full(B, k))
+    w = np.hanning(N)
+    X = np.fft.rfft((x - x.mean(axis=0)) * w[:, None, None], axis=0)
+    P = (dt / (math.pi * N * np.mean(w ** 2))) * np.abs(X) ** 2      # one-sided, per rad/s
+    om = 2.0 * math.pi * np.fft.rfftfreq(N, dt)
+    P = P.mean(axis=1)
+    edges = np.geomspace(0.1, 5.0, 9)
+    ratios = []
+    for j, axis in enumerate("uvw"):
+        assert abs(np.var(x[..., j]) / sigma[j] ** 2 - 1.0) < 0.10
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            m = (om >= lo) & (om < hi)
+            ratio = P[m, j].mean() / psd(om[m], sigma[j], L[j], V, axis).mean()
+            ratios.append(ratio)
+            assert abs(ratio - 1.0) < 0.12, (axis, lo, hi, ratio)
+    print("band PSD ratios", np.round(ratios, 3))
+
+
+def test_payload_drag_against_its_definition():
+    from slung_env.disturbances import face_areas, payload_drag
+
+    A = face_areas((1.0, 0.8, 0.2))
+    np.testing.assert_allclose(A, [0.16, 0.2, 0.8])
+    R0 = np.eye(3)[None]
+    F = payload_drag(R0, np.zeros((1, 3)), np.array([[3.0, 0.0, 0.0]]), 1.05, A, 1.225)
+    np.testing.assert_allclose(F, [[0.5 * 1.225 * 1.05 * 0.16 * 9.0, 0.0, 0.0]], rtol=1e-14)
+
+
+# ----------------------------------------------------------------------------- randomisation
+def test_randomised_values_in_range_and_uniform():
+    from slung_env import randomization
+
+    rc = RealismConfig(payload_mass_range=0.2, payload_inertia_range=0.1, com_offset_range=0.02,
+                       link_length_range=0.1, quad_mass_range=0.1, thrust_coeff_range=0.05,
+                       motor_tau=0.025, motor_tau_range=0.2)
+    p = EnvConfig().system_params
+    rng = np.random.default_rng(3)
+    draws = [randomization.draw(rc, p, rng) for _ in range(2000)]
+    checks = {
+        "payload_mass": (np.array([d["params"].m0 for d in draws]), p.m0, 0.2),
+        "link_length": (np.array([d["params"].l for d in draws]).ravel(), p.l[0], 0.1),
+        "quad_mass": (np.array([d["params"].m for d in draws]).ravel(), p.m[0], 0.1),
+        "thrust_coeff": (np.array([d["thrust_coeff"] for d in draws]).ravel(), 1.0, 0.05),
+        "motor_tau": (np.array([d["motor_tau"] for d in draws]).ravel(), 0.025, 0.2),
+        "com": (np.array([p.rho[0] - d["params"].rho[0] for d in draws]).ravel() + 1.0, 1.0, 0.02),
+    }
+    for name, (v, nominal, r) in checks.items():
+        lo, hi = nominal * (1 - r), nominal * (1 + r)
+        if name == "com":
+            lo, hi = 1.0 - r, 1.0 + r
+        assert v.min() >= lo and v.max() <= hi, name
+        h, _ = np.histogram(v, bins=10, range=(lo, hi))
+        assert np.all(np.abs(h / h.mean() - 1.0) < 0.3), (name, h)
+
+
+def test_hover_shares_follow_the_true_parameters():
+    from slung_env.dynamics import hover_thrusts
+
+    t = make_task(num_envs=3, payload_mass_range=0.2, quad_mass_range=0.1)
+    t.reset(seeds=SEEDS[:3])
+    for b in range(3):
+        p = t.realism.true_params(b)
+        np.testing.assert_allclose(t.hover_f[b], hover_thrusts(p))
+        assert t.P[b, 0] == p.m0 and t.P[b, 0] != t.params.m0
+    assert t.params is t.config.system_params       # the nominal ones, for the baselines
+
+
+# ----------------------------------------------------------------------------- sensors
+@pytest.mark.parametrize("k", [1, 3])
+def test_observation_latency_shifts_the_stream_by_k(k):
+    from agents.constant_thrust import ConstantThrustPolicy
+    from slung_env import fields as F
+
+    noisy = dict(noise_position=0.01, noise_attitude=0.01, noise_link=0.01, bias_rate=0.01)
+    a = _run(make_task(num_envs=2, **noisy), 30, ConstantThrustPolicy(), record=("S_measured", "obs", "S"))
+    b = _run(make_task(num_envs=2, obs_latency=k, **noisy), 30, ConstantThrustPolicy(),
+             record=("S_measured", "obs", "S"))
+    np.testing.assert_array_equal(a["S"], b["S"])             # the physics is the same
+    keep = np.ones(a["obs"].shape[-1], bool)
+    o, size = F.OBS_FIELDS["last_action"]
+    keep[o:o + size] = False                    # the last action is not delayed
+    for t in range(31):
+        src = max(t - k, 0)
+        np.testing.assert_array_equal(b["S_measured"][t], a["S_measured"][src])
+        np.testing.assert_array_equal(b["obs"][t][..., keep], a["obs"][src][..., keep])
+    assert not np.array_equal(a["S_measured"], a["S"])         # the noise is there
+
+
+def test_sensor_noise_statistics():
+    from slung_env import sensors
+
+    rc = RealismConfig(noise_position=0.01, noise_velocity=0.02)
+    t = make_task(num_envs=1)
+    t.reset(seeds=[1])
+    S = np.repeat(t.S, 4000, axis=0)
+    keys = np.arange(4000, dtype=np.uint64)
+    Sm = sensors.measure(S, t.n, rc, keys, np.zeros(4000, np.int64), np.zeros((4000, 12 + 12 * t.n)))
+    e = Sm - S
+    np.testing.assert_allclose(e[:, 0:3].std(axis=0), 0.01, rtol=0.05)
+    np.testing.assert_allclose(e[:, 3:6].std(axis=0), 0.02, rtol=0.05)
+    assert np.all(e[:, 6:] == 0)
+
+
+# ----------------------------------------------------------------------------- actuators
+@pytest.mark.parametrize("k", [1, 2])
+def test_action_latency_shifts_the_applied_commands_by_k(k):
+    a = _run(make_task(num_envs=2), 12, record=("inputs",))
+    b = _run(make_task(num_envs=2, action_latency=k), 12, record=("inputs",))
+    hover = a["inputs"][0]
+    for t in range(1, 13):                      # inputs[t]: applied during period t - 1
+        ref = a["inputs"][t - k] if t - k >= 1 else hover
+        np.testing.assert_array_equal(b["inputs"][t], ref)
+
+
+def test_motor_lag_is_first_order():
+    """A thrust step through the lag: f(t) = f_c + (f_0 - f_c) exp(-t / tau) at every
+    physics step (the command is held)."""
+    tau = 0.025
+    t = make_task(num_envs=1, motor_tau=tau)
+    t.reset(seeds=[0], perturb=False)
+    f0 = t.inputs[0, 0, 0]
+    a = np.zeros((1, t.n, 4))
+    a[..., 0] = 0.5
+    dt = t.config.physics_dt
+    for j in range(1, 6):
+        t.step(a)
+        fc = f0 + 0.5 * (t.f_max[0, 0] - f0)
+        expect = fc + (f0 - fc) * math.exp(-j * t.config.timing.substeps * dt / tau)
+        assert abs(t.inputs[0, 0, 0] - expect) < 1e-12 * fc
+
+
+# ----------------------------------------------------------------------------- action maps
+def test_mixer_inverse_reproduces_f_and_M():
+    from slung_env.actions.rotor_thrusts import inverse, mix, mixer_matrix
+
+    cfg = EnvConfig()
+    A = mixer_matrix(cfg.arm_length, cfg.yaw_coefficient)
+    tmax = cfg.thrust_limit / 4
+    rng = np.random.default_rng(0)
+    T = rng.uniform(0.0, tmax, (10000, 4))
+    u = mix(T, A)                                   # every (f, M) inside the limits
+    np.testing.assert_allclose(inverse(u, A), T, rtol=0, atol=1e-12)
+    assert np.max(np.abs(mix(inverse(u, A), A) - u)) < 1e-12
+    # the moment limits follow from the geometry
+    d = cfg.arm_length / math.sqrt(2)
+    assert math.isclose(2 * d * tmax, cfg.moment_limits[0], rel_tol=1e-12)
+    corner = mix(np.array([0.0, tmax, tmax, 0.0]), A)           # rotors 1 and 2: left side
+    assert math.isclose(corner[1], 2 * d * tmax, rel_tol=1e-12)
+    assert math.isclose(mix(np.array([tmax, tmax, 0, 0]), A)[3],
+                        cfg.yaw_coefficient * cfg.thrust_limit / 2, rel_tol=1e-12)
+    # the action map: a = 0 is the hover
+    t = make_task(num_envs=1, action_mode="rotor_thrusts")
+    t.reset(seeds=[0], perturb=False)
+    t.apply_actions(np.zeros((1, t.n, 4)))
+    np.testing.assert_allclose(t.inputs[0, :, 0], t.config.hover_thrusts, rtol=1e-14)
+    np.testing.assert_allclose(t.inputs[0, :, 1:], 0.0, atol=1e-15)
+
+
+def test_ctbr_rate_loop_settles_within_its_documented_time():
+    """A roll-rate step of 0.2 rad/s (unsaturated): first order, time constant 1/K =
+    25 ms; inside 2 % after 4/K = 0.1 s (plus one physics step), not before 3/K."""
+    t = make_task(num_envs=1, action_mode="ctbr", control_hz=400.0, substeps=1)
+    t.reset(seeds=[0], perturb=False)
+    K = t.config.rate_gain[0]
+    a = np.zeros((1, t.n, 4))
+    a[..., 1] = 0.2 / t.config.max_body_rate[0]
+    from slung_env import fields as F
+
+    dt = t.config.physics_dt
+    for j in range(1, 81):
+        t.step(a)
+        err = abs(F.quad_field(t.S, "Omega", t.n)[0, 0, 0] - 0.2) / 0.2
+        if j * dt >= 4.0 / K + dt:
+            assert err <= 0.02, (j, err)
+        if j * dt <= 3.0 / K - dt:
+            assert err > 0.02
+    Om = F.quad_field(t.S, "Omega", t.n)[0]
+    np.testing.assert_allclose(Om[:, 0], 0.2, rtol=1e-3)
+
+
+@pytest.mark.parametrize("mode", ["normalized", "physical", "ctbr", "rotor_thrusts"])
+def test_baselines_in_every_abstraction(mode):
+    """Constant thrust holds the exact hover in every mode; the geometric controller
+    stabilises a perturbed hover in every mode."""
+    from agents.constant_thrust import ConstantThrustPolicy
+    from agents.geometric import GeometricController
+
+    t = make_task(num_envs=2, action_mode=mode)
+    t.reset(seeds=[1, 2], perturb=False)
+    S0 = t.S.copy()
+    for _ in range(100):
+        t.step(ConstantThrustPolicy().act_task(t))
+    np.testing.assert_allclose(t.S, S0, atol=1e-9)
+    t.reset(seeds=[1, 2])
+    g = GeometricController(t.config)
+    for _ in range(500):
+        term, _ = t.step(g.act_task(t))
+        assert not term.any()
+    assert np.all(np.linalg.norm(t.S[:, 0:3], axis=1) < 0.1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["normalized", "ctbr"])
+def test_geometric_with_the_realistic_preset(mode):
+    from agents.registry import make_baseline
+    from slung_env.evaluation import evaluate
+
+    cfg = EnvConfig.make(preset="realistic", action_mode=mode)
+    r = evaluate(make_baseline("geometric", cfg), cfg, episodes=20)
+    assert r["success_rate"] >= 0.9, r
