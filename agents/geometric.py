@@ -347,7 +347,9 @@ class GeometricController(Policy):
             k = self.gains
             if k.rate_cap_margin > 0 and k.kR > 0:
                 # largest angular acceleration per body axis at the moment limits
-                acc = np.asarray(task.config.moment_limits) / np.diagonal(p.J, axis1=1, axis2=2)
+                lim = getattr(task.action_map, "controller_moment_limits", None)  # issue 12
+                lim = task.config.moment_limits if lim is None else lim
+                acc = np.asarray(lim) / np.diagonal(p.J, axis1=1, axis2=2)
                 c["rate_cap"] = (k.rate_cap_margin * acc * k.kW / k.kR)[None]   # (1, n, 3)
             else:
                 c["rate_cap"] = None

@@ -327,3 +327,20 @@ def test_geometric_with_the_realistic_preset(mode):
     cfg = EnvConfig.make(preset="realistic", action_mode=mode)
     r = evaluate(make_baseline("geometric", cfg), cfg, episodes=20)
     assert r["success_rate"] >= 0.9, r
+
+
+def test_pushes_are_poisson_with_the_set_impulse():
+    """Per control step a push arrives with probability 1 - exp(-rate dt); it is a
+    constant force of impulse / dt (random direction) over that control period."""
+    t = make_task(num_envs=4000, push_rate=5.0, push_impulse=0.3)
+    t.reset(seeds=range(4000), perturb=False)
+    hits = []
+    for step in range(5):
+        t.t[:] = step
+        Fp = t.realism._push_force()
+        mag = np.linalg.norm(Fp, axis=1)
+        hit = mag > 0
+        np.testing.assert_allclose(mag[hit] * t.config.control_dt, 0.3, rtol=1e-12)
+        hits.append(hit.mean())
+    p = -math.expm1(-5.0 * t.config.control_dt)
+    assert abs(np.mean(hits) - p) < 4 * math.sqrt(p * (1 - p) / 20000)

@@ -68,6 +68,12 @@ class RotorThrustActions(ActionMap):
         a = config.actuation
         self.A = mixer_matrix(a.arm_length, a.yaw_coefficient)
         self.Ainv = np.linalg.inv(self.A)
+        #: moments every rotor can give together at the hover thrust: the square inside
+        #: the mixer's roll/pitch diamond (half the single-axis limits), and the yaw limit
+        #: ``c f_max / 2`` halved likewise; what a controller should size its loops for
+        m = config.moment_limits
+        self.controller_moment_limits = np.array([m[0] / 2, m[1] / 2,
+                                                  a.yaw_coefficient * config.thrust_limit / 4])
 
     def bounds(self):
         return -np.ones(4, dtype=np.float32), np.ones(4, dtype=np.float32)

@@ -1,0 +1,81 @@
+"""Cost of the realism options: env-steps/s of the ``hover`` task with ``preset="realistic"``
+against the plain hover, in one run (issue 12).
+
+    python benchmarks/bench_realism.py [--B 4096] [--steps 100] [--rounds 5] [--json FILE]
+
+Protocol: ``Task.step`` of B systems (the batched core every adapter calls), n = 3, the
+default timing (100 Hz, 2 substeps), driven by the constant-thrust action (the zero
+action); systems that end are reset in the same loop (a partial reset, as a vector env
+does), so both variants do their reset work. Each variant and action mode is timed in
+turn, ``--rounds`` times interleaved (load from other processes hits all alike), after a
+warm-up; the best round is reported with the median, in env-steps/s (B x steps / s).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import sys
+import time
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
+
+import numpy as np  # noqa: E402
+
+from slung_env.tasks import make_task  # noqa: E402
+
+
+def loop(task, steps: int) -> float:
+    a = np.zeros((task.B, task.n, 4))
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        term, trunc = task.step(a)
+        done = np.flatnonzero(term | trunc)
+        if done.size:
+            task.reset(done)
+    return time.perf_counter() - t0
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--B", type=int, default=4096)
+    ap.add_argument("--steps", type=int, default=100)
+    ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--modes", default="normalized,ctbr")
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    variants = {}
+    for mode in args.modes.split(","):
+        variants[f"plain/{mode}"] = make_task(num_envs=args.B, action_mode=mode)
+        variants[f"realistic/{mode}"] = make_task(num_envs=args.B, action_mode=mode,
+                                                  preset="realistic")
+    for task in variants.values():
+        task.reset(seeds=range(task.B))
+        loop(task, 5)                                   # warm-up (compiles)
+    times = {k: [] for k in variants}
+    for _ in range(args.rounds):
+        for k, task in variants.items():
+            times[k].append(loop(task, args.steps))
+    res = {}
+    for k, v in times.items():
+        res[k] = {"best_steps_per_s": args.B * args.steps / min(v),
+                  "median_steps_per_s": args.B * args.steps / statistics.median(v)}
+    print(f"B = {args.B}, {args.steps} steps x {args.rounds} rounds, "
+          f"{os.cpu_count()} CPUs")
+    print(f"{'variant':<24} {'best steps/s':>14} {'median steps/s':>15} {'vs plain':>9}")
+    for k, r in res.items():
+        base = res["plain/" + k.split("/")[1]]["best_steps_per_s"]
+        r["fraction_of_plain"] = r["best_steps_per_s"] / base
+        print(f"{k:<24} {r['best_steps_per_s']:>14,.0f} {r['median_steps_per_s']:>15,.0f} "
+              f"{r['fraction_of_plain']:>8.0%}")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump({"B": args.B, "steps": args.steps, "rounds": args.rounds, "results": res},
+                      fh, indent=1)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
