@@ -38,6 +38,7 @@ from .disturbances import Dryden, face_areas, noise, payload_drag, rotor_drag
 from .dynamics import advance
 from . import fields as F
 from . import randomization, sensors
+from .realism_kernels import sense_rows, wrench_rows
 
 
 class Realism:
@@ -63,6 +64,18 @@ class Realism:
             V = rc.turbulence_airspeed or max(float(np.linalg.norm(rc.wind_mean)), 1.0)
             self.dryden = Dryden(rc.turbulence_sigma, rc.turbulence_length, V, self.dt, B)
         self.areas = face_areas(task.config.system.dims)
+        self._coef = (0.5 * rc.air_density * rc.payload_drag * self.areas
+                      if rc.payload_drag > 0 else np.zeros(3))
+        self._Ad, self._G, self._C = np.zeros((3, 2, 2)), np.zeros((3, 2, 2)), np.zeros((3, 2))
+        if self.dryden is not None:
+            for a, (Ad, Gd, C, _) in enumerate(self.dryden.f):
+                m = len(C)
+                self._Ad[a, :m, :m], self._G[a, :m, :m], self._C[a, :m] = Ad, Gd, C
+            self._x = self.dryden.x
+        else:
+            self._x = np.zeros((B, 5))
+        self._W0 = np.zeros((1, F.wrench_dim(n)))
+        self._nopush = np.zeros((1, 3))
         # randomisation
         self.randomize = rc.randomization_on
         self.thrust_coeff = np.ones((B, n)) if rc.thrust_coeff_range > 0 else None
@@ -81,8 +94,16 @@ class Realism:
         self.bias = np.zeros((B, sensors.noise_dim(n)))
         self.line = sensors.DelayLine(rc.obs_latency, B, task.S.shape[1]) if self.sensors_on else None
         task.S_measured = np.zeros_like(task.S) if self.sensors_on else None
+        sig = np.array([[getattr(rc, f"noise_{g}"),
+                         float(getattr(rc, f"noise_{g}") > 0 or getattr(rc, f"bias_{g}") > 0)]
+                        for g in sensors.GROUPS])
+        self._sig = np.ascontiguousarray(sig)
+        self._buf = (self.line.buf if self.sensors_on and self.line.k > 0
+                     else np.zeros((1, 1, task.S.shape[1])))
         self.per_substep = bool(self.drag_on or self.lag or self.inner or rc.realism_force)
         self.applied_wrench = None
+        self._all_rows = np.arange(B, dtype=np.int64)
+        self._Xm, self._Vm = np.zeros((B, n, 3)), np.zeros((B, n, 3))
 
     # ------------------------------------------------------------------ parameters
     def true_params(self, b: int):
@@ -154,6 +175,23 @@ class Realism:
         return np.where(hit, d * (self.rc.push_impulse / self.control_dt), 0.0)
 
     def _wrench(self, base, push, counters):
+        """The wrench of this physics step (compiled: ``realism_kernels.wrench_rows``)."""
+        if not (self.drag_on or push is not None):
+            return base
+        from .tasks.base import run_rows
+
+        W = np.empty((self.B, F.wrench_dim(self.n)))
+        ctr = np.zeros(self.B, dtype=np.int64) if counters is None else counters
+        turb = self.dryden is not None and counters is not None
+        run_rows(wrench_rows, self.B, (
+            self.task.S, self.task.P, self.keys, ctr, turb, self._Ad, self._G, self._C,
+            self._x, self.wind_mean, self.heading, self._W0 if base is None else base,
+            self._nopush if push is None else push, self._coef,
+            float(self.rc.rotor_drag), W, self.wind))
+        return W
+
+    def _wrench_numpy(self, base, push, counters):
+        """The numpy reference of ``_wrench`` (``disturbances``), for the tests."""
         if not (self.drag_on or push is not None):
             return base
         W = np.zeros((self.B, F.wrench_dim(self.n))) if base is None else np.array(
@@ -216,13 +254,15 @@ class Realism:
         E = v.wrench if rows is not None or self.applied_wrench is None else self.applied_wrench
         if not self.sensors_on:
             return v, (), E
-        r = np.arange(self.B) if rows is None else rows
+        r = self._all_rows if rows is None else np.asarray(rows, dtype=np.int64)
         t = np.asarray(v.t, dtype=np.int64)
-        Sm = sensors.measure(v.S, self.n, self.rc, self.keys[r], t, self.bias[r])
-        Sm = np.ascontiguousarray(self.line.put(r, t, Sm))
-        self.task.S_measured[r] = Sm
-        Xm = np.zeros((v.B, self.n, 3))
-        Vm = np.zeros((v.B, self.n, 3))
+        Sm = self.task.S_measured if rows is None else np.zeros_like(v.S)
+        if rows is None:
+            Xm, Vm = self._Xm, self._Vm
+        else:
+            Xm, Vm = np.zeros((v.B, self.n, 3)), np.zeros((v.B, self.n, 3))
         ov = SimpleNamespace(**vars(v))
         ov.S, ov.quad_pos, ov.quad_vel = Sm, Xm, Vm
-        return ov, ((sensors.quad_pos_vel_rows, (Sm, v.P, v.code, Xm, Vm)),), E
+        job = (sense_rows, (v.S, v.code, r, t, self.keys, self.bias, self._sig,
+                            self.line.k, self._buf, Sm, self.task.S_measured, v.P, Xm, Vm))
+        return ov, (job,), E

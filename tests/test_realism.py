@@ -344,3 +344,27 @@ def test_pushes_are_poisson_with_the_set_impulse():
         hits.append(hit.mean())
     p = -math.expm1(-5.0 * t.config.control_dt)
     assert abs(np.mean(hits) - p) < 4 * math.sqrt(p * (1 - p) / 20000)
+
+
+def test_compiled_kernels_match_the_numpy_definitions():
+    """``realism_kernels``: the sensor measurement equals ``sensors.measure`` and the
+    wind/drag/push wrench equals the ``disturbances`` reference, to rounding."""
+    from slung_env import sensors
+
+    t = make_task(num_envs=5, preset="realistic", obs_latency=0)
+    t.reset(seeds=range(5))
+    for _ in range(3):
+        t.step(np.zeros((5, t.n, 4)))
+    r = t.realism
+    ref = sensors.measure(t.S, t.n, t.config.realism, r.keys, t.t, r.bias)
+    np.testing.assert_allclose(t.S_measured, ref, rtol=0, atol=1e-13)
+    ctr = t.t * t.config.timing.substeps
+    x0 = r._x.copy()
+    push = np.tile([[1.0, -2.0, 0.5]], (5, 1))
+    W1 = r._wrench(None, push, ctr)
+    w1 = r.wind.copy()
+    r._x[:] = x0
+    W2 = r._wrench_numpy(None, push, ctr)
+    np.testing.assert_allclose(r.wind, w1, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(W1, W2, rtol=0, atol=1e-12)
+    assert np.all(np.abs(W1[:, 0:3]) > 0) and np.any(W1[:, 6:9] != 0)

@@ -29,24 +29,42 @@ def _mix(z):
 
 
 @njit(**_JIT)
+def base_hash(key, counter, stream):
+    """The hash of (key, counter, stream) that a draw's numbers derive from."""
+    return _mix(key ^ _mix(np.uint64(counter) * np.uint64(0x9E3779B97F4A7C15)
+                           + np.uint64(stream) * np.uint64(0xD1B54A32D192ED03)))
+
+
+@njit(**_JIT)
+def uniform_from(h, j):
+    """The j-th uniform in (0, 1) of base hash h."""
+    z = _mix(h + np.uint64(j + 1) * np.uint64(0x8CB92BA72F3D8DD7))
+    return (np.float64(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
+
+
+@njit(**_JIT)
 def _uniform(key, counter, stream, j):
-    z = _mix(key ^ _mix(np.uint64(counter) * np.uint64(0x9E3779B97F4A7C15)
-                        + np.uint64(stream) * np.uint64(0xD1B54A32D192ED03)
-                        + np.uint64(j) * np.uint64(0x8CB92BA72F3D8DD7)))
-    return (np.float64(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)   # (0, 1)
+    return uniform_from(base_hash(key, counter, stream), j)
+
+
+@njit(**_JIT)
+def fill_normals(key, counter, stream, z):
+    """z[:] = the normals 0..len(z)-1 of (key, counter, stream) (Box-Muller pairs)."""
+    h = base_hash(key, counter, stream)
+    m = z.shape[0]
+    for j in range(0, m, 2):
+        u1 = uniform_from(h, j)
+        u2 = uniform_from(h, j + 1)
+        r = math.sqrt(-2.0 * math.log(u1))
+        z[j] = r * math.cos(2.0 * math.pi * u2)
+        if j + 1 < m:
+            z[j + 1] = r * math.sin(2.0 * math.pi * u2)
 
 
 @njit(parallel=False, **_JIT)
 def _normals(keys, counters, stream, out):
-    B, m = out.shape
-    for b in range(B):
-        for j in range(0, m, 2):
-            u1 = _uniform(keys[b], counters[b], stream, j)
-            u2 = _uniform(keys[b], counters[b], stream, j + 1)
-            r = math.sqrt(-2.0 * math.log(u1))
-            out[b, j] = r * math.cos(2.0 * math.pi * u2)
-            if j + 1 < m:
-                out[b, j + 1] = r * math.sin(2.0 * math.pi * u2)
+    for b in range(out.shape[0]):
+        fill_normals(keys[b], counters[b], stream, out[b])
 
 
 @njit(parallel=False, **_JIT)
