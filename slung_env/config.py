@@ -8,6 +8,8 @@ Groups (each a frozen, validated dataclass)
     ``termination``  the bounds that end an episode
     ``reward``       the task's reward weights (``RewardConfig`` for the hover family)
     ``options``      the task's own options (``TaskOptions`` subclasses; ``target`` for all)
+    ``realism``      sim-to-real models, all off by default (``RealismConfig``;
+                     ``preset="realistic"``, see ``docs/realism.md``)
 
 plus ``task``, the registered task name (``slung_env.task_names()``). Each task has a
 ``default_config()``; ``EnvConfig.make(task="name", **fields)`` starts from it.
