@@ -34,20 +34,40 @@ FIELDS = ("payload_mass_range", "payload_inertia_range", "com_offset_range",
           "link_length_range", "quad_mass_range", "thrust_coeff_range", "motor_tau_range")
 
 
+class DrawnParams:
+    """One system's drawn physical parameters with ``SystemParams``' attributes (what
+    ``Task.set_system_params``, ``packed_params`` and ``hover_thrusts`` read), valid by
+    construction (positive scales of a valid system), so not validated again at every
+    reset; ``to_system_params()`` gives the validated ``SystemParams``."""
+
+    def __init__(self, nominal, m0, J0_scale, rho, l, m):
+        self.n, self.g = nominal.n, nominal.g
+        self.m0 = float(m0)
+        self.J0 = np.asarray(nominal.J0) * J0_scale
+        self.J0inv = np.asarray(nominal.J0inv) / J0_scale
+        self.rho, self.l, self.m = rho, l, m
+        self.J, self.Jinv = nominal.J, nominal.Jinv
+
+    def to_system_params(self):
+        from .params import SystemParams
+
+        return SystemParams(m0=self.m0, J0=self.J0, rho=self.rho, m=self.m, J=self.J,
+                            l=self.l, g=self.g)
+
+
 def draw(rc, nominal, rng) -> dict:
-    """One system's draws from generator ``rng``: ``{"params": SystemParams or None,
+    """One system's draws from generator ``rng``: ``{"params": DrawnParams or None,
     "thrust_coeff": (n,), "motor_tau": (n,), "values": {name: value}}``."""
     n = nominal.n
     u = lambda r, size=None: rng.uniform(-r, r, size)  # noqa: E731
     vals = {}
-    m0, J0, rho = nominal.m0, np.array(nominal.J0), np.array(nominal.rho)
+    m0, s, rho = nominal.m0, 1.0, np.array(nominal.rho)
     l, m = np.array(nominal.l), np.array(nominal.m)
     if rc.payload_mass_range > 0:
         vals["payload_mass"] = m0 = m0 * (1.0 + u(rc.payload_mass_range))
     if rc.payload_inertia_range > 0:
         s = 1.0 + u(rc.payload_inertia_range)
         vals["payload_inertia_scale"] = s
-        J0 = J0 * s
     if rc.com_offset_range > 0:
         c = u(rc.com_offset_range, 3)
         vals["com_offset"] = c
@@ -64,5 +84,5 @@ def draw(rc, nominal, rng) -> dict:
         vals["motor_tau"] = tau = tau * (1.0 + u(rc.motor_tau_range, n))
     physical = any(f in vals for f in ("payload_mass", "payload_inertia_scale", "com_offset",
                                        "link_length", "quad_mass"))
-    params = nominal.replace(m0=m0, J0=J0, rho=rho, l=l, m=m) if physical else None
+    params = DrawnParams(nominal, m0, s, rho, l, m) if physical else None
     return {"params": params, "thrust_coeff": k, "motor_tau": tau, "values": vals}

@@ -108,7 +108,13 @@ class Realism:
     # ------------------------------------------------------------------ parameters
     def true_params(self, b: int):
         """System b's true ``SystemParams`` (the nominal one where not randomised)."""
-        return self._true[b] if self._true[b] is not None else self.task.params
+        p = self._true[b]
+        if p is None:
+            return self.task.params
+        if not hasattr(p, "to_system_params"):
+            return p
+        self._true[b] = p = p.to_system_params()
+        return p
 
     # ------------------------------------------------------------------ reset
     def on_reset(self, idx: np.ndarray) -> None:

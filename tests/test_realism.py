@@ -155,6 +155,8 @@ def test_randomised_values_in_range_and_uniform():
     p = EnvConfig().system_params
     rng = np.random.default_rng(3)
     draws = [randomization.draw(rc, p, rng) for _ in range(2000)]
+    full = draws[0]["params"].to_system_params()             # valid as a SystemParams
+    np.testing.assert_allclose(full.J0inv, draws[0]["params"].J0inv, rtol=1e-12)
     checks = {
         "payload_mass": (np.array([d["params"].m0 for d in draws]), p.m0, 0.2),
         "link_length": (np.array([d["params"].l for d in draws]).ravel(), p.l[0], 0.1),
