@@ -86,3 +86,28 @@ def draw(rc, nominal, rng) -> dict:
                                        "link_length", "quad_mass"))
     params = DrawnParams(nominal, m0, s, rho, l, m) if physical else None
     return {"params": params, "thrust_coeff": k, "motor_tau": tau, "values": vals}
+
+
+def hover_thrusts_batch(params: list) -> np.ndarray:
+    """``dynamics.hover_thrusts`` of many systems (len, n) at once: the minimum-norm
+    tensions ``A^T (A A^T)^-1 b`` where they are all >= 0 (then they ARE the constrained
+    minimum-norm solution), ``hover_thrusts`` itself for the others."""
+    from .dynamics import hover_thrusts
+
+    rho = np.stack([p.rho for p in params])
+    k, n = rho.shape[:2]
+    g = np.array([p.g for p in params])
+    m = np.stack([np.asarray(p.m, dtype=np.float64) for p in params])
+    A = np.stack([np.ones((k, n)), rho[..., 0], rho[..., 1]], axis=1)          # (k, 3, n)
+    b = np.zeros((k, 3))
+    b[:, 0] = np.array([p.m0 for p in params]) * g
+    with np.errstate(all="ignore"):
+        y = np.linalg.solve(A @ np.swapaxes(A, 1, 2), b[..., None])[..., 0]
+    T = np.einsum("kij,ki->kj", A, y)
+    scale = np.maximum(1.0, np.abs(b[:, 0]))
+    res = np.max(np.abs(np.einsum("kij,kj->ki", A, T) - b), axis=1)
+    ok = np.all(np.isfinite(T), axis=1) & (T.min(axis=1) >= -1e-12 * scale) & (res <= 1e-9 * scale)
+    out = m * g[:, None] + np.maximum(T, 0.0)
+    for j in np.flatnonzero(~ok):
+        out[j] = hover_thrusts(params[j])
+    return out

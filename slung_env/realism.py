@@ -92,6 +92,7 @@ class Realism:
         # sensors
         self.sensors_on = rc.sensors_on or rc.realism_force
         self.bias = np.zeros((B, sensors.noise_dim(n)))
+        self._bias_scale = sensors.bias_scale(rc, n)
         self.line = sensors.DelayLine(rc.obs_latency, B, task.S.shape[1]) if self.sensors_on else None
         task.S_measured = np.zeros_like(task.S) if self.sensors_on else None
         sig = np.array([[getattr(rc, f"noise_{g}"),
@@ -135,9 +136,10 @@ class Realism:
                     rows.append(b)
             self.heading[b] = rng.uniform(0.0, 2.0 * math.pi) if rc.wind_direction_random else 0.0
             if self.sensors_on:
-                self.bias[b] = sensors.draw_bias(rc, self.n, rng)
+                self.bias[b] = sensors.draw_bias(rc, self.n, rng, self._bias_scale)
         if rows:
-            task.set_system_params(rows, new_params)
+            task.set_system_params(rows, new_params,
+                                   hover_f=randomization.hover_thrusts_batch(new_params))
             task.inputs[idx, :, 0] = np.broadcast_to(task.hover_f, (task.B, task.n))[idx]
         if self.lag:
             self._alpha = lag_factor(self.dt, self.tau)[..., None]

@@ -108,10 +108,17 @@ def measure(S: np.ndarray, n: int, rc, keys, counters, bias: np.ndarray) -> np.n
     return out
 
 
-def draw_bias(rc, n: int, rng) -> np.ndarray:
-    """One system's constant biases (12 + 12 n), scaled by ``bias_<group>``."""
+def draw_bias(rc, n: int, rng, scale=None) -> np.ndarray:
+    """One system's constant biases (12 + 12 n), scaled by ``bias_<group>`` (``scale``:
+    ``bias_scale(rc, n)``, precomputed)."""
+    if scale is None:
+        scale = bias_scale(rc, n)
+    return rng.standard_normal(noise_dim(n)) * scale
+
+
+def bias_scale(rc, n: int) -> np.ndarray:
+    """The bias std of every measured component (12 + 12 n)."""
     sig = _sigmas(rc)
-    z = rng.standard_normal(noise_dim(n))
     scale = np.empty(noise_dim(n))
     payload = ("position", "velocity", "attitude", "rate")
     for k, g in enumerate(payload):
@@ -120,7 +127,7 @@ def draw_bias(rc, n: int, rng) -> np.ndarray:
     for i in range(n):
         for k, g in enumerate(per):
             scale[12 + 12 * i + 3 * k:12 + 12 * i + 3 * k + 3] = sig[g][1]
-    return z * scale
+    return scale
 
 
 class DelayLine:

@@ -351,10 +351,11 @@ class Task:
             raise ValueError(f"reset ranges must be a ResetConfig, got {type(ranges).__name__}")
         self.reset_ranges = ranges
 
-    def set_system_params(self, idx, params) -> None:
+    def set_system_params(self, idx, params, hover_f=None) -> None:
         """Give systems ``idx`` their own physical parameters (a ``SystemParams`` each, with
-        this task's n), e.g. for domain randomisation. Their hover shares follow; the
-        thrust and moment capabilities stay the config's."""
+        this task's n), e.g. for domain randomisation. Their hover shares follow (or are
+        ``hover_f`` (len(idx), n), precomputed); the thrust and moment capabilities stay
+        the config's."""
         from ..dynamics import hover_thrusts
 
         idx = np.atleast_1d(np.asarray(idx, dtype=np.int64))
@@ -369,7 +370,11 @@ class Task:
             if p.n != self.n:
                 raise ValueError(f"params must have n = {self.n}, got n = {p.n}")
             self.P[b] = packed_params(p)[0]
-            self.hover_f[b] = hover_thrusts(p)
+        if hover_f is not None:
+            self.hover_f[idx] = hover_f
+        else:
+            for b, p in zip(idx, params):
+                self.hover_f[b] = hover_thrusts(p)
 
     def cap_quads(self, b, quads, thrust=None, moment=None) -> None:
         """Cap the thrust (N) and/or moments (N m, per axis) of ``quads`` of system(s) ``b``
