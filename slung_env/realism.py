@@ -274,3 +274,11 @@ class Realism:
         job = (sense_rows, (v.S, v.code, r, t, self.keys, self.bias, self._sig,
                             self.line.k, self._buf, Sm, self.task.S_measured, v.P, Xm, Vm))
         return ov, (job,), E
+
+
+def true_params(task, b: int):
+    """System b's true ``SystemParams`` (domain randomisation), or the task's nominal
+    ``task.params`` where nothing is randomised: what a controller asks for when it wants
+    the TRUE parameters (the baselines use the nominal ones)."""
+    r = getattr(task, "realism", None)
+    return task.params if r is None else r.true_params(b)

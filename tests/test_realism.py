@@ -184,6 +184,11 @@ def test_hover_shares_follow_the_true_parameters():
         np.testing.assert_allclose(t.hover_f[b], hover_thrusts(p))
         assert t.P[b, 0] == p.m0 and t.P[b, 0] != t.params.m0
     assert t.params is t.config.system_params       # the nominal ones, for the baselines
+    from slung_env.realism import true_params
+
+    assert true_params(t, 1) is t.realism.true_params(1)
+    plain = make_task(num_envs=1)
+    assert true_params(plain, 0) is plain.params
 
 
 # ----------------------------------------------------------------------------- sensors
