@@ -10,7 +10,8 @@ payload mass ``m0``         ``m0 (1 + U(-r, r))``, r = ``payload_mass_range``
 payload inertia ``J0``      ``J0 (1 + U(-r, r))`` (one scale), r = ``payload_inertia_range``
 CoM offset ``c`` (m)        ``U(-r, r)`` per payload axis: every ``rho_i -> rho_i - c`` (the
                             attachment points seen from the shifted centre of mass),
-                            r = ``com_offset_range``
+                            r = ``com_offset_range`` (attachment points on one line,
+                            e.g. n = 2: the offset's part off the line is dropped)
 link lengths ``l_i``        ``l_i (1 + U(-r, r))`` each, r = ``link_length_range``
 quad masses ``m_i``         ``m_i (1 + U(-r, r))`` each, r = ``quad_mass_range``
 thrust coefficient ``k_i``  ``1 + U(-r, r)`` each: the applied ``(f, M)`` of quad i is
@@ -55,6 +56,18 @@ class DrawnParams:
                             l=self.l, g=self.g)
 
 
+def _in_hull_plane(xy: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """The horizontal CoM offset ``c`` kept where a level hover exists: for attachment
+    points that span only a line (n = 2, collinear layouts) its component off that line is
+    dropped (a level payload cannot hang with its CoM off the line of its links)."""
+    d = xy - xy.mean(axis=0)
+    _, sv, vt = np.linalg.svd(d)
+    if sv.size < 2 or sv[1] <= 1e-9 * max(sv[0], 1e-300):
+        e = vt[0]
+        return e * float(e @ c)
+    return c
+
+
 def draw(rc, nominal, rng) -> dict:
     """One system's draws from generator ``rng``: ``{"params": DrawnParams or None,
     "thrust_coeff": (n,), "motor_tau": (n,), "values": {name: value}}``."""
@@ -70,6 +83,7 @@ def draw(rc, nominal, rng) -> dict:
         vals["payload_inertia_scale"] = s
     if rc.com_offset_range > 0:
         c = u(rc.com_offset_range, 3)
+        c[:2] = _in_hull_plane(rho[:, :2], c[:2])
         vals["com_offset"] = c
         rho = rho - c
     if rc.link_length_range > 0:
@@ -90,7 +104,7 @@ def draw(rc, nominal, rng) -> dict:
 
 def hover_thrusts_batch(params: list) -> np.ndarray:
     """``dynamics.hover_thrusts`` of many systems (len, n) at once: the minimum-norm
-    tensions ``A^T (A A^T)^-1 b`` where they are all >= 0 (then they ARE the constrained
+    tensions ``A^+ b`` where they solve ``A T = b`` and are all >= 0 (then they ARE the constrained
     minimum-norm solution), ``hover_thrusts`` itself for the others."""
     from .dynamics import hover_thrusts
 
@@ -102,8 +116,7 @@ def hover_thrusts_batch(params: list) -> np.ndarray:
     b = np.zeros((k, 3))
     b[:, 0] = np.array([p.m0 for p in params]) * g
     with np.errstate(all="ignore"):
-        y = np.linalg.solve(A @ np.swapaxes(A, 1, 2), b[..., None])[..., 0]
-    T = np.einsum("kij,ki->kj", A, y)
+        T = np.einsum("kij,kj->ki", np.linalg.pinv(A), b)       # minimum norm (any rank)
     scale = np.maximum(1.0, np.abs(b[:, 0]))
     res = np.max(np.abs(np.einsum("kij,kj->ki", A, T) - b), axis=1)
     ok = np.all(np.isfinite(T), axis=1) & (T.min(axis=1) >= -1e-12 * scale) & (res <= 1e-9 * scale)

@@ -375,3 +375,25 @@ def test_compiled_kernels_match_the_numpy_definitions():
     np.testing.assert_allclose(r.wind, w1, rtol=0, atol=1e-13)
     np.testing.assert_allclose(W1, W2, rtol=0, atol=1e-12)
     assert np.all(np.abs(W1[:, 0:3]) > 0) and np.any(W1[:, 6:9] != 0)
+
+
+@pytest.mark.parametrize("n", [2, 4])
+def test_preset_for_other_n_and_adapters(n):
+    """The preset resets and steps for n = 2 (collinear attachments: the CoM offset stays
+    on their line, so a level hover exists) and n = 4, and through the adapters."""
+    from slung_env.dynamics import hover_thrusts
+    from slung_env.parallel_env import parallel_env
+    from slung_env.vector import SB3SharedVecEnv
+
+    t = make_task(num_envs=8, preset="realistic", n=n)
+    t.reset(seeds=range(8))
+    for b in range(8):
+        np.testing.assert_allclose(t.hover_f[b], hover_thrusts(t.realism.true_params(b)),
+                                   rtol=1e-12, atol=1e-12)
+    t.step(np.zeros((8, n, 4)))
+    env = parallel_env(preset="realistic", n=n, action_mode="ctbr")
+    env.reset(seed=1)
+    env.step({a: np.zeros(4, np.float32) for a in env.agents})
+    v = SB3SharedVecEnv(2, preset="realistic", n=n)
+    v.reset()
+    v.step(np.zeros((v.num_envs,) + v.action_space.shape, np.float32))
