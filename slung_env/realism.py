@@ -93,7 +93,8 @@ class Realism:
         self.sensors_on = rc.sensors_on or rc.realism_force
         self.bias = np.zeros((B, sensors.noise_dim(n)))
         self._bias_scale = sensors.bias_scale(rc, n)
-        self.line = sensors.DelayLine(rc.obs_latency, B, task.S.shape[1]) if self.sensors_on else None
+        self.line = (sensors.DelayLine(rc.obs_latency, B, task.S.shape[1]) if self.sensors_on
+                     else None)
         task.S_measured = np.zeros_like(task.S) if self.sensors_on else None
         sig = np.array([[getattr(rc, f"noise_{g}"),
                          float(getattr(rc, f"noise_{g}") > 0 or getattr(rc, f"bias_{g}") > 0)]

@@ -91,9 +91,11 @@ def measure(S: np.ndarray, n: int, rc, keys, counters, bias: np.ndarray) -> np.n
         out[:, K.V0:K.V0 + 3] += e("velocity", P[:, 3:6], Pb[:, 3:6])
     if s_att[0] > 0 or s_att[1] > 0:
         R0 = out[:, K.R0_:K.R0_ + 9].reshape(B, 3, 3)
-        out[:, K.R0_:K.R0_ + 9] = (R0 @ rodrigues(e("attitude", P[:, 6:9], Pb[:, 6:9]))).reshape(B, 9)
+        dR0 = rodrigues(e("attitude", P[:, 6:9], Pb[:, 6:9]))
+        out[:, K.R0_:K.R0_ + 9] = (R0 @ dR0).reshape(B, 9)
         R = qs[..., K.R_:K.R_ + 9].reshape(B, n, 3, 3)
-        qs[..., K.R_:K.R_ + 9] = (R @ rodrigues(e("attitude", Qn[..., 6:9], Qb[..., 6:9]))).reshape(B, n, 9)
+        dR = rodrigues(e("attitude", Qn[..., 6:9], Qb[..., 6:9]))
+        qs[..., K.R_:K.R_ + 9] = (R @ dR).reshape(B, n, 9)
     if s_rate[0] > 0 or s_rate[1] > 0:
         out[:, K.OM0:K.OM0 + 3] += e("rate", P[:, 9:12], Pb[:, 9:12])
         qs[..., K.OM:K.OM + 3] += e("rate", Qn[..., 9:12], Qb[..., 9:12])

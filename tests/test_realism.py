@@ -198,9 +198,9 @@ def test_observation_latency_shifts_the_stream_by_k(k):
     from slung_env import fields as F
 
     noisy = dict(noise_position=0.01, noise_attitude=0.01, noise_link=0.01, bias_rate=0.01)
-    a = _run(make_task(num_envs=2, **noisy), 30, ConstantThrustPolicy(), record=("S_measured", "obs", "S"))
-    b = _run(make_task(num_envs=2, obs_latency=k, **noisy), 30, ConstantThrustPolicy(),
-             record=("S_measured", "obs", "S"))
+    rec = ("S_measured", "obs", "S")
+    a = _run(make_task(num_envs=2, **noisy), 30, ConstantThrustPolicy(), record=rec)
+    b = _run(make_task(num_envs=2, obs_latency=k, **noisy), 30, ConstantThrustPolicy(), record=rec)
     np.testing.assert_array_equal(a["S"], b["S"])             # the physics is the same
     keep = np.ones(a["obs"].shape[-1], bool)
     o, size = F.OBS_FIELDS["last_action"]
@@ -220,7 +220,8 @@ def test_sensor_noise_statistics():
     t.reset(seeds=[1])
     S = np.repeat(t.S, 4000, axis=0)
     keys = np.arange(4000, dtype=np.uint64)
-    Sm = sensors.measure(S, t.n, rc, keys, np.zeros(4000, np.int64), np.zeros((4000, 12 + 12 * t.n)))
+    Sm = sensors.measure(S, t.n, rc, keys, np.zeros(4000, np.int64),
+                         np.zeros((4000, sensors.noise_dim(t.n))))
     e = Sm - S
     np.testing.assert_allclose(e[:, 0:3].std(axis=0), 0.01, rtol=0.05)
     np.testing.assert_allclose(e[:, 3:6].std(axis=0), 0.02, rtol=0.05)
