@@ -11,7 +11,8 @@
 Actions are deterministic (the Gaussian's mean), clipped to the action box. In ``shared``
 mode (parameter sharing) one network acts for every quad on its own observation
 ``task.obs`` reshaped to (B n, obs_dim); in ``central`` mode it acts on
-``task.global_state`` (B, state_dim) and outputs all quads' actions (B, 4 n).
+``task.global_state`` (B, state_dim) and outputs all quads' actions (B, 4 n); in ``mappo``
+mode (``agents.mappo``) it acts on ``[obs_i | state]`` rows and its actor reads ``obs_i`` only.
 """
 
 from __future__ import annotations
@@ -24,7 +25,7 @@ import numpy as np
 
 from .base import Policy
 
-MODES = ("shared", "central")
+MODES = ("shared", "central", "mappo")
 
 
 class ObsNormalizer:
@@ -127,6 +128,10 @@ class PPOPolicy(Policy):
     def _observations(self, task) -> np.ndarray:
         if self.mode == "shared":
             return task.obs.reshape(task.B * task.n, -1)
+        if self.mode == "mappo":        # [obs_i | state]; the actor reads only obs_i
+            from slung_env.vector import mappo_observations
+
+            return mappo_observations(task)
         return task.global_state
 
     def act_task(self, task) -> np.ndarray:

@@ -561,6 +561,34 @@ class SB3SharedVecEnv(_SB3Adapter):
         return self.task.obs.reshape(self.num_envs, -1)
 
 
+class SB3MAPPOVecEnv(SB3SharedVecEnv):
+    """``SB3SharedVecEnv`` for centralised training with decentralised execution (MAPPO):
+    sub-env ``k = b n + i``'s observation is quad i's own observation followed by system
+    b's global state, ``[obs (task.obs_dim) | state (task.state_dim)]``. The actor of
+    ``agents.mappo.MAPPOPolicy`` reads only the first ``local_dim`` entries, the critic only
+    the rest."""
+
+    def _spaces(self):
+        lo = observation_box(self.task)
+        st = state_box(self.task)
+        self.local_dim, self.state_dim = int(lo.shape[0]), int(st.shape[0])
+        from gymnasium import spaces
+
+        box = spaces.Box(np.concatenate([lo.low, st.low]).astype(np.float32),
+                         np.concatenate([lo.high, st.high]).astype(np.float32), dtype=np.float32)
+        return box, action_box(self.task)
+
+    def _obs(self):
+        return mappo_observations(self.task)
+
+
+def mappo_observations(task: Task) -> np.ndarray:
+    """``[obs_i | state]`` of every (system b, quad i), row ``b n + i``: (B n, obs_dim +
+    state_dim) float32, a new array (``SB3MAPPOVecEnv``'s observation)."""
+    state = np.broadcast_to(task.global_state[:, None, :], (task.B, task.n, task.state_dim))
+    return np.concatenate([task.obs, state], axis=2).reshape(task.B * task.n, -1)
+
+
 class SB3CentralVecEnv(_SB3Adapter):
     """SB3 VecEnv for the centralised task: one sub-env per system, observation = global
     state (``state_dim``), action = every quad's action concatenated (4 n)."""
@@ -575,10 +603,12 @@ class SB3CentralVecEnv(_SB3Adapter):
 __all__ = [
     "INFO_KEYS",
     "SB3CentralVecEnv",
+    "SB3MAPPOVecEnv",
     "SB3SharedVecEnv",
     "SlungGymVectorEnv",
     "SlungVecEnv",
     "build_task",
+    "mappo_observations",
     "action_box",
     "central_action_box",
     "observation_box",

@@ -41,7 +41,7 @@ def _pretrained_dirs():
 
 
 # ---------------------------------------------------------------------------- smoke training
-@pytest.mark.parametrize("mode", ["shared", "central"])
+@pytest.mark.parametrize("mode", ["shared", "central", "mappo"])
 def test_smoke_training_writes_outputs_and_eval_reads_them(tmp_path, mode, capsys):
     out = tmp_path / mode
     rc = main([

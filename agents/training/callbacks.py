@@ -146,7 +146,7 @@ class TrainingMonitor(BaseCallback):
 
     def stats(self) -> dict:
         """Throughput of the run so far (what throughput.json holds, before the extras)."""
-        per_system = self.config.n if self.mode == "shared" else 1
+        per_system = 1 if self.mode == "central" else self.config.n
         wall = time.perf_counter() - self.t0
         steps = self.num_timesteps - self.steps0
         env_s = self.timed.env_seconds - self.env0

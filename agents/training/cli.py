@@ -34,9 +34,10 @@ def _train_parser() -> argparse.ArgumentParser:
                                  epilog="Evaluate: python train.py eval DIR [--episodes N] "
                                         "[--seed S] [--json PATH]")
     g = ap.add_argument_group("run")
-    g.add_argument("--mode", choices=("shared", "central"), default="shared",
+    g.add_argument("--mode", choices=("shared", "central", "mappo"), default="shared",
                    help="shared: one policy per quad on its own obs (parameter sharing); "
-                        "central: one policy on the global state, 4n actions")
+                        "central: one policy on the global state, 4n actions; "
+                        "mappo: shared actors on own obs, a critic on the global state")
     g.add_argument("--task", default=None,
                    help="registered task name (slung_env.task_names(); default hover)")
     g.add_argument("--n-quads", type=int, default=None, help="number of quads (default 3)")

@@ -15,7 +15,7 @@ from importlib import resources
 from .config_io import reward_weight_names
 
 #: The modes the tables must define (the CLI's --mode choices).
-MODES = ("shared", "central")
+MODES = ("shared", "central", "mappo")
 #: Keys every mode must set.
 REQUIRED = ("num_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "gamma",
             "gae_lambda", "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "log_std_init",

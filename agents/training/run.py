@@ -169,13 +169,18 @@ def train(args) -> int:
         venv = VecNormalize(venv, norm_obs=hp["norm_obs"], norm_reward=hp["norm_reward"],
                             clip_obs=10.0, gamma=hp["gamma"])
         act = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU}[hp["activation"]]
-        model = PPO("MlpPolicy", venv, learning_rate=_schedule(hp), n_steps=hp["n_steps"],
+        policy_cls, extra = "MlpPolicy", {}
+        if mode == "mappo":              # actor: own obs; critic: global state (agents/mappo.py)
+            from agents.mappo import MAPPOPolicy
+
+            policy_cls, extra = MAPPOPolicy, {"local_dim": raw.local_dim}
+        model = PPO(policy_cls, venv, learning_rate=_schedule(hp), n_steps=hp["n_steps"],
                     batch_size=hp["batch_size"], n_epochs=hp["n_epochs"], gamma=hp["gamma"],
                     gae_lambda=hp["gae_lambda"], clip_range=hp["clip_range"],
                     ent_coef=hp["ent_coef"], vf_coef=hp["vf_coef"],
                     max_grad_norm=hp["max_grad_norm"],
                     policy_kwargs=dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])),
-                                       activation_fn=act, log_std_init=hp["log_std_init"]),
+                                       activation_fn=act, log_std_init=hp["log_std_init"], **extra),
                     tensorboard_log=tb_dir, seed=args.seed, device=args.device, verbose=0)
     model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
 

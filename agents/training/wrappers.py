@@ -96,12 +96,14 @@ def make_venv(config, mode: str, num_systems: int, seed: int,
     """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv -> timing -> heading shaping
     -> VecMonitor. Returns ``(venv, timed, env)``: the outermost wrapper, the
     ``TimedVecEnv`` and the slung_env vector env itself."""
-    from slung_env.vector import SB3CentralVecEnv, SB3SharedVecEnv
+    from slung_env.vector import SB3CentralVecEnv, SB3MAPPOVecEnv, SB3SharedVecEnv
 
-    cls = SB3SharedVecEnv if mode == "shared" else SB3CentralVecEnv
+    cls = {"shared": SB3SharedVecEnv, "mappo": SB3MAPPOVecEnv}.get(mode, SB3CentralVecEnv)
     env = cls(num_systems, config)
     env.seed(seed)
     timed = TimedVecEnv(env)
-    inner = HeadingShaping(timed, mode, config.n, heading_weight, bonus, sigma) \
+    # mappo rows start with the quad's own observation: shaping reads them as "shared"
+    shaping_mode = "central" if mode == "central" else "shared"
+    inner = HeadingShaping(timed, shaping_mode, config.n, heading_weight, bonus, sigma) \
         if heading_weight > 0 or bonus > 0 else timed
     return VecMonitor(inner), timed, env

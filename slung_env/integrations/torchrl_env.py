@@ -80,9 +80,9 @@ class SlungTorchRLEnv(EnvBase):
         self._seeds = None
         self._started = False
         box = action_box(self.task)
-        low = torch.as_tensor(np.broadcast_to(box.low, (B, n, box.shape[0])).copy())
-        high = torch.as_tensor(np.broadcast_to(box.high, (B, n, box.shape[0])).copy())
         dev = self.device
+        low = torch.as_tensor(np.broadcast_to(box.low, (B, n, box.shape[0])).copy(), device=dev)
+        high = torch.as_tensor(np.broadcast_to(box.high, (B, n, box.shape[0])).copy(), device=dev)
         self.observation_spec = Composite(
             {GROUP: Composite(
                 observation=Unbounded((B, n, self.task.obs_dim), dtype=torch.float32, device=dev),
@@ -163,9 +163,6 @@ class SlungTorchRLEnv(EnvBase):
             self._seeds = None
         else:
             self._seeds = [int(seed) + b for b in range(self.batch_size[0])]
-
-    def close(self, *, raise_if_closed: bool = True) -> None:   # nothing to release
-        self.is_closed = True
 
 
 def make_env(num_envs: int = 64, **config_kwargs) -> "SlungTorchRLEnv":
