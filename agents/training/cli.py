@@ -38,6 +38,9 @@ def _train_parser() -> argparse.ArgumentParser:
                    help="shared: one policy per quad on its own obs (parameter sharing); "
                         "central: one policy on the global state, 4n actions; "
                         "mappo: shared actors on own obs, a critic on the global state")
+    g.add_argument("--backend", choices=("sb3", "rllib"), default="sb3",
+                   help="sb3 (default): Stable-Baselines3 in this process; rllib: shared-policy "
+                        "PPO on a Ray cluster (slung_env/integrations/rllib.py, extra rllib)")
     g.add_argument("--task", default=None,
                    help="registered task name (slung_env.task_names(); default hover)")
     g.add_argument("--n-quads", type=int, default=None, help="number of quads (default 3)")
@@ -90,6 +93,9 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--checkpoint-freq", type=int, default=None,
                    help="timesteps between crash-safe checkpoints (default total / 10; see "
                         "agents/training/checkpoints.py)")
+    from slung_env.integrations.rllib import add_arguments
+
+    add_arguments(ap)
     return ap
 
 
@@ -142,6 +148,18 @@ def main(argv=None) -> int:
 
         return export_run(a.src, a.dst)
     args = _train_parser().parse_args(argv)
+    if args.backend == "rllib":
+        from slung_env.integrations import MissingExtraError
+        from slung_env.integrations.rllib import main_from_args
+
+        if args.mode != "shared":
+            print("--backend rllib trains the shared policy (--mode shared)", file=sys.stderr)
+            return 2
+        try:
+            return main_from_args(args)
+        except MissingExtraError as exc:
+            print(f"\n{exc}", file=sys.stderr)
+            return 2
     from .run import train
 
     return train(args)

@@ -1,0 +1,107 @@
+"""Shared-policy PPO on Ray RLlib (extra ``rllib``: pip install -e ".[rllib]").
+
+Starts a real local Ray instance (``ray start --head --block`` on 127.0.0.1, its own port
+and temp dir), joins it by address, trains a few PPO iterations with 2 remote env
+runners, and stops that instance (its own process group only)."""
+
+import os
+import secrets
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+import pytest
+
+pytestmark = pytest.mark.rllib
+ray = pytest.importorskip("ray", reason="needs the 'rllib' extra: pip install -e \".[rllib]\"")
+pytest.importorskip("ray.rllib", reason="needs the 'rllib' extra: pip install -e \".[rllib]\"")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture(scope="module")
+def ray_head():
+    """A head node of our own on loopback, yielded as its address; stopped at the end."""
+    port = _free_port()
+    tmp = tempfile.mkdtemp(prefix="r14", dir="/tmp")          # short: unix socket paths
+    exe = os.path.join(os.path.dirname(sys.executable), "ray")
+    cmd = [exe, "start", "--head", "--block", "--node-ip-address=127.0.0.1", f"--port={port}",
+           "--num-cpus=2", "--num-gpus=0", "--include-dashboard=false", "--disable-usage-stats",
+           f"--temp-dir={tmp}", "--object-store-memory=150000000"]
+    # Ray >= 2.5x turns token authentication on: a fresh token of our own, passed to the
+    # head and to this driver (and its workers) by RAY_AUTH_TOKEN_PATH, never ~/.ray
+    token = os.path.join(tmp, "auth_token")
+    with open(token, "w") as fh:
+        fh.write(secrets.token_hex(32))
+    # loopback only: Ray turns --node-ip-address=127.0.0.1 into the host's routable address
+    # unless its single-machine mode is on (ENABLE_RAY_CLUSTER=False, read from this
+    # variable at import: set for the head, this driver and, through the raylet, workers)
+    env = {"RAY_AUTH_TOKEN_PATH": token, "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
+    old_env = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    import ray._private.ray_constants as rc
+
+    old_cluster, rc.ENABLE_RAY_CLUSTER = rc.ENABLE_RAY_CLUSTER, False
+    log = open(os.path.join(tmp, "head.log"), "w")
+    proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, start_new_session=True)
+    address = f"127.0.0.1:{port}"
+    try:
+        deadline = time.time() + 120
+        while True:
+            if proc.poll() is not None:
+                raise RuntimeError(f"ray start exited: {open(log.name).read()[-2000:]}")
+            try:
+                ray.init(address=address, log_to_driver=False)
+                break
+            except Exception:
+                if time.time() > deadline:
+                    raise
+                time.sleep(2)
+        yield address
+    finally:
+        ray.shutdown()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGTERM)               # our head's process group
+            try:
+                proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=30)
+        log.close()
+        shutil.rmtree(tmp, ignore_errors=True)
+        rc.ENABLE_RAY_CLUSTER = old_cluster
+        for k, v in old_env.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def test_ppo_learns_through_two_remote_env_runners(ray_head):
+    from slung_env.integrations.rllib import train
+
+    res = train(address=ray_head, num_env_runners=2, iterations=10,
+                env_config={"n": 3, "episode_seconds": 2.0}, rollout_fragment_length=400,
+                minibatch_size=200, num_epochs=8, lr=1e-3, seed=0)
+    # the run went through Ray workers: two remote runner processes, not the driver
+    pids = res["runner_pids"]
+    assert len(pids) == 2 and len(set(pids)) == 2 and os.getpid() not in pids
+    assert res["cluster_resources"].get("CPU") == 2.0 and res["nodes"] == 1
+    assert {n["NodeManagerAddress"] for n in ray.nodes()} == {"127.0.0.1"}     # loopback
+    rows = res["iterations"]
+    assert rows[-1]["env_steps"] >= 10 * 800
+    ret = np.array([r["episode_return_mean"] for r in rows if r["episode_return_mean"] is not None])
+    assert len(ret) >= 8
+    # the mean return rises: a positive trend over the iterations, and the last three
+    # above the first two (RLlib's mean is over the last 20 episodes)
+    slope = np.polyfit(np.arange(len(ret)), ret, 1)[0]
+    assert slope > 0 and ret[-3:].mean() > ret[:2].mean(), ret.round(1).tolist()
