@@ -122,6 +122,7 @@ def _make_runner(fns: tuple, parallel: bool):
     import importlib.util
     import os
     import sys
+    import tempfile
 
     src = _runner_source(fns, parallel)
     h = hashlib.sha1(src.encode())
@@ -130,15 +131,19 @@ def _make_runner(fns: tuple, parallel: bool):
         if path and os.path.exists(path):
             with open(path, "rb") as fh:
                 h.update(fh.read())
-    d = _cache_dir()
-    os.makedirs(d, exist_ok=True)
     name = f"slung_runner_{h.hexdigest()[:16]}"
-    path = os.path.join(d, name + ".py")
-    if not os.path.exists(path):
-        tmp = f"{path}.{os.getpid()}.tmp"
-        with open(tmp, "w") as fh:
-            fh.write(src)
-        os.replace(tmp, path)
+    for d in (_cache_dir(), os.path.join(tempfile.gettempdir(), "slung_env_runners")):
+        path = os.path.join(d, name + ".py")
+        try:                        # an unwritable cache directory falls back to the temp dir
+            os.makedirs(d, exist_ok=True)
+            if not os.path.exists(path):
+                tmp = f"{path}.{os.getpid()}.tmp"
+                with open(tmp, "w") as fh:
+                    fh.write(src)
+                os.replace(tmp, path)
+            break
+        except OSError:
+            continue
     spec = importlib.util.spec_from_file_location(name, path)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[name] = mod
