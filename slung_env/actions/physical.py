@@ -7,8 +7,6 @@ observation's last action is its normalized form (as in ``normalized``).
 
 from __future__ import annotations
 
-import numpy as np
-
 from .base import ActionMap, float32_bounds, map_ctbm
 
 

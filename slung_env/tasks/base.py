@@ -60,7 +60,7 @@ physics state.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
 from .. import fields as F
 from .. import kernel as K

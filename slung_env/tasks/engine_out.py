@@ -83,9 +83,7 @@ from numba import njit
 
 from .. import kernel as K
 from ..config import TaskOptions
-from .base import OK
-from .hover import (COLLISION, PAYLOAD_TILT, POSITION, QUAD_TILT, SLACK, HoverTask,
-                    _JIT)
+from .hover import HoverTask, _JIT, terminate_rows
 from .. import fields as F
 
 FAILURE_MODES = ("dead_weight", "release", "partial")
@@ -154,43 +152,6 @@ def health_rows(lo, hi, args):
                 O[b, i, o_off + k] = H[b, (i + k) % n] if observed else 1.0
         for k in range(n):
             G[b, g_off + k] = H[b, k] if observed else 1.0
-
-
-@njit(**_JIT)
-def terminate_failure_rows(lo, hi, args):
-    """Hover's termination (``hover.terminate_rows``) with the failed-quad adjustments:
-    quads with health 0 (dead or released) skip tilt, collision and slack checks."""
-    S, TGT, lim, X, T, A, H, code = args
-    n = X.shape[1]
-    maxpos, cospt, cosqt, mind, slack, mint = lim[0], lim[1], lim[2], lim[3], lim[4], lim[5]
-    for b in range(lo, hi):
-        if code[b] != OK:
-            continue
-        s, x = S[b], X[b]
-        att = K.row(A, b)
-        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
-        c = OK
-        if K.dot(ex, ex) > maxpos * maxpos:
-            c = POSITION
-        elif s[K.R0_ + 8] < cospt:
-            c = PAYLOAD_TILT
-        for i in range(n):
-            if c == OK and H[b, i] > 0.0 and s[K.PAYLOAD + K.QUAD * i + K.R_ + 8] < cosqt:
-                c = QUAD_TILT
-        if c == OK:
-            d2 = mind * mind
-            for i in range(n):
-                for j in range(i + 1, n):
-                    dx = (x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2])
-                    if K.dot(dx, dx) < d2:
-                        if (K.is_attached(att, i) and K.is_attached(att, j)
-                                and H[b, i] > 0.0 and H[b, j] > 0.0):
-                            c = COLLISION
-        if c == OK and slack > 0.0:
-            for i in range(n):
-                if T[b, i] < mint and K.is_attached(att, i) and H[b, i] > 0.0:
-                    c = SLACK
-        code[b] = c
 
 
 # ----------------------------------------------------------------------------- the task
@@ -331,8 +292,9 @@ class EngineOutTask(HoverTask):
                                F.global_state_dim(self.n))))
 
     def terminate(self, v):
-        return ((terminate_failure_rows, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
-                                          v.attached, v.health, v.code)),)
+        # hover's termination with the health mask: a failed quad skips tilt, collision, slack
+        return ((terminate_rows, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
+                                  v.attached, v.health, v.code)),)
 
     # --- the LP's verdict
     def verdict(self, b: int):

@@ -68,7 +68,8 @@ import dataclasses
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from .. import fields as F
 from .. import kernel as K
@@ -206,6 +207,13 @@ def _terms(s, Ub, tgt, w, fhb, mmb, c, n):
     c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
     c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
     c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
+    quad_terms(s, Ub, w, fhb, mmb, c, n)
+
+
+@njit(**_JIT)
+def quad_terms(s, Ub, w, fhb, mmb, c, n):
+    """The per-quad cost terms ``c[4:10]`` (link tilt and rate, quad tilt and rate, thrust
+    and moment effort), each averaged over the n quads."""
     for k in range(4, 10):
         c[k] = 0.0
     for i in range(n):
@@ -225,10 +233,25 @@ def _terms(s, Ub, tgt, w, fhb, mmb, c, n):
         c[9] += w[9] * mn / n
 
 
+def _healthy(H, b, i):
+    """Whether quad i of system b counts for the tilt, collision and slack checks (H: None,
+    every quad; else (B, n) health with 0 = failed)."""
+    return H is None or H[b, i] > 0.0
+
+
+@overload(_healthy, jit_options=_JIT)
+def _healthy_impl(H, b, i):
+    if isinstance(H, types.NoneType):
+        return lambda H, b, i: True
+    return lambda H, b, i: H[b, i] > 0.0
+
+
 @njit(**_JIT)
 def terminate_rows(lo, hi, args):
-    """Termination codes of rows [lo, hi), first reason in priority order."""
-    S, TGT, lim, X, T, A, code = args
+    """Termination codes of rows [lo, hi), first reason in priority order. ``H``: None, or
+    per-quad health (B, n): a failed quad (health 0) skips the tilt, collision and slack
+    checks (``engine_out``)."""
+    S, TGT, lim, X, T, A, H, code = args
     n = X.shape[1]
     maxpos, cospt, cosqt, mind, slack, mint = lim[0], lim[1], lim[2], lim[3], lim[4], lim[5]
     for b in range(lo, hi):
@@ -244,19 +267,21 @@ def terminate_rows(lo, hi, args):
             c = PAYLOAD_TILT
         for i in range(n):
             if c == OK and s[K.PAYLOAD + K.QUAD * i + K.R_ + 8] < cosqt:
-                c = QUAD_TILT
+                if _healthy(H, b, i):
+                    c = QUAD_TILT
         if c == OK:
             d2 = mind * mind
             for i in range(n):
                 for j in range(i + 1, n):
                     dx = (x[i, 0] - x[j, 0], x[i, 1] - x[j, 1], x[i, 2] - x[j, 2])
                     if K.dot(dx, dx) < d2:
-                        if K.is_attached(att, i) and K.is_attached(att, j):
+                        if (K.is_attached(att, i) and K.is_attached(att, j)
+                                and _healthy(H, b, i) and _healthy(H, b, j)):
                             c = COLLISION
         if c == OK and slack > 0.0:
             for i in range(n):
                 if T[b, i] < mint:
-                    if K.is_attached(att, i):
+                    if K.is_attached(att, i) and _healthy(H, b, i):
                         c = SLACK
         code[b] = c
 
@@ -444,4 +469,4 @@ class HoverTask(Task):
 
     def terminate(self, v):
         return ((terminate_rows, (v.S, v.target, self._limits, v.quad_pos, v.tensions,
-                                  v.attached, v.code)),)
+                                  v.attached, None, v.code)),)

@@ -68,7 +68,7 @@ from .. import fields as F
 from .. import kernel as K
 from ..config import ResetConfig, TaskOptions
 from .base import NON_FINITE
-from .hover import HoverTask, _JIT
+from .hover import HoverTask, _JIT, quad_terms
 
 REFERENCES = ("circle", "figure_eight", "random")
 
@@ -261,23 +261,7 @@ def track_reward_rows(lo, hi, args):
         c[1] = w[1] * 0.5 * (3.0 - tr)
         c[2] = w[2] * K.dot(ev, ev)
         c[3] = w[3] * K.dot(Om0, Om0)
-        for k in range(4, 10):
-            c[k] = 0.0
-        for i in range(n):
-            o = K.PAYLOAD + K.QUAD * i
-            wi = K.v3(s, o + K.W)
-            Om = K.v3(s, o + K.OM)
-            fh = fhb[i]
-            de = (U[b, i, 0] - fh) / fh
-            mn = 0.0
-            for k in range(3):
-                mn += (U[b, i, 1 + k] / mmb[i, k]) ** 2
-            c[4] += w[4] * (1.0 - s[o + K.Q + 2]) / n
-            c[5] += w[5] * K.dot(wi, wi) / n
-            c[6] += w[6] * (1.0 - s[o + K.R_ + 8]) / n
-            c[7] += w[7] * K.dot(Om, Om) / n
-            c[8] += w[8] * de * de / n
-            c[9] += w[9] * mn / n
+        quad_terms(s, U[b], w, fhb, mmb, c, n)
         cost = 0.0
         for k in range(10):
             cost += c[k]
