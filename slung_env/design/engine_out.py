@@ -236,6 +236,31 @@ def _check_q(q, n: int) -> np.ndarray:
     return q
 
 
+def _check_inputs(rho, m0, m, thrust, g):
+    """The validated ``(rho (n, 3), n, m0, m (n,), thrust, g)`` of an engine-out query."""
+    try:
+        rho = np.asarray(rho, dtype=np.float64)
+    except (TypeError, ValueError):
+        rho = np.full((0, 0), np.nan)
+    if rho.ndim != 2 or rho.shape[1] != 3 or rho.shape[0] < 1 or not np.all(np.isfinite(rho)):
+        raise ValueError(f"rho must be a finite array of shape (n, 3) with n >= 1 (m), got "
+                         f"shape {rho.shape}")
+    n = rho.shape[0]
+    m0 = _check_number("m0", m0, "kg")
+    thrust = _check_number("thrust", thrust, "N")
+    g = _check_number("g", g, "m/s^2")
+    try:
+        m_arr = np.asarray(m, dtype=np.float64)
+    except (TypeError, ValueError):
+        m_arr = np.full(n, np.nan)
+    if m_arr.ndim == 0:
+        m_arr = np.full(n, float(m_arr))
+    if m_arr.shape != (n,) or not np.all(np.isfinite(m_arr)) or np.any(m_arr < 0):
+        raise ValueError(f"m must be a finite quad mass >= 0 (kg), a scalar or shape ({n},), "
+                         f"got {m!r}")
+    return rho, n, m0, m_arr, thrust, g
+
+
 def engine_out(rho, m0: float, m, thrust: float, g: float = G,
                failures: Iterable[int] | None = None, q=None) -> EngineOutResult:
     """Does a static hover survive the loss of any one quad? (spec section 3)
@@ -266,26 +291,7 @@ def engine_out(rho, m0: float, m, thrust: float, g: float = G,
     radial links cannot balance the hanging quad's moment without a net horizontal force;
     ``docs/tilted_links.md``).
     """
-    try:
-        rho = np.asarray(rho, dtype=np.float64)
-    except (TypeError, ValueError):
-        rho = np.full((0, 0), np.nan)
-    if rho.ndim != 2 or rho.shape[1] != 3 or rho.shape[0] < 1 or not np.all(np.isfinite(rho)):
-        raise ValueError(f"rho must be a finite array of shape (n, 3) with n >= 1 (m), got "
-                         f"shape {rho.shape}")
-    n = rho.shape[0]
-    m0 = _check_number("m0", m0, "kg")
-    thrust = _check_number("thrust", thrust, "N")
-    g = _check_number("g", g, "m/s^2")
-    try:
-        m_arr = np.asarray(m, dtype=np.float64)
-    except (TypeError, ValueError):
-        m_arr = np.full(n, np.nan)
-    if m_arr.ndim == 0:
-        m_arr = np.full(n, float(m_arr))
-    if m_arr.shape != (n,) or not np.all(np.isfinite(m_arr)) or np.any(m_arr < 0):
-        raise ValueError(f"m must be a finite quad mass >= 0 (kg), a scalar or shape ({n},), "
-                         f"got {m!r}")
+    rho, n, m0, m_arr, thrust, g = _check_inputs(rho, m0, m, thrust, g)
     ks = range(n) if failures is None else tuple(failures)
     if not ks or any(isinstance(k, bool) or not isinstance(k, (int, np.integer))
                      or not 0 <= k < n for k in ks):
@@ -375,18 +381,7 @@ def failure_verdict(rho, m0: float, m, thrust: float, failed: int, mode: str = "
     """
     if mode not in FAILURE_MODES:
         raise ValueError(f"mode must be one of {FAILURE_MODES}, got {mode!r}")
-    rho = np.asarray(rho, dtype=np.float64)
-    if rho.ndim != 2 or rho.shape[1] != 3 or rho.shape[0] < 1 or not np.all(np.isfinite(rho)):
-        raise ValueError(f"rho must be a finite array of shape (n, 3) with n >= 1 (m), got "
-                         f"shape {rho.shape}")
-    n = rho.shape[0]
-    m0 = _check_number("m0", m0, "kg")
-    thrust = _check_number("thrust", thrust, "N")
-    g = _check_number("g", g, "m/s^2")
-    m_arr = np.broadcast_to(np.asarray(m, dtype=np.float64), (n,)).copy()
-    if not np.all(np.isfinite(m_arr)) or np.any(m_arr < 0):
-        raise ValueError(f"m must be a finite quad mass >= 0 (kg), a scalar or shape ({n},), "
-                         f"got {m!r}")
+    rho, n, m0, m_arr, thrust, g = _check_inputs(rho, m0, m, thrust, g)
     if isinstance(failed, bool) or not isinstance(failed, (int, np.integer)) or not 0 <= failed < n:
         raise ValueError(f"failed must be a quad index in [0, {n - 1}], got {failed!r}")
     failed = int(failed)
