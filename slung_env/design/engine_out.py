@@ -97,9 +97,11 @@ class EngineOutResult:
                 "fails).")
 
 
-def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.ndarray):
-    """LP: least ``s`` with ``T_i + w_i <= s``, ``T_i >= 0``, ``sum T_i = load`` and
-    ``sum T_i rho_i = moment``. Returns ``(s, T)`` or ``(inf, None)`` where infeasible."""
+def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.ndarray,
+                    cap=None):
+    """LP: least ``s`` with ``T_i + w_i <= cap_i s``, ``T_i >= 0``, ``sum T_i = load`` and
+    ``sum T_i rho_i = moment``; ``cap_i`` in (0, 1] the fraction of the capability quad i
+    still has (None: all 1). Returns ``(s, T)`` or ``(inf, None)`` where infeasible."""
     from scipy import sparse
     from scipy.optimize import linprog
 
@@ -107,7 +109,8 @@ def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.
     scale = max(float(np.max(np.abs(rho_xy))), 1e-300)  # moment rows in units of the layout
     c = np.zeros(nw + 1)
     c[-1] = 1.0
-    A_ub = sparse.hstack([sparse.eye(nw), -np.ones((nw, 1))], format="csr")
+    col = -np.ones((nw, 1)) if cap is None else -np.asarray(cap, dtype=np.float64)[:, None]
+    A_ub = sparse.hstack([sparse.eye(nw), col], format="csr")
     A_eq = np.zeros((3, nw + 1))
     A_eq[0, :nw] = 1.0
     A_eq[1:, :nw] = rho_xy.T / scale
@@ -119,7 +122,8 @@ def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.
     if res.status != 0:
         raise RuntimeError(f"engine-out LP failed: {res.message}")
     T = np.maximum(res.x[:nw], 0.0)
-    return float(np.max(T + wg)), T
+    need = T + wg if cap is None else (T + wg) / np.asarray(cap, dtype=np.float64)
+    return float(np.max(need)), T
 
 
 def _failure_case(rho_xy: np.ndarray, m0g: float, wg: np.ndarray, thrust: float,
@@ -342,31 +346,6 @@ class FailureVerdict:
                 "margin_fraction": self.margin_fraction}
 
 
-def _min_max_thrust_capped(rho_xy, wg, cap, load, moment):
-    """LP: least ``s`` with ``T_i + w_i <= cap_i s``, ``T_i >= 0``, ``sum T_i = load`` and
-    ``sum T_i rho_i = moment``; ``cap_i`` in (0, 1] the fraction of the capability quad i
-    still has. Returns ``(s, T)`` or ``(inf, None)``."""
-    from scipy.optimize import linprog
-
-    nw = len(wg)
-    scale = max(float(np.max(np.abs(rho_xy))), 1e-300)
-    c = np.zeros(nw + 1)
-    c[-1] = 1.0
-    A_ub = np.hstack([np.eye(nw), -np.asarray(cap, dtype=np.float64)[:, None]])
-    A_eq = np.zeros((3, nw + 1))
-    A_eq[0, :nw] = 1.0
-    A_eq[1:, :nw] = rho_xy.T / scale
-    b_eq = np.array([load, moment[0] / scale, moment[1] / scale])
-    res = linprog(c, A_ub=A_ub, b_ub=-wg, A_eq=A_eq, b_eq=b_eq,
-                  bounds=[(0.0, None)] * nw + [(None, None)], method="highs")
-    if res.status == 2:
-        return math.inf, None
-    if res.status != 0:
-        raise RuntimeError(f"engine-out LP failed: {res.message}")
-    T = np.maximum(res.x[:nw], 0.0)
-    return float(np.max((T + wg) / cap)), T
-
-
 def failure_verdict(rho, m0: float, m, thrust: float, failed: int, mode: str = "dead_weight",
                     fraction: float = 0.5, g: float = G) -> FailureVerdict:
     """The static engine-out verdict for quad ``failed`` failing in ``mode``.
@@ -409,7 +388,7 @@ def failure_verdict(rho, m0: float, m, thrust: float, failed: int, mode: str = "
         if work.size == 0:
             s, T = math.inf, None
         else:
-            s, T = _min_max_thrust_capped(rxy[work], wg[work], cap, m0 * g, np.zeros(2))
+            s, T = _min_max_thrust(rxy[work], wg[work], m0 * g, np.zeros(2), cap)
         if T is None:
             tensions = None
         else:
