@@ -434,6 +434,7 @@ class _SB3Adapter(VecEnv):
         super().__init__(self.num_systems * self.per_system, obs_space, act_space)
         self._actions = None
         self._needs_reset = True
+        self._info_pool: list[dict] = [{} for _ in range(self.num_envs)]
 
     # --- subclass hooks
     def _spaces(self):
@@ -487,7 +488,7 @@ class _SB3Adapter(VecEnv):
         rewards = np.repeat(task.reward, k).astype(np.float32) if k > 1 \
             else task.reward.astype(np.float32)
         dones = np.repeat(ended_mask, k) if k > 1 else ended_mask
-        infos: list[dict] = [{} for _ in range(self.num_envs)]
+        infos = self._step_infos()
         ended = np.flatnonzero(ended_mask)
         if ended.size:
             final = self._obs()[ended_mask.repeat(k)] if k > 1 else self._obs()[ended]
@@ -501,6 +502,20 @@ class _SB3Adapter(VecEnv):
                     j += 1
             task.reset(ended)
         return self._obs().copy(), rewards, dones, infos
+
+    def _step_infos(self) -> list[dict]:
+        """A new list of ``num_envs`` empty info dicts for one step.
+
+        Building B n new dicts every step was half of the adapter's cost, so the empty
+        dicts come from a pool reused from step to step (the list itself is new each
+        step, and the ended sub-envs get new dicts of their own). A pool dict that
+        someone wrote into is replaced before it is handed out again, so every returned
+        dict of a running sub-env is empty, as with new ones.
+        """
+        pool = self._info_pool
+        if any(pool):                       # C-speed scan: some caller filled one
+            pool[:] = [d if not d else {} for d in pool]
+        return list(pool)
 
     def close(self) -> None:
         pass

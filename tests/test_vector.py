@@ -505,3 +505,18 @@ def test_pickled_copies_behave_alike():
         for o in outs[1:]:
             for x, y in zip(outs[0], o):
                 np.testing.assert_array_equal(x, y)
+
+
+def test_sb3_info_dicts_are_empty_and_distinct_even_after_a_caller_fills_one():
+    """The adapter reuses its empty info dicts from step to step: one that a caller wrote
+    into comes back empty, and no two sub-envs share a dict."""
+    env = SB3SharedVecEnv(2, n=3)
+    env.reset()
+    a = np.zeros((env.num_envs, *env.action_space.shape), np.float32)
+    _, _, dones, infos = env.step(a)
+    assert not dones.any() and infos == [{}] * env.num_envs
+    assert len({id(d) for d in infos}) == env.num_envs
+    infos[1]["mine"] = 1
+    _, _, _, infos2 = env.step(a)
+    assert infos2 == [{}] * env.num_envs and infos2 is not infos
+    assert len({id(d) for d in infos2}) == env.num_envs
