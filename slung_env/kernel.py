@@ -47,6 +47,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from . import fields as _L
+from .lanes import LANES, ld, ld2, pick, st, st2, vsqrt, zero_like
 
 # numba's default OpenMP layer spins its worker threads; on a small shared machine they fight
 # torch and other processes for the cores (measured on the 2-core CI machine under load:
@@ -85,14 +86,44 @@ def pack_params(p) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- tuples
+# ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.lanes``):
+# every function below that reads arrays through them is one source for both.
 @njit(**_JIT)
 def v3(a, o):
-    return (a[o], a[o + 1], a[o + 2])
+    return (ld(a, o), ld(a, o + 1), ld(a, o + 2))
 
 
 @njit(**_JIT)
 def m9(a, o):
-    return (a[o], a[o + 1], a[o + 2], a[o + 3], a[o + 4], a[o + 5], a[o + 6], a[o + 7], a[o + 8])
+    return (ld(a, o), ld(a, o + 1), ld(a, o + 2), ld(a, o + 3), ld(a, o + 4), ld(a, o + 5),
+            ld(a, o + 6), ld(a, o + 7), ld(a, o + 8))
+
+
+@njit(**_JIT)
+def put3(a, o, x):
+    """``a[o:o + 3] = x``."""
+    for k in range(3):
+        st(a, o + k, x[k])
+
+
+@njit(**_JIT)
+def put9(a, o, X):
+    """``a[o:o + 9] = X``."""
+    for k in range(9):
+        st(a, o + k, X[k])
+
+
+@njit(**_JIT)
+def v3r(a, i):
+    """Row i of an (n, 3) array (or block) as a 3-tuple."""
+    return (ld2(a, i, 0), ld2(a, i, 1), ld2(a, i, 2))
+
+
+@njit(**_JIT)
+def put3r(a, i, x):
+    """Row i of an (n, 3) array (or block) ``= x``."""
+    for k in range(3):
+        st2(a, i, k, x[k])
 
 
 @njit(**_JIT)
@@ -208,7 +239,7 @@ def n_quads(P):
 def quad_params(P, i):
     """(rho_i, m_i, l_i) of quad i."""
     o = PQUADS + PQUAD * i
-    return v3(P, o + PRHO), P[o + PM], P[o + PL]
+    return v3(P, o + PRHO), ld(P, o + PM), ld(P, o + PL)
 
 
 # ----------------------------------------------------------------------------- optional inputs
@@ -221,6 +252,36 @@ def is_attached(att, i):
     if att is None:
         return True
     return att[i] != 0.0
+
+
+@njit(**_JIT)
+def if_attached(att, i, x, y):
+    """Number ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
+    a block; ``att`` None: ``x``)."""
+    if att is None:
+        return x
+    return pick(ld(att, i), x, y)
+
+
+@njit(**_JIT)
+def if_attached3(att, i, x, y):
+    """3-tuple ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
+    a block; ``att`` None: ``x``)."""
+    if att is None:
+        return x
+    f = ld(att, i)
+    return (pick(f, x[0], y[0]), pick(f, x[1], y[1]), pick(f, x[2], y[2]))
+
+
+@njit(**_JIT)
+def if_attached9(att, i, X, Y):
+    """``if_attached3`` of 9-tuples."""
+    if att is None:
+        return X
+    f = ld(att, i)
+    return (pick(f, X[0], Y[0]), pick(f, X[1], Y[1]), pick(f, X[2], Y[2]), pick(f, X[3], Y[3]),
+            pick(f, X[4], Y[4]), pick(f, X[5], Y[5]), pick(f, X[6], Y[6]), pick(f, X[7], Y[7]),
+            pick(f, X[8], Y[8]))
 
 
 @njit(**_JIT)
@@ -256,47 +317,47 @@ def with_payload_torque(r, e):
 
 
 # ----------------------------------------------------------------------------- equations
+# Written once over ``ld``/``st`` (``slung_env.lanes``): ``s`` is a packed row (D,) or a
+# block (D, LANES), ``U`` (n, 4) or (n, 4, LANES), ``P`` a parameter row or block, ``h``,
+# ``u`` (n, 3) or (n, 3, LANES) scratch, ``e`` / ``att`` a row, a block or None.
 @njit(**_JIT)
 def payload_accel(s, U, P, h, u, e, att):
     """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
 
     Also fills the scratch rows ``h[i] = R0 hat(Omega0)^2 rho_i`` and ``u[i] = -f_i R_i e3``
     (plus the external force on quad i, if any) (n x 3 each) for the caller. ``e`` is the
-    external-wrench row and ``att`` the attached flags (empty: none / all attached).
+    external-wrench row and ``att`` the attached flags (None: none / all attached); a
+    released quad adds nothing to the payload system.
     """
-    m0 = P[PM0]
+    m0 = ld(P, PM0)
     J0 = m9(P, PJ0)
     R0 = m9(s, R0_)
     Om0 = v3(s, OM0)
-    A11 = (m0, 0.0, 0.0, 0.0, m0, 0.0, 0.0, 0.0, m0)
-    A12 = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+    z0 = zero_like(Om0[0])
+    A11 = (m0, z0, z0, z0, m0, z0, z0, z0, m0)
+    A12 = (z0, z0, z0, z0, z0, z0, z0, z0, z0)
     A22 = J0
-    r1 = (0.0, 0.0, 0.0)
+    r1 = (z0, z0, z0)
     r2 = scl(-1.0, cross(Om0, mv(J0, Om0)))
     for i in range(n_quads(P)):
         rh, mi, li = quad_params(P, i)
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
         w = v3(s, o + W)
-        fi = U[i, 0]
-        ui = (-fi * s[o + R_ + 2], -fi * s[o + R_ + 5], -fi * s[o + R_ + 8])
+        fi = ld2(U, i, 0)
+        ui = (-fi * ld(s, o + R_ + 2), -fi * ld(s, o + R_ + 5), -fi * ld(s, o + R_ + 8))
         ui = with_quad_force(ui, e, i)
         hi = mv(R0, cross(Om0, cross(Om0, rh)))
-        if not is_attached(att, i):          # released: no longer part of the payload system
-            for k in range(3):
-                h[i, k] = hi[k]
-                u[i, k] = ui[k]
-            continue
+        put3r(h, i, hi)
+        put3r(u, i, ui)
         beta = dot(q, ui) - mi * li * dot(w, w) - mi * dot(q, hi)         # b_i = beta q_i
         z = cross(rh, mtv(R0, q))                                          # hat(rho_i) R0^T q_i
-        A11 = madd(A11, outer(q, q), mi)
-        A12 = madd(A12, outer(q, z), mi)
-        A22 = madd(A22, outer(z, z), mi)
-        r1 = add(r1, scl(beta, q))
-        r2 = add(r2, scl(beta, z))                                         # hat(rho_i) R0^T b_i
-        for k in range(3):
-            h[i, k] = hi[k]
-            u[i, k] = ui[k]
+        # a released quad leaves the sums as they were
+        A11 = if_attached9(att, i, madd(A11, outer(q, q), mi), A11)
+        A12 = if_attached9(att, i, madd(A12, outer(q, z), mi), A12)
+        A22 = if_attached9(att, i, madd(A22, outer(z, z), mi), A22)
+        r1 = if_attached3(att, i, add(r1, scl(beta, q)), r1)
+        r2 = if_attached3(att, i, add(r2, scl(beta, z)), r2)               # hat(rho_i) R0^T b_i
     r1 = with_payload_force(r1, e)
     r2 = with_payload_torque(r2, e)
     # block elimination: [A11 A12; A12^T A22] [a; dOm0] = [r1; r2]
@@ -313,7 +374,7 @@ def payload_accel(s, U, P, h, u, e, att):
 def link_accel(s, P, i, a, dOm0, h):
     """``c_i = a + R0 hat(Omega0)^2 rho_i - R0 hat(rho_i) dOmega0`` (inertial)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
-    return add(add(a, v3(h[i], 0)), scl(-1.0, mv(m9(s, R0_), cross(rh, dOm0))))
+    return add(add(a, v3r(h, i)), scl(-1.0, mv(m9(s, R0_), cross(rh, dOm0))))
 
 
 @njit(**_JIT)
@@ -323,13 +384,10 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
     ``h`` and ``u`` are (n, 3) scratch arrays; ``e``, ``att`` as in ``payload_accel``.
     """
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
-    for k in range(3):
-        ds[X0 + k] = s[V0 + k]
-    ds[V0], ds[V0 + 1], ds[V0 + 2] = a[0], a[1], a[2] + P[PG]
-    dR0 = mhat(m9(s, R0_), v3(s, OM0))
-    for k in range(9):
-        ds[R0_ + k] = dR0[k]
-    ds[OM0], ds[OM0 + 1], ds[OM0 + 2] = dOm0
+    put3(ds, X0, v3(s, V0))
+    put3(ds, V0, (a[0], a[1], a[2] + ld(P, PG)))
+    put9(ds, R0_, mhat(m9(s, R0_), v3(s, OM0)))
+    put3(ds, OM0, dOm0)
     for i in range(n_quads(P)):
         _, mi, li = quad_params(P, i)
         o = PAYLOAD + QUAD * i
@@ -337,22 +395,18 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
         q = v3(s, o + Q)
         w = v3(s, o + W)
         Om = v3(s, o + OM)
+        z0 = zero_like(q[0])
         c = link_accel(s, P, i, a, dOm0, h)
         dq = cross(w, q)
-        dw = sub(scl(1.0 / li, cross(q, c)), scl(1.0 / (mi * li), cross(q, v3(u[i], 0))))
-        if not is_attached(att, i):          # released: the link state is frozen
-            dq = (0.0, 0.0, 0.0)
-            dw = (0.0, 0.0, 0.0)
-        dR = mhat(m9(s, o + R_), Om)
-        Mi = (U[i, 1], U[i, 2], U[i, 3])
+        dw = sub(scl(1.0 / li, cross(q, c)), scl(1.0 / (mi * li), cross(q, v3r(u, i))))
+        Mi = (ld2(U, i, 1), ld2(U, i, 2), ld2(U, i, 3))
         Mi = with_quad_torque(Mi, e, i)
         dOm = mv(m9(P, op + PJI), sub(Mi, cross(Om, mv(m9(P, op + PJ), Om))))
-        for k in range(3):
-            ds[o + Q + k] = dq[k]
-            ds[o + W + k] = dw[k]
-            ds[o + OM + k] = dOm[k]
-        for k in range(9):
-            ds[o + R_ + k] = dR[k]
+        zero = (z0, z0, z0)
+        put3(ds, o + Q, if_attached3(att, i, dq, zero))    # released: the link state is frozen
+        put3(ds, o + W, if_attached3(att, i, dw, zero))
+        put9(ds, o + R_, mhat(m9(s, o + R_), Om))
+        put3(ds, o + OM, dOm)
     return a, dOm0
 
 
@@ -362,15 +416,13 @@ def tensions_row(s, U, P, T, h, u, e, att):
     released quad)."""
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     for i in range(n_quads(P)):
-        if not is_attached(att, i):
-            T[i] = 0.0
-            continue
         _, mi, li = quad_params(P, i)
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
         w = v3(s, o + W)
         c = link_accel(s, P, i, a, dOm0, h)
-        T[i] = mi * dot(q, c) + mi * li * dot(w, w) - dot(q, v3(u[i], 0))
+        Ti = mi * dot(q, c) + mi * li * dot(w, w) - dot(q, v3r(u, i))
+        st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
 
 
 @njit(**_JIT)
@@ -385,11 +437,8 @@ def quad_pos_vel_row(s, P, x, v):
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
         w = v3(s, o + W)
-        xi = sub(add(x0, mv(R0, rh)), scl(li, q))
-        vi = sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q)))
-        for k in range(3):
-            x[i, k] = xi[k]
-            v[i, k] = vi[k]
+        put3r(x, i, sub(add(x0, mv(R0, rh)), scl(li, q)))
+        put3r(v, i, sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q))))
 
 
 @njit(**_JIT)
@@ -420,8 +469,7 @@ def project_rotation(s, o):
         X = (1.5 * X[0] - 0.5 * Y[0], 1.5 * X[1] - 0.5 * Y[1], 1.5 * X[2] - 0.5 * Y[2],
              1.5 * X[3] - 0.5 * Y[3], 1.5 * X[4] - 0.5 * Y[4], 1.5 * X[5] - 0.5 * Y[5],
              1.5 * X[6] - 0.5 * Y[6], 1.5 * X[7] - 0.5 * Y[7], 1.5 * X[8] - 0.5 * Y[8])
-    for k in range(9):
-        s[o + k] = X[k]
+    put9(s, o, X)
 
 
 @njit(**_JIT)
@@ -431,12 +479,11 @@ def project_row(s, n):
     for i in range(n):
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
-        q = scl(1.0 / np.sqrt(dot(q, q)), q)
+        q = scl(1.0 / vsqrt(dot(q, q)), q)
         w = v3(s, o + W)
         w = sub(w, scl(dot(q, w), q))
-        for k in range(3):
-            s[o + Q + k] = q[k]
-            s[o + W + k] = w[k]
+        put3(s, o + Q, q)
+        put3(s, o + W, w)
         project_rotation(s, o + R_)
 
 
@@ -444,26 +491,26 @@ def project_row(s, n):
 def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
-    ``work`` is a (3, D) scratch array, ``h`` and ``u`` are (n, 3); ``e``, ``att`` as in
-    ``payload_accel`` (held over the step).
+    ``work`` is a (3, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
+    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step).
     """
     D = s.shape[0]
     y, k, acc = work[0], work[1], work[2]
     derivatives_row(s, U, P, k, h, u, e, att)                              # k1
     for j in range(D):
-        acc[j] = k[j]
-        y[j] = s[j] + 0.5 * dt * k[j]
+        st(acc, j, ld(k, j))
+        st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
     derivatives_row(y, U, P, k, h, u, e, att)                              # k2
     for j in range(D):
-        acc[j] += 2.0 * k[j]
-        y[j] = s[j] + 0.5 * dt * k[j]
+        st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
+        st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
     derivatives_row(y, U, P, k, h, u, e, att)                              # k3
     for j in range(D):
-        acc[j] += 2.0 * k[j]
-        y[j] = s[j] + dt * k[j]
+        st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
+        st(y, j, ld(s, j) + dt * ld(k, j))
     derivatives_row(y, U, P, k, h, u, e, att)                              # k4
     for j in range(D):
-        s[j] = s[j] + (dt / 6.0) * (acc[j] + k[j])
+        st(s, j, ld(s, j) + (dt / 6.0) * (ld(acc, j) + ld(k, j)))
     project_row(s, n_quads(P))
 
 
@@ -491,31 +538,99 @@ def _row(X, b):
     return impl
 
 
+# ----------------------------------------------------------------------------- blocks
+# The stepping entries run the equations on blocks of LANES systems: rows b0 .. b0 + cnt
+# are transposed into (..., LANES) scratch (the last block of a range is padded with
+# copies of its last row, whose results are dropped), stepped, and transposed back. Every
+# system therefore takes the same path whatever B, the chunking or the thread count.
+def new_block(X):
+    """A (m, LANES) scratch block for the per-system array X (B or 1, m); None stays
+    None."""
+    if X is None:
+        return None
+    return np.empty((X.shape[1], LANES))
+
+
+@overload(new_block, jit_options=_JIT)
+def _new_block(X):
+    if isinstance(X, types.NoneType):
+        return lambda X: None
+    return lambda X: np.empty((X.shape[1], LANES))
+
+
+def gather(X, Xb, b0, cnt, first):
+    """Fill block ``Xb`` (m, LANES) from rows b0 .. b0 + cnt of X (B or 1, m) (padded with
+    the last row). A 1-row X is broadcast once, when ``first``; None: nothing."""
+
+
+@overload(gather, jit_options=_JIT)
+def _gather(X, Xb, b0, cnt, first):
+    if isinstance(X, types.NoneType):
+        return lambda X, Xb, b0, cnt, first: None
+
+    def impl(X, Xb, b0, cnt, first):
+        if X.shape[0] == 1:
+            if first:
+                for j in range(X.shape[1]):
+                    for ln in range(LANES):
+                        Xb[j, ln] = X[0, j]
+            return
+        for ln in range(LANES):
+            r = X[b0 + min(ln, cnt - 1)]
+            for j in range(X.shape[1]):
+                Xb[j, ln] = r[j]
+    return impl
+
+
 @njit(**_JIT)
-def _step_rows(S, U, P, dt, substeps, E, A, lo, hi):
+def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi):
     n = n_quads(P[0])
-    work = np.empty((3, S.shape[1]))
-    h = np.empty((n, 3))
-    u = np.empty((n, 3))
-    for b in range(lo, hi):
-        p, e, att = row(P, b), row(E, b), row(A, b)
+    D = S.shape[1]
+    sb = np.empty((D, LANES))
+    ub = np.empty((n, 4, LANES))
+    pb = np.empty((P.shape[1], LANES))
+    eb = new_block(E)
+    ab = new_block(A)
+    work = np.empty((3, D, LANES))
+    h = np.empty((n, 3, LANES))
+    u = np.empty((n, 3, LANES))
+    first = True
+    for b0 in range(lo, hi, LANES):
+        cnt = min(LANES, hi - b0)
+        gather(S, sb, b0, cnt, True)
+        for ln in range(LANES):
+            Ur = U[b0 + min(ln, cnt - 1)]
+            for i in range(n):
+                for k in range(4):
+                    ub[i, k, ln] = Ur[i, k]
+        gather(P, pb, b0, cnt, first)
+        gather(E, eb, b0, cnt, first)
+        gather(A, ab, b0, cnt, first)
+        first = False
         for _ in range(substeps):
-            rk4_row(S[b], U[b], p, dt, work, h, u, e, att)
+            rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
+        for ln in range(cnt):
+            r = S[b0 + ln]
+            for j in range(D):
+                r[j] = sb[j, ln]
 
 
 @njit(**_JIT)
 def step_serial(S, U, P, dt, substeps, E=None, A=None):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
     E (wrench) and A (attached flags) optional (None: absent)."""
-    _step_rows(S, U, P, dt, substeps, E, A, 0, S.shape[0])
+    _step_blocks(S, U, P, dt, substeps, E, A, 0, S.shape[0])
 
 
 @njit(parallel=True, **_JIT)
 def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
-    """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads."""
-    B = S.shape[0]
+    """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
+    bounds on whole blocks of LANES systems)."""
+    nb = (S.shape[0] + LANES - 1) // LANES
     for c in prange(nchunks):
-        _step_rows(S, U, P, dt, substeps, E, A, (c * B) // nchunks, ((c + 1) * B) // nchunks)
+        lo = min(S.shape[0], LANES * ((c * nb) // nchunks))
+        hi = min(S.shape[0], LANES * (((c + 1) * nb) // nchunks))
+        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi)
 
 
 @njit(**_JIT)
