@@ -582,8 +582,49 @@ def _gather(X, Xb, b0, cnt, first):
     return impl
 
 
+def measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt):
+    """After a block's step: the tensions and quad positions/velocities of its systems,
+    written to rows b0 .. b0 + cnt of ``M = (code, T, X, V)`` (see ``step_measure``);
+    ``M`` None: nothing."""
+
+
+@overload(measure_block, jit_options=_JIT)
+def _measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt):
+    if isinstance(M, types.NoneType):
+        return lambda sb, ub, pb, eb, ab, M, S, b0, cnt: None
+
+    def impl(sb, ub, pb, eb, ab, M, S, b0, cnt):
+        code, T, X, V = M
+        n = T.shape[1]
+        Tb = np.empty((n, LANES))
+        xb = np.empty((n, 3, LANES))
+        vb = np.empty((n, 3, LANES))
+        h = np.empty((n, 3, LANES))
+        u = np.empty((n, 3, LANES))
+        tensions_row(sb, ub, pb, Tb, h, u, eb, ab)
+        quad_pos_vel_row(sb, pb, xb, vb)
+        for ln in range(cnt):
+            b = b0 + ln
+            ok = True
+            for j in range(S.shape[1]):
+                if not np.isfinite(S[b, j]):
+                    ok = False
+                    break
+            for i in range(n):
+                if not np.isfinite(Tb[i, ln]):
+                    ok = False
+            code[b] = 0 if ok else 1                 # tasks.base OK / NON_FINITE
+            if ok:
+                for i in range(n):
+                    T[b, i] = Tb[i, ln]
+                    for k in range(3):
+                        X[b, i, k] = xb[i, k, ln]
+                        V[b, i, k] = vb[i, k, ln]
+    return impl
+
+
 @njit(**_JIT)
-def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi):
+def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
     n = n_quads(P[0])
     D = S.shape[1]
     sb = np.empty((D, LANES))
@@ -613,6 +654,19 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi):
             r = S[b0 + ln]
             for j in range(D):
                 r[j] = sb[j, ln]
+        measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt)
+
+
+@njit(**_JIT)
+def step_measure(lo, hi, args):
+    """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
+    ``slung_env.tasks.base.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
+    V)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the state
+    and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold the
+    tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep
+    their last values)."""
+    S, U, P, dt, substeps, E, A, code, T, X, V = args
+    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
 
 
 @njit(**_JIT)

@@ -79,7 +79,8 @@ OK, NON_FINITE = 0, 1
 # A "job" is a compiled row kernel ``fn(lo, hi, args)`` with its argument tuple. One update
 # runs all of its jobs in ONE pass: the rows are split in chunks over the threads, and each
 # chunk runs every job in order (a job touches only its own rows, so chunk-major order is
-# the same as job-major). One parallel launch per step instead of one per job.
+# the same as job-major). One parallel launch per step instead of one per job. Chunk bounds
+# fall on whole blocks of ``kernel.LANES`` systems (the physics steps such blocks).
 #
 # The runner for a sequence of kernels is generated once as a small module in the cache
 # directory (``SLUNG_CACHE_DIR``, default ``~/.cache/slung_env``) that imports the kernels
@@ -110,9 +111,10 @@ def _runner_source(fns: tuple, parallel: bool) -> str:
             f"{imports}\n\n"
             f"@njit(parallel={parallel}, cache=True, fastmath={{'contract'}}, error_model='numpy')\n"
             f"def run(B, nchunks, {params}):\n"
+            f"    nb = (B + {K.LANES - 1}) // {K.LANES}\n"
             f"    for c in {loop}(nchunks):\n"
-            f"        lo = (c * B) // nchunks\n"
-            f"        hi = ((c + 1) * B) // nchunks{calls}\n")
+            f"        lo = min(B, {K.LANES} * ((c * nb) // nchunks))\n"
+            f"        hi = min(B, {K.LANES} * (((c + 1) * nb) // nchunks)){calls}\n")
 
 
 def _make_runner(fns: tuple, parallel: bool):
@@ -520,25 +522,37 @@ class Task:
         """Apply actions (B, n, k), advance every system one control period, observe.
 
         Returns ``(terminated, truncated)`` boolean arrays; the other results are in the
-        buffers. Systems are not reset here (the adapters decide).
+        buffers. Systems are not reset here (the adapters decide). Without the realism
+        pipeline the physics, the measurement and the task's jobs run in one compiled pass
+        over each chunk of systems (``kernel.step_measure`` as the first job).
         """
         self.apply_actions(actions)
         self.before_physics()
-        self._advance()
+        fused = self.realism is None
+        if not fused:
+            self._advance()
         self.t += 1
-        self.update(None)
+        self.update(None, physics=fused)
         terminated = self.code != OK
         truncated = (self.t >= self._max_steps) & ~terminated
         return terminated, truncated
 
-    def update(self, rows=None) -> None:
+    def update(self, rows=None, physics: bool = False) -> None:
         """Measure, observe, reward and terminate every system (rows None) or the index
-        array ``rows`` (gathered, evaluated, scattered back)."""
+        array ``rows`` (gathered, evaluated, scattered back). ``physics``: first advance
+        every system one control period in the same pass (rows None, no realism)."""
         v = self if rows is None else _Rows(self, rows)
         ov, extra, E = (v, (), v.wrench) if self.realism is None else \
             self.realism.observe_view(v, rows)
-        measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
-                                  v.tensions, v.quad_pos, v.quad_vel))
+        if physics:
+            if rows is not None or self.realism is not None:
+                raise ValueError("update(physics=True) steps every system without realism")
+            measure = (K.step_measure, (v.S, v.inputs, v.P, self._dt, self._substeps, E,
+                                        v.attached, v.code, v.tensions, v.quad_pos,
+                                        v.quad_vel))
+        else:
+            measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
+                                      v.tensions, v.quad_pos, v.quad_vel))
         run_jobs((measure, *extra, *self.observe(ov), *self.compute_reward(v),
                   *self.terminate(v)), v.B)
         self.after_update(v)
