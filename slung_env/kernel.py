@@ -541,8 +541,10 @@ def _row(X, b):
 # ----------------------------------------------------------------------------- blocks
 # The stepping entries run the equations on blocks of LANES systems: rows b0 .. b0 + cnt
 # are transposed into (..., LANES) scratch (the last block of a range is padded with
-# copies of its last row, whose results are dropped), stepped, and transposed back. Every
-# system therefore takes the same path whatever B, the chunking or the thread count.
+# copies of its last row, whose results are dropped), stepped, and transposed back. A last
+# block of at most ROW_TAIL systems (B = 1, say) is stepped row by row instead. Both are
+# the same equations and give the same bits (tests/test_kernel_lanes.py), so a system's
+# result does not depend on B, the chunking or the thread count.
 def new_block(X):
     """A (m, LANES) scratch block for the per-system array X (B or 1, m); None stays
     None."""
@@ -582,27 +584,53 @@ def _gather(X, Xb, b0, cnt, first):
     return impl
 
 
-def measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt):
-    """After a block's step: the tensions and quad positions/velocities of its systems,
-    written to rows b0 .. b0 + cnt of ``M = (code, T, X, V)`` (see ``step_measure``);
+def scratch(like, shape):
+    """Scratch of ``shape`` for a row (``like`` 1-D), of ``(*shape, LANES)`` for a block."""
+    return np.empty(shape)
+
+
+@overload(scratch, jit_options=_JIT)
+def _scratch(like, shape):
+    if like.ndim == 2:
+        return lambda like, shape: np.empty((*shape, LANES))
+    return lambda like, shape: np.empty(shape)
+
+
+def as_lanes(like, X):
+    """A row's result array (``like`` 1-D) with a last axis of one lane; a block's as it
+    is."""
+    return X if like.ndim == 2 else X[..., None]
+
+
+@overload(as_lanes, jit_options=_JIT)
+def _as_lanes(like, X):
+    if like.ndim == 2:
+        return lambda like, X: X
+    if X.ndim == 1:
+        return lambda like, X: X.reshape((X.shape[0], 1))
+    return lambda like, X: X.reshape((X.shape[0], X.shape[1], 1))
+
+
+def measure(s, U, p, e, att, M, S, b0, cnt):
+    """After a step of row or block ``s`` (rows b0 .. b0 + cnt of S): the tensions and
+    quad positions/velocities, written to ``M = (code, T, X, V)`` (see ``step_measure``);
     ``M`` None: nothing."""
 
 
-@overload(measure_block, jit_options=_JIT)
-def _measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt):
+@overload(measure, jit_options=_JIT)
+def _measure(s, U, p, e, att, M, S, b0, cnt):
     if isinstance(M, types.NoneType):
-        return lambda sb, ub, pb, eb, ab, M, S, b0, cnt: None
+        return lambda s, U, p, e, att, M, S, b0, cnt: None
 
-    def impl(sb, ub, pb, eb, ab, M, S, b0, cnt):
+    def impl(s, U, p, e, att, M, S, b0, cnt):
         code, T, X, V = M
         n = T.shape[1]
-        Tb = np.empty((n, LANES))
-        xb = np.empty((n, 3, LANES))
-        vb = np.empty((n, 3, LANES))
-        h = np.empty((n, 3, LANES))
-        u = np.empty((n, 3, LANES))
-        tensions_row(sb, ub, pb, Tb, h, u, eb, ab)
-        quad_pos_vel_row(sb, pb, xb, vb)
+        Ts = scratch(s, (n,))
+        xs = scratch(s, (n, 3))
+        vs = scratch(s, (n, 3))
+        tensions_row(s, U, p, Ts, scratch(s, (n, 3)), scratch(s, (n, 3)), e, att)
+        quad_pos_vel_row(s, p, xs, vs)
+        Tb, xb, vb = as_lanes(s, Ts), as_lanes(s, xs), as_lanes(s, vs)
         for ln in range(cnt):
             b = b0 + ln
             ok = True
@@ -623,6 +651,11 @@ def _measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt):
     return impl
 
 
+#: A block with at most this many systems is stepped row by row (the scalar instantiation
+#: of the same equations, bitwise equal): cheaper than a block of LANES mostly padding.
+ROW_TAIL = 2
+
+
 @njit(**_JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
     n = n_quads(P[0])
@@ -638,6 +671,16 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
+        if cnt <= ROW_TAIL:
+            work1 = np.empty((3, D))
+            h1 = np.empty((n, 3))
+            u1 = np.empty((n, 3))
+            for b in range(b0, b0 + cnt):
+                p, e, att = row(P, b), row(E, b), row(A, b)
+                for _ in range(substeps):
+                    rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
+                measure(S[b], U[b], p, e, att, M, S, b, 1)
+            continue
         gather(S, sb, b0, cnt, True)
         for ln in range(LANES):
             Ur = U[b0 + min(ln, cnt - 1)]
@@ -654,7 +697,7 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
             r = S[b0 + ln]
             for j in range(D):
                 r[j] = sb[j, ln]
-        measure_block(sb, ub, pb, eb, ab, M, S, b0, cnt)
+        measure(sb, ub, pb, eb, ab, M, S, b0, cnt)
 
 
 @njit(**_JIT)
