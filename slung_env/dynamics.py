@@ -188,16 +188,24 @@ def _rows(state: SlungState, params: SystemParams) -> np.ndarray:
     return np.ascontiguousarray(state.data.reshape(-1, params.state_dim))
 
 
-def _inputs(params: SystemParams, state: SlungState, f, M, B: int) -> np.ndarray:
-    """Pack thrusts f (..., n) and moments M (..., n, 3) into the kernel's U (B, n, 4)."""
+def _checked_inputs(params: SystemParams, state: SlungState, f, M):
+    """Thrusts f (..., n) N and moments M (..., n, 3) N m as float64 arrays of the state's
+    batch shape (else ``ValueError`` naming the one that is wrong)."""
     n = params.n
-    batch = state.batch_shape
+    batch = state.data.shape[:-1]
     f = np.asarray(f, dtype=np.float64)
     M = np.asarray(M, dtype=np.float64)
     if f.shape != batch + (n,):
         raise ValueError(f"f must have shape {batch + (n,)}, got {f.shape}")
     if M.shape != batch + (n, 3):
         raise ValueError(f"M must have shape {batch + (n, 3)}, got {M.shape}")
+    return f, M
+
+
+def _inputs(params: SystemParams, state: SlungState, f, M, B: int) -> np.ndarray:
+    """Pack thrusts f (..., n) and moments M (..., n, 3) into the kernel's U (B, n, 4)."""
+    n = params.n
+    f, M = _checked_inputs(params, state, f, M)
     U = np.empty((B, n, 4))
     U[..., 0] = f.reshape(B, n)
     U[..., 1:] = M.reshape(B, n, 3)
@@ -261,9 +269,17 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
     if int(substeps) != substeps or substeps < 1:
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
-    S = _rows(state, params).copy()
-    U = _inputs(params, state, f, M, S.shape[0])
-    step_packed(params, S, U, dt, int(substeps))
+    S = _rows(state, params)
+    f, M = _checked_inputs(params, state, f, M)
+    n = params.n
+    B = S.shape[0]
+    if B >= PARALLEL_MIN_BATCH:                 # big batches: the parallel path
+        S = S.copy()
+        step_packed(params, S, _inputs(params, state, f, M, B), dt, int(substeps))
+    else:                                       # one compiled call: copy, pack, step
+        S = kernel.step_copy(S, np.ascontiguousarray(f.reshape(B, n)),
+                             np.ascontiguousarray(M.reshape(B, n, 3)), packed_params(params),
+                             dt, int(substeps))
     return SlungState.from_array(S.reshape(state.data.shape))
 
 

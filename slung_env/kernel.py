@@ -31,8 +31,12 @@ path is exactly the equations above):
   tension), its link state is frozen (``dq = domega = 0``) and only its attitude is still
   integrated.
 
-Small vectors and matrices are numba tuples (3 and 9 floats, row-major) so the inner loops
-never touch the heap. The 6x6 payload system is solved by block elimination with the
+Small vectors and matrices are numba tuples (3 and 9 numbers, row-major) so the inner loops
+never touch the heap. The equations read and write arrays only through ``lanes.ld`` /
+``lanes.st``, so the same source compiles for one packed row (float64 numbers) and for a
+block of ``lanes.LANES`` systems (each number an LLVM ``<8 x double>``: SIMD across
+systems); the batched steppers transpose rows into blocks, and give the same bits as the
+row path. The 6x6 payload system is solved by block elimination with the
 3x3 blocks (its matrix is symmetric positive definite). Re-projection onto SO(3) uses
 Newton-Schulz iterations (no SVD); S^2 uses normalisation and removes ``q . omega``.
 """
@@ -717,6 +721,22 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
     E (wrench) and A (attached flags) optional (None: absent)."""
     _step_blocks(S, U, P, dt, substeps, E, A, 0, S.shape[0])
+
+
+@njit(**_JIT)
+def step_copy(S0, f, M, P, dt, substeps):
+    """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
+    moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy."""
+    B, n = f.shape
+    S = S0.copy()
+    U = np.empty((B, n, 4))
+    for b in range(B):
+        for i in range(n):
+            U[b, i, 0] = f[b, i]
+            for k in range(3):
+                U[b, i, 1 + k] = M[b, i, k]
+    _step_blocks(S, U, P, dt, substeps, None, None, 0, B)
+    return S
 
 
 @njit(parallel=True, **_JIT)
