@@ -261,26 +261,45 @@ class TerminationConfig:
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights (>= 0) of the hover family's cost terms; the reward is ``exp(-sum of the
-    weighted terms)`` (``slung_env.tasks.hover``)."""
+    """The hover family's reward (``slung_env.tasks.hover``): weights (>= 0) of the cost
+    terms, the precision bonus (``w_precision`` in position, ``w_precision_tilt`` in payload
+    tilt) and its widths ``precision_sigma`` (m, > 0) and ``precision_tilt_deg`` (degrees).
+    ``r = (exp(-sum of the weighted cost terms) + bonus) / (1 + w_precision +
+    w_precision_tilt)``, in (0, 1] (the table in
+    ``slung_env.tasks.hover``).
 
-    w_position: float = 2.0
-    w_attitude: float = 1.0
-    w_velocity: float = 0.2
+    The defaults are the weights the shipped policies train on (reasons in
+    ``docs/training.md``, "The reward"): position, attitude and velocity costs strong enough
+    that the success bands pay, the position bonus for the last centimetres, quad yaw held
+    by ``w_heading`` and damped by ``w_quad_rate``. The tilt bonus is off by default.
+    """
+
+    w_position: float = 8.0
+    w_attitude: float = 5.0
+    w_velocity: float = 0.5
     w_payload_rate: float = 0.1
     w_link_tilt: float = 1.0
     w_link_rate: float = 0.05
     w_quad_tilt: float = 0.5
-    w_quad_rate: float = 0.01
+    w_quad_rate: float = 0.1
     w_thrust: float = 0.05
     w_moment: float = 0.02
+    w_heading: float = 5.0
+    w_precision: float = 0.5
+    w_precision_tilt: float = 0.0
+    precision_sigma: float = 0.1
+    precision_tilt_deg: float = 5.0
 
     def __post_init__(self):
-        _scalar(self, [f.name for f in dataclasses.fields(self)], "a finite number >= 0",
-                lambda v: v >= 0)
+        _scalar(self, [f.name for f in dataclasses.fields(self) if f.name.startswith("w_")],
+                "a finite number >= 0", lambda v: v >= 0)
+        _scalar(self, ["precision_sigma"], "a finite number > 0 (m)", lambda v: v > 0)
+        _scalar(self, ["precision_tilt_deg"], "an angle in (0, 90] (degrees)",
+                lambda v: 0 < v <= 90)
 
     def weights(self) -> np.ndarray:
-        """The weights in field order (float64)."""
+        """The fields in order (float64): the kernels' weight vector (the two widths
+        last)."""
         return np.array([getattr(self, f.name) for f in dataclasses.fields(self)], dtype=np.float64)
 
 

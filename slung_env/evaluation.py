@@ -29,7 +29,8 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     (default: ``config.task``); return metrics.
 
     Metrics: ``success_rate`` in [0, 1], ``mean_return`` / ``std_return`` (sum of rewards),
-    ``mean_final_position_error`` (m), ``mean_final_tilt_deg``, ``mean_survival_time`` (s),
+    ``mean_final_position_error`` (m), ``mean_final_tilt_deg``, ``mean_final_yaw_deg``
+    (the quads' mean |yaw - target heading|, ``quad_yaw_deviation_deg``), ``mean_survival_time`` (s),
     ``terminations`` (reason -> count), and the protocol's settings. A task may define
     its own success and add metrics (``evaluation_metrics``, see ``_task_metrics``):
     ``engine_out`` (``survival_rate``, ``lp_feasible_rate``), ``track``
@@ -51,6 +52,7 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     in_window_ok = np.ones(B, dtype=bool)
     pos_err = np.linalg.norm(st.x0 - task.target, axis=1)
     tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
+    yaw = quad_yaw_deviation_deg(st.R, _target_yaw(task))
     task_metrics = getattr(task, "evaluation_metrics", None)
     err_hist = np.full((T, B), np.nan) if task_metrics is not None else None
     for t in range(T):
@@ -63,6 +65,7 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         now_tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
         upd = alive & finite
         pos_err[upd], tilt[upd] = now_err[upd], now_tilt[upd]
+        yaw[upd] = quad_yaw_deviation_deg(st.R[upd], _target_yaw(task)[upd])
         if err_hist is not None:
             err_hist[t, alive] = pos_err[alive]
         if t >= T - last:
@@ -84,6 +87,7 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         "std_return": float(np.std(ret)),
         "mean_final_position_error": float(np.mean(pos_err)),
         "mean_final_tilt_deg": float(np.mean(tilt)),
+        "mean_final_yaw_deg": float(np.nanmean(yaw)),
         "mean_survival_time": float(np.mean(steps) / config.control_hz),
         "terminations": dict(sorted(counts.items())),
         "success_window_s": window,
@@ -92,6 +96,22 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         "max_return": float(T),
         **extra,
     }
+
+
+def quad_yaw_deviation_deg(R: np.ndarray, psi: np.ndarray) -> np.ndarray:
+    """Mean over the quads of |yaw_i - psi| (degrees, in [0, 180]) per system: R (B, n, 3, 3)
+    the quad attitudes (inertial), yaw_i = atan2(R_i[1, 0], R_i[0, 0]) the heading of the
+    body x axis, psi (B,) the target heading (rad). NaN for a system with a non-finite R."""
+    yaw_i = np.arctan2(R[..., 1, 0], R[..., 0, 0])
+    d = np.angle(np.exp(1j * (yaw_i - psi[:, None])))       # wrapped to (-pi, pi]
+    return np.degrees(np.mean(np.abs(d), axis=1))
+
+
+def _target_yaw(task) -> np.ndarray:
+    """The heading (rad) each system's quads should hold: the task's yaw reference
+    (``track``: ``ref_yaw``), else 0 (the target frame's axes)."""
+    psi = getattr(task, "ref_yaw", None)
+    return np.zeros(task.B) if psi is None else np.asarray(psi, dtype=np.float64)
 
 
 def _task_metrics(hook, success, reason, err_hist, steps):
@@ -106,11 +126,13 @@ def _task_metrics(hook, success, reason, err_hist, steps):
 
 def format_table(results: dict) -> str:
     """A plain-text table of ``{policy name: metrics}``."""
-    head = f"{'policy':<20} {'success':>8} {'return':>16} {'pos err (m)':>12} {'tilt (deg)':>11} {'survival (s)':>13}"
+    head = (f"{'policy':<20} {'success':>8} {'return':>16} {'pos err (m)':>12} {'tilt (deg)':>11} "
+            f"{'yaw (deg)':>10} {'survival (s)':>13}")
     rows = [head, "-" * len(head)]
     for name, m in results.items():
         rows.append(f"{name:<20} {m['success_rate']:>8.0%} {m['mean_return']:>8.1f} ± {m['std_return']:<6.1f} "
                     f"{m['mean_final_position_error']:>12.3f} {m['mean_final_tilt_deg']:>11.2f} "
+                    f"{m.get('mean_final_yaw_deg', float('nan')):>10.1f} "
                     f"{m['mean_survival_time']:>13.2f}")
     rows += _task_metric_rows(results)
     return "\n".join(rows)
@@ -135,4 +157,4 @@ def _task_metric_rows(results: dict) -> list:
     return rows
 
 
-__all__ = ["EVAL_SEED", "evaluate", "format_table"]
+__all__ = ["EVAL_SEED", "evaluate", "format_table", "quad_yaw_deviation_deg"]

@@ -47,8 +47,9 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
         (the PettingZoo env's ``state()``).
 
     Rewards
-        ``exp(-cost)`` in (0, 1], 1 exactly only at the hover at the target; 0 on the step
-        whose state stops being finite (``non_finite``).
+        ``(exp(-cost) + precision bonus) / (1 + w_precision)`` in (0, 1] (the table in
+        ``slung_env.tasks.hover``), 1 exactly only at the hover at the target with the quads
+        at the target heading; 0 on the step whose state stops being finite (``non_finite``).
 
     Starting state
         ``reset(seed)``: the seeded perturbed hover; ``options={"perturb": False}`` the exact

@@ -199,10 +199,11 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         ``state()`` is the global state ``Box(-inf, inf, (18 + 22 n,), float32)``.
 
     Rewards
-        One team reward ``exp(-cost)`` in (0, 1], the same for every agent, 1 exactly only
-        at the hover at the target (zero errors, rates and moments, hover thrusts); 0 on the
-        step whose state stops being finite (``non_finite``). The named cost terms are in
-        ``info["reward_terms"]``.
+        One team reward ``(exp(-cost) + precision bonus) / (1 + w_precision)`` in (0, 1],
+        the same for every agent, 1 exactly only at the hover at the target (zero errors,
+        rates and moments, hover thrusts, quads at the target heading); 0 on the step whose
+        state stops being finite (``non_finite``). The named terms (costs and the bonus)
+        are in ``info["reward_terms"]``; the table is in ``slung_env.tasks.hover``.
 
     Starting state
         ``reset(seed)``: the hover configuration at the target with seeded uniform

@@ -162,7 +162,50 @@ def test_reward_terms_are_named_and_sum_to_the_cost(task):
         _, rew, _, _, infos = e.step({a: rng.uniform(-0.3, 0.3, 4) for a in e.agents})
         terms = infos["quad_0"]["reward_terms"]
         assert tuple(terms) == e.task.REWARD_TERMS and all(v >= 0 for v in terms.values())
-        assert math.isclose(rew["quad_0"], math.exp(-sum(terms.values())), rel_tol=1e-12)
+        assert math.isclose(rew["quad_0"], e.task.reward_of(terms), rel_tol=1e-12)
+        assert 0.0 < rew["quad_0"] <= 1.0
+
+
+def _yawed_hover(task, psi_deg, quad=0):
+    """The task's exact hover with quad ``quad`` turned by ``psi_deg`` about e3."""
+    from slung_env.dynamics import SlungState
+
+    t = make_task(task=task, n=3)
+    t.reset(seeds=[0], perturb=False)
+    st = SlungState.from_array(t.S[0].copy())
+    c, s = math.cos(math.radians(psi_deg)), math.sin(math.radians(psi_deg))
+    st.R[quad] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ st.R[quad]
+    return t, st
+
+
+@pytest.mark.parametrize("psi", [0.0, 30.0, 90.0, 180.0])
+def test_heading_cost_and_yaw_metric_follow_the_quads_yaw(psi):
+    """The heading term is w_heading (1 - cos psi) / n for one quad yawed by psi at the
+    exact hover (every other term 0, the bonus at its maximum), and the evaluation's yaw
+    metric reads psi / n."""
+    from slung_env.evaluation import quad_yaw_deviation_deg
+
+    e = parallel_env(task="hover", n=3)
+    _, st = _yawed_hover("hover", psi)
+    e.reset(seed=0, options={"state": st})
+    _, rew, _, _, infos = e.step({a: np.zeros(4) for a in e.agents})
+    terms = infos["quad_0"]["reward_terms"]
+    w = e.task.config.reward
+    assert math.isclose(terms["heading"], w.w_heading * (1 - math.cos(math.radians(psi))) / 3,
+                        rel_tol=1e-9, abs_tol=1e-12)
+    assert math.isclose(terms["precision"], w.w_precision + w.w_precision_tilt, rel_tol=1e-12)
+    assert (rew["quad_0"] == 1.0) == (psi == 0.0) and 0.0 < rew["quad_0"] <= 1.0
+    assert np.allclose(quad_yaw_deviation_deg(st.R[None], np.zeros(1)), psi / 3, atol=1e-9)
+    # against a target heading psi, the yawed quad is on it and the other two psi away
+    assert np.allclose(quad_yaw_deviation_deg(st.R[None], np.radians([psi])), 2 * psi / 3,
+                       atol=1e-9)
+
+
+def test_reward_config_rejects_bad_weights_by_name():
+    with pytest.raises(ValueError, match="w_heading"):
+        EnvConfig(w_heading=-1.0)
+    with pytest.raises(ValueError, match="precision_sigma"):
+        EnvConfig(precision_sigma=0.0)
 
 
 # ---------------------------------------------------------------------------- the plug-in

@@ -17,7 +17,7 @@ from slung_env.design.cli import main as size_cli
 from slung_env.design.engine_out import engine_out
 from slung_env.design.layouts import (attachment_points, fit_tilt, link_directions,
                                       quad_polygon_side, side_length)
-from slung_env.design.sizing import size_swarm, thrust_need
+from slung_env.design.sizing import size_swarm
 from slung_env.params import G, QuadParams, SystemParams
 
 E3 = np.array([0.0, 0.0, 1.0])

@@ -180,8 +180,8 @@ def test_hyperparams_tables_are_valid_and_copied():
     hp = hyperparams("shared")
     assert hp["net_arch"] == (128, 128) and hp["num_envs"] == 64
     assert hyperparams("central")["net_arch"] == (256, 256)
-    hp["reward"]["w_position"] = -1.0                 # a copy: the table is unchanged
-    assert hyperparams("shared")["reward"]["w_position"] == 8.0
+    hp["learning_rate"] = -1.0                        # a copy: the table is unchanged
+    assert hyperparams("shared")["learning_rate"] > 0
     with pytest.raises(ValueError, match="unknown mode"):
         hyperparams("decentral")
     tables = json.loads(json.dumps(load()))
@@ -189,8 +189,8 @@ def test_hyperparams_tables_are_valid_and_copied():
     with pytest.raises(ValueError, match="unknown"):
         validate(tables)
     tables = json.loads(json.dumps(load()))
-    tables["central"]["reward"]["position"] = 1.0
-    with pytest.raises(ValueError, match="w_"):
+    tables["central"]["reward"] = {"w_position": 1.0}   # the reward is the env's, not PPO's
+    with pytest.raises(ValueError, match="unknown"):
         validate(tables)
 
 
@@ -200,3 +200,25 @@ def test_training_package_and_cli_import_without_torch():
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
                          text=True, check=True).stdout
     assert out.strip() == "[]"
+
+
+def test_linear_lr_anneals_over_steps_or_the_wall_time_cap_whichever_ends_first():
+    import pickle
+    import time as _time
+
+    from agents.training.schedules import LinearLR
+
+    lr = LinearLR(1e-3, floor=0.05)
+    assert lr(1.0) == 1e-3 and lr(0.5) == 5e-4 and lr(0.0) == 5e-5      # steps only
+    lr.set_time_budget(0.2)
+    assert lr(1.0) <= 1e-3 and lr(0.1) == pytest.approx(1e-4, rel=1e-6)  # steps end first
+    _time.sleep(0.1)
+    assert lr(1.0) < 0.6e-3                                              # half the time gone
+    _time.sleep(0.15)
+    assert lr(1.0) == 5e-5                                               # the cap has passed
+    back = pickle.loads(pickle.dumps(lr))                                # stored in model.zip
+    assert back(1.0) == 5e-5
+    back.set_time_budget(None)
+    assert back(1.0) == 1e-3
+    with pytest.raises(ValueError, match="lr"):
+        LinearLR(0.0)

@@ -8,7 +8,7 @@ settings table is ``agents.training.hyperparams.hyperparams(mode)``.
 * ``hyperparams``  the PPO settings per mode (data: ``hyperparams.json``);
 * ``gate``         ``equilibrium_gate`` / ``GateError``: refuse systems not in hover equilibrium;
 * ``config_io``    the run's ``EnvConfig`` from --config / flags, JSON outputs;
-* ``wrappers``     ``make_venv``, ``TimedVecEnv``, ``HeadingShaping`` (training-only shaping);
+* ``wrappers``     ``make_venv``, ``TimedVecEnv`` (the env's share of the wall time);
 * ``callbacks``    ``TrainingMonitor`` (timing, validation, curriculum, time limit);
 * ``run``          ``train(args)``;
 * ``evaluate``     ``evaluate_all`` (PPO + ``agents.registry`` baselines), ``run_eval``, plots, GIF;
@@ -21,8 +21,8 @@ import importlib
 _EXPORTS = {
     "GateError": "gate", "equilibrium_gate": "gate", "TASK_HOVER_TOL": "gate",
     "build_config": "config_io", "load_config_file": "config_io",
-    "scaled_perturbations": "config_io", "reward_weight_names": "config_io",
-    "make_venv": "wrappers", "TimedVecEnv": "wrappers", "HeadingShaping": "wrappers",
+    "scaled_perturbations": "config_io",
+    "make_venv": "wrappers", "TimedVecEnv": "wrappers",
     "TrainingMonitor": "callbacks",
     "train": "run", "latest_checkpoint": "run",
     "evaluate_all": "evaluate", "run_eval": "evaluate", "record_gif": "evaluate",

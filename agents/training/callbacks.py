@@ -14,6 +14,9 @@ from slung_env.evaluation import evaluate
 from .config_io import write_json
 from .evaluate import VALIDATION_SEED
 
+#: The validation success whose first crossing ``TrainingMonitor`` reports ("time to 95 %").
+TIME_TO_SUCCESS = 0.95
+
 
 class CheckpointSaver(BaseCallback):
     """Saves a crash-safe checkpoint (``agents.training.checkpoints``) once every
@@ -61,7 +64,9 @@ class TrainingMonitor(BaseCallback):
     ``timed``: the ``TimedVecEnv`` of the run; ``env``: the slung_env vector env whose
     resets the curriculum scales (up from ``perturb_scale`` to 1 over the first
     ``curriculum`` fraction of ``total_timesteps``; off if ``curriculum`` is 0 or
-    ``perturb_scale`` >= 1); ``max_minutes``: stop after this wall time (0: never).
+    ``perturb_scale`` >= 1); ``max_minutes``: stop after this wall time (0: never), and
+    anneal a ``LinearLR`` learning rate over it. The first validation at or above
+    ``TIME_TO_SUCCESS`` is printed and kept as ``history["time_to_95"]``.
     """
 
     def __init__(self, out: str, config, mode: str, history: dict, timed, env, *,
@@ -84,6 +89,9 @@ class TrainingMonitor(BaseCallback):
         self.steps0 = self.num_timesteps
         self.next_eval = (self.num_timesteps // self.eval_freq + 1) * self.eval_freq
         self._apply_curriculum()
+        lr = getattr(self.model, "learning_rate", None)   # LinearLR: anneal over the cap too
+        if hasattr(lr, "set_time_budget"):
+            lr.set_time_budget(60.0 * self.max_minutes if self.max_minutes else None)
 
     def _on_rollout_start(self):
         self._r0 = time.perf_counter()
@@ -126,6 +134,10 @@ class TrainingMonitor(BaseCallback):
                "mean_final_position_error": m["mean_final_position_error"],
                "terminations": m["terminations"]}
         history["evals"].append(row)
+        if m["success_rate"] >= TIME_TO_SUCCESS and "time_to_95" not in history:
+            history["time_to_95"] = {"wall_s": row["wall_s"], "timesteps": row["timesteps"]}
+            print(f"time to {TIME_TO_SUCCESS:.0%} validation success: {row['wall_s']:.1f} s of "
+                  f"training ({row['timesteps']} steps)", flush=True)
         for k in ("success_rate", "mean_return", "mean_survival_time"):
             self.logger.record(f"eval/{k}", m[k])
         key = (m["success_rate"], m["mean_return"])

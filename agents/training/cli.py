@@ -51,9 +51,10 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default=None, help="output directory (default runs/<mode>_n<n>)")
     g.add_argument("--device", default="cpu", help="torch device: cpu (default) or auto")
     g.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
-    g.add_argument("--max-minutes", type=float, default=28.0,
-                   help="stop training after this wall time, default 28 (the final "
-                        "evaluation still runs); 0 = no limit")
+    g.add_argument("--max-minutes", type=float, default=0.0,
+                   help="cap the training wall time (minutes; default 0: no cap): the learning "
+                        "rate anneals over the cap too, and the best-validated model is kept; "
+                        "the final evaluation still runs")
     g.add_argument("--torch-threads", type=int, default=1,
                    help="torch threads (default 1: measured faster than 2 on the shared 2-core box)")
     g.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
@@ -69,13 +70,6 @@ def _train_parser() -> argparse.ArgumentParser:
                    help="ramp the perturbation scale linearly to 1 over this fraction of training")
     g.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="any EnvConfig field, e.g. --set w_position=4 (repeatable; JSON values)")
-    g.add_argument("--reward", action="append", metavar="W_FIELD=VALUE",
-                   help="TRAINING-only reward weight (shaping), e.g. --reward w_position=8; "
-                        "evaluation returns use the config's weights")
-    g.add_argument("--heading-weight", type=float, default=None,
-                   help="TRAINING-only cost w (1 - cos quad yaw rel. payload) (see HeadingShaping)")
-    g.add_argument("--precision-bonus", type=float, default=None,
-                   help="TRAINING-only additive bonus b exp(-|x0 - target|^2 / (0.1 m)^2)")
     g = ap.add_argument_group("PPO (defaults: agents/training/hyperparams.json)")
     for name, typ in (("n-steps", int), ("batch-size", int), ("n-epochs", int),
                       ("learning-rate", float), ("gamma", float), ("gae-lambda", float),
@@ -87,7 +81,7 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-norm-reward", dest="norm_reward", action="store_false")
     g = ap.add_argument_group("evaluation")
     g.add_argument("--eval-freq", type=int, default=None,
-                   help="validation every this many timesteps (default total / 20)")
+                   help="validation every this many timesteps (default total / 10)")
     g.add_argument("--eval-episodes", type=int, default=50, help="validation episodes (default 50)")
     g.add_argument("--final-episodes", type=int, default=100, help="final evaluation episodes")
     g.add_argument("--checkpoint-freq", type=int, default=None,

@@ -66,14 +66,6 @@ def scaled_perturbations(config: EnvConfig, scale: float) -> EnvConfig:
     return config.replace(reset=config.reset.scaled(scale))
 
 
-def reward_weight_names(config: EnvConfig | None = None) -> frozenset:
-    """The reward weights ``--reward`` may override: the fields of the task's reward group."""
-    import dataclasses
-
-    reward = (config or EnvConfig()).reward
-    return frozenset(f.name for f in dataclasses.fields(reward))
-
-
 def write_json(path, obj) -> None:
     """Write ``obj`` as indented JSON (numpy values allowed), atomically; make the folder."""
     path = str(path)

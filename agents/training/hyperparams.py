@@ -1,5 +1,8 @@
 """The PPO settings per mode: data in ``hyperparams.json`` (package data), checked on load.
 
+Only the learner's settings: the reward is the env's own (``EnvConfig.reward``); a
+different one is an env config (``--set w_heading=2``), used for training and evaluation.
+
 ``hyperparams(mode)`` returns a fresh dict (``net_arch`` a tuple) that ``train`` then
 overrides from the CLI. Why each number is what it is: docs/training.md, "Hyperparameters
 and why".
@@ -12,8 +15,6 @@ import functools
 import json
 from importlib import resources
 
-from .config_io import reward_weight_names
-
 #: The modes the tables must define (the CLI's --mode choices).
 MODES = ("shared", "central", "mappo")
 #: Keys every mode must set.
@@ -21,8 +22,7 @@ REQUIRED = ("num_envs", "n_steps", "batch_size", "n_epochs", "learning_rate", "g
             "gae_lambda", "clip_range", "ent_coef", "vf_coef", "max_grad_norm", "log_std_init",
             "net_arch", "activation", "norm_obs", "norm_reward", "total_timesteps")
 #: Keys a mode may set (training reads them with these defaults when absent).
-OPTIONAL = {"lr_schedule": "constant", "reward": {}, "heading_weight": 0.0,
-            "precision_bonus": 0.0, "precision_sigma": 0.1}
+OPTIONAL = {"lr_schedule": "constant"}
 CHOICES = {"activation": ("tanh", "relu"), "lr_schedule": ("linear", "constant")}
 DATA_FILE = "hyperparams.json"
 
@@ -44,10 +44,6 @@ def validate(tables: dict) -> dict:
             if k in hp and hp[k] not in allowed:
                 raise ValueError(f"hyperparameters[{mode!r}][{k!r}] must be one of {allowed}, "
                                  f"got {hp[k]!r}")
-        reward = hp.get("reward", {})
-        if not isinstance(reward, dict) or not set(reward) <= reward_weight_names():
-            raise ValueError(f"hyperparameters[{mode!r}]['reward'] takes reward weights w_*, "
-                             f"got {reward!r}")
         if not (isinstance(hp["net_arch"], (list, tuple))
                 and all(isinstance(x, int) and x > 0 for x in hp["net_arch"])):
             raise ValueError(f"hyperparameters[{mode!r}]['net_arch'] must be a list of "

@@ -16,7 +16,7 @@ from slung_env.evaluation import EVAL_SEED
 
 from . import checkpoints
 from .callbacks import CheckpointSaver
-from .config_io import build_config, reward_weight_names, scaled_perturbations, write_json
+from .config_io import build_config, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
 from .gate import GateError, equilibrium_gate
 from .hyperparams import hyperparams
@@ -34,7 +34,9 @@ def _net(text: str) -> tuple:
 def _schedule(hp):
     lr = float(hp["learning_rate"])
     if hp.get("lr_schedule") == "linear":
-        return lambda progress: lr * max(progress, 0.05)
+        from .schedules import LinearLR
+
+        return LinearLR(lr, floor=0.05)
     return lr
 
 
@@ -112,40 +114,18 @@ def train(args) -> int:
     except GateError as exc:
         print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
         return 2
-    # training-only changes: reward shaping and smaller perturbations (curriculum). The
-    # evaluation config (config.json "env") keeps the protocol's reward and perturbations.
-    reward = dict(hp.get("reward", {}))
-    try:
-        for item in args.reward or []:
-            k, _, v = item.partition("=")
-            reward[k.strip()] = float(v)
-        bad = sorted(set(reward) - reward_weight_names(config))
-        if bad:
-            raise GateError(f"--reward takes the task's reward weights "
-                            f"{sorted(reward_weight_names(config))}, got {bad}")
-        train_config = config.replace(**reward) if reward else config
-    except (ValueError, TypeError) as exc:
-        print(f"\nREFUSING TO TRAIN: invalid reward weights: {exc}", file=sys.stderr)
-        return 2
-    except GateError as exc:
-        print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
-        return 2
-    hp["reward"] = reward
+    # training-only change: smaller perturbations (curriculum). The reward is the env's own;
+    # the evaluation config (config.json "env") keeps the protocol's perturbations.
+    train_config = config
     if args.perturb_scale < 1:
-        train_config = scaled_perturbations(train_config, args.perturb_scale)
+        train_config = scaled_perturbations(config, args.perturb_scale)
 
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
-    if args.heading_weight is not None:
-        hp["heading_weight"] = args.heading_weight
-    if args.precision_bonus is not None:
-        hp["precision_bonus"] = args.precision_bonus
-    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed,
-                                 hp.get("heading_weight", 0.0), hp.get("precision_bonus", 0.0),
-                                 hp.get("precision_sigma", 0.1))
+    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed)
     tb = importlib.util.find_spec("tensorboard") is not None
     tb_dir = os.path.join(out, "tb") if tb else None
     ckpt = latest_checkpoint(out) if args.resume else None
@@ -193,7 +173,7 @@ def train(args) -> int:
 
     samples = hp["n_steps"] * venv.num_envs
     if args.eval_freq is None:
-        args.eval_freq = max(samples, args.total_timesteps // 20)
+        args.eval_freq = max(samples, args.total_timesteps // 10)
     monitor = TrainingMonitor(out, config, mode, history, timed, raw,
                               eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
                               total_timesteps=args.total_timesteps,
@@ -221,6 +201,7 @@ def train(args) -> int:
     train_seconds = time.perf_counter() - t_train
     thr = monitor.stats()
     thr["train_call_s"] = round(train_seconds, 1)
+    thr["time_to_95"] = history.get("time_to_95")
     thr["torch_threads"] = args.torch_threads
     thr["loadavg_1min_at_end"] = round(os.getloadavg()[0], 2)
     write_json(os.path.join(out, "throughput.json"), thr)

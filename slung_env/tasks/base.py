@@ -59,6 +59,9 @@ physics state.
 
 from __future__ import annotations
 
+import functools
+import os
+
 import numpy as np
 from numba import njit
 
@@ -117,6 +120,25 @@ def _runner_source(fns: tuple, parallel: bool) -> str:
             f"        hi = min(B, {K.LANES} * (((c + 1) * nb) // nchunks)){calls}\n")
 
 
+@functools.lru_cache(maxsize=None)
+def _package_digest() -> bytes:
+    """SHA-1 of every ``slung_env`` source file. A runner's numba cache holds its callees'
+    code too (numba re-checks only the runner's own file), so the runner's name must change
+    whenever any kernel it may reach changes, e.g. ``hover.team_reward`` under ``track``'s
+    reward job."""
+    import hashlib
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    h = hashlib.sha1()
+    for dirpath, dirnames, files in sorted(os.walk(root)):
+        dirnames.sort()
+        for f in sorted(files):
+            if f.endswith(".py"):
+                with open(os.path.join(dirpath, f), "rb") as fh:
+                    h.update(f.encode() + fh.read())
+    return h.digest()
+
+
 def _make_runner(fns: tuple, parallel: bool):
     """The compiled ``run(B, nchunks, a0, a1, ...)`` that runs ``fns[j](lo, hi, a_j)`` for
     every chunk [lo, hi), from its generated module (written once, atomically)."""
@@ -128,7 +150,8 @@ def _make_runner(fns: tuple, parallel: bool):
 
     src = _runner_source(fns, parallel)
     h = hashlib.sha1(src.encode())
-    for mod in sorted({f.py_func.__module__ for f in fns} | {__name__, K.__name__}):
+    h.update(_package_digest())         # a kernel may call helpers anywhere in the package
+    for mod in sorted({f.py_func.__module__ for f in fns}):
         path = getattr(sys.modules[mod], "__file__", None)
         if path and os.path.exists(path):
             with open(path, "rb") as fh:

@@ -44,15 +44,38 @@ Global state (``state()``, float32, ``global_state_dim = 18 + 22 n``)
     ``x0 - target, v0, R0, Omega0`` (as above), then per quad ``q_i, omega_i, R_i, Omega_i``
     (inertial / quad body) and its last action.
 
-Reward (one team reward, in (0, 1], 1 only at exact hover at the target; 0 on the step a
-state turns non-finite)
-    ``r = exp(-c)``, ``c`` the sum of the named terms ``REWARD_TERMS`` (each a weighted
-    cost >= 0, in ``info["reward_terms"]``): ``c = w_position |x0 - target|^2 + w_attitude (3 - tr R0) / 2
-    + w_velocity |v0|^2 + w_payload_rate |Omega0|^2 + (1/n) sum_i [ w_link_tilt (1 - q_i . e3)
-    + w_link_rate |omega_i|^2 + w_quad_tilt (1 - e3 . R_i e3) + w_quad_rate |Omega_i|^2
-    + w_thrust ((f_i - f_hover_i) / f_hover_i)^2 + w_moment |M_i / moment_limits|^2 ]``.
-    The per-quad terms are averaged over the quads. (Quad yaw is free: it does not enter
-    the reward.)
+Reward (one team reward, in (0, 1], 1 only at exact hover at the target with the quads
+at the target heading; 0 on the step a state turns non-finite)
+    ``r = (exp(-c) + p) / (1 + w_precision + w_precision_tilt)``. ``c`` is the sum of the
+    weighted cost terms
+    (each >= 0) and ``p`` the precision bonus (position and payload tilt inside the
+    success bands); all are in ``info["reward_terms"]`` under the names ``REWARD_TERMS``
+    (``RewardConfig``, defaults in brackets):
+
+    ============ ========================================================= ==============
+    term         cost                                                      weight
+    ============ ========================================================= ==============
+    position     ``|x0 - target|^2`` (m^2)                                  w_position 8
+    attitude     ``(3 - tr R0) / 2`` (payload level, target yaw)           w_attitude 5
+    velocity     ``|v0|^2``                                                w_velocity 0.5
+    payload_rate ``|Omega0|^2``                                            w_payload_rate 0.1
+    link_tilt    mean ``1 - q_i . e3``                                     w_link_tilt 1
+    link_rate    mean ``|omega_i|^2``                                      w_link_rate 0.05
+    quad_tilt    mean ``1 - e3 . R_i e3``                                  w_quad_tilt 0.5
+    quad_rate    mean ``|Omega_i|^2``                                      w_quad_rate 0.1
+    thrust       mean ``((f_i - f_hover_i) / f_hover_i)^2``                w_thrust 0.05
+    moment       mean ``|M_i / moment_limits|^2``                          w_moment 0.02
+    heading      mean ``1 - (R_i[0,0] + R_i[1,1]) / 2`` (target frame;     w_heading 5
+                 ``1 - cos yaw_i`` for a level quad)
+    precision    the bonus ``p`` (not a cost): ``w_precision exp(-|x0 -      w_precision 0.5,
+                 target|^2 / precision_sigma^2) + w_precision_tilt exp(-(1   w_precision_tilt
+                 - e3 . R0 e3) / (1 - cos precision_tilt_deg))``, widths    0 (off)
+                 0.1 m and 5 deg
+    ============ ========================================================= ==============
+    "mean" is over the quads. The heading term holds every quad's yaw at the target's
+    (quad yaw is otherwise unobservable in the payload's motion and drifts freely); the
+    bonus makes the last centimetres and degrees inside the success bands (0.1 m, 5 deg) pay:
+    the quadratic costs are flat there.
 
 Termination (all quads together), checked after every step, first reason reported
     ``non_finite`` (state blew up: the step's observation is the last finite one),
@@ -83,7 +106,7 @@ REASONS = ("", "non_finite", "position_error", "payload_tilt", "quad_tilt", "qua
 POSITION, PAYLOAD_TILT, QUAD_TILT, COLLISION, SLACK = range(2, 7)
 #: The reward's cost terms, in the order of ``RewardConfig``'s weights.
 REWARD_TERMS = ("position", "attitude", "velocity", "payload_rate", "link_tilt", "link_rate",
-                "quad_tilt", "quad_rate", "thrust", "moment")
+                "quad_tilt", "quad_rate", "thrust", "moment", "heading", "precision")
 #: Observation scales (documented in the table above).
 POS_SCALE, VEL_SCALE, RATE0_SCALE, QUAD_RATE_SCALE = 1.0, 1.0, 1.0, 5.0
 
@@ -164,7 +187,7 @@ def observe_rows(lo, hi, args):
 
 @njit(**_JIT)
 def reward_rows(lo, hi, args):
-    """The team reward ``exp(-cost)`` and its named terms of rows [lo, hi) (reward 0
+    """The team reward and its named terms of rows [lo, hi) (``team_reward``; reward 0
     where NON_FINITE, terms kept)."""
     S, U, TGT, w, FH, MMAX, code, R, C = args
     n = U.shape[1]
@@ -172,49 +195,31 @@ def reward_rows(lo, hi, args):
         if code[b] == NON_FINITE:
             R[b] = 0.0
             continue
-        s, fhb, mmb = S[b], K.row(FH, b), K.row(MMAX, b)
+        s, c = S[b], C[b]
         ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
-        v0 = K.v3(s, K.V0)
-        R0 = K.m9(s, K.R0_)
-        Om0 = K.v3(s, K.OM0)
-        cost = (w[0] * K.dot(ex, ex) + w[1] * 0.5 * (3.0 - R0[0] - R0[4] - R0[8])
-                + w[2] * K.dot(v0, v0) + w[3] * K.dot(Om0, Om0))
-        quad_cost = 0.0
-        for i in range(n):
-            o = K.PAYLOAD + K.QUAD * i
-            q = K.v3(s, o + K.Q)
-            wi = K.v3(s, o + K.W)
-            Ri = K.m9(s, o + K.R_)
-            Om = K.v3(s, o + K.OM)
-            fh = fhb[i]
-            de = (U[b, i, 0] - fh) / fh
-            mn = 0.0
-            for k in range(3):
-                mn += (U[b, i, 1 + k] / mmb[i, k]) ** 2
-            quad_cost += (w[4] * (1.0 - q[2]) + w[5] * K.dot(wi, wi) + w[6] * (1.0 - Ri[8])
-                          + w[7] * K.dot(Om, Om) + w[8] * de * de + w[9] * mn)
-        cost += quad_cost / n
-        R[b] = math.exp(-cost)
-        _terms(s, U[b], TGT[b], w, fhb, mmb, C[b], n)
+        c[0] = w[0] * K.dot(ex, ex)
+        c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
+        c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
+        c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
+        quad_terms(s, U[b], w, K.row(FH, b), K.row(MMAX, b), c, n, 1.0, 0.0)
+        R[b] = team_reward(c, w, ex, s[K.R0_ + 8])
+
+
+#: Indices (in ``REWARD_TERMS`` and in ``RewardConfig.weights()``) of the heading cost,
+#: the precision bonus and (weights only) the bonus widths in position and tilt.
+HEADING, PRECISION = 10, 11
+PRECISION_TILT, SIGMA, SIGMA_TILT = 12, 13, 14         # weights only
 
 
 @njit(**_JIT)
-def _terms(s, Ub, tgt, w, fhb, mmb, c, n):
-    """The named cost terms (``REWARD_TERMS``) of one system into ``c``; their sum is the
-    cost (to rounding: ``reward_rows`` computes it in its own order)."""
-    ex = K.sub(K.v3(s, K.X0), K.v3(tgt, 0))
-    c[0] = w[0] * K.dot(ex, ex)
-    c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
-    c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
-    c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
-    quad_terms(s, Ub, w, fhb, mmb, c, n)
-
-
-@njit(**_JIT)
-def quad_terms(s, Ub, w, fhb, mmb, c, n):
-    """The per-quad cost terms ``c[4:10]`` (link tilt and rate, quad tilt and rate, thrust
-    and moment effort), each averaged over the n quads."""
-    for k in range(4, 10):
+def quad_terms(s, Ub, w, fhb, mmb, c, n, cy, sy):
+    """The per-quad cost terms ``c[4:11]`` (link tilt and rate, quad tilt and rate, thrust
+    and moment effort, heading), each averaged over the n quads. The heading cost of quad
+    i is ``1 - h_i``, ``h_i = (tr_2 (Rz(psi)^T R_i)) / 2`` the mean of the first two diagonal
+    entries of its attitude relative to the yaw ``psi`` of the target (``cy, sy`` = cos psi,
+    sin psi; hover: psi = 0): ``1 - cos(yaw_i - psi)`` for a level quad, 0 at the target
+    heading, 2 (at most) facing the opposite way."""
+    for k in range(4, 11):
         c[k] = 0.0
     for i in range(n):
         o = K.PAYLOAD + K.QUAD * i
@@ -225,12 +230,34 @@ def quad_terms(s, Ub, w, fhb, mmb, c, n):
         mn = 0.0
         for k in range(3):
             mn += (Ub[i, 1 + k] / mmb[i, k]) ** 2
+        r = o + K.R_
+        h = 0.5 * (cy * (s[r] + s[r + 4]) + sy * (s[r + 3] - s[r + 1]))
         c[4] += w[4] * (1.0 - s[o + K.Q + 2]) / n
         c[5] += w[5] * K.dot(wi, wi) / n
-        c[6] += w[6] * (1.0 - s[o + K.R_ + 8]) / n
+        c[6] += w[6] * (1.0 - s[r + 8]) / n
         c[7] += w[7] * K.dot(Om, Om) / n
         c[8] += w[8] * de * de / n
         c[9] += w[9] * mn / n
+        c[HEADING] += w[HEADING] * (1.0 - h) / n
+
+
+@njit(**_JIT)
+def team_reward(c, w, ex, r22):
+    """``r = (exp(-cost) + bonus) / (1 + w_precision + w_precision_tilt)`` in (0, 1]:
+    ``cost`` the sum of the cost terms ``c[:PRECISION]``; ``bonus = w_precision
+    exp(-|ex|^2 / precision_sigma^2) + w_precision_tilt exp(-(1 - r22) / (1 - cos
+    precision_tilt_deg))`` (stored as ``c[PRECISION]``), ``ex`` the payload position error
+    (m), ``r22 = e3 . R0 e3`` the cosine of the payload's tilt: each part is 1/e of its peak
+    at the edge of its success band, and each pays on its own (a product would hide the
+    tilt's gradient while the position is off)."""
+    cost = 0.0
+    for k in range(PRECISION):
+        cost += c[k]
+    sig = w[SIGMA]
+    tilt = 1.0 - math.cos(math.radians(w[SIGMA_TILT]))
+    c[PRECISION] = (w[PRECISION] * math.exp(-K.dot(ex, ex) / (sig * sig))
+                    + w[PRECISION_TILT] * math.exp(-(1.0 - r22) / tilt))
+    return (math.exp(-cost) + c[PRECISION]) / (1.0 + w[PRECISION] + w[PRECISION_TILT])
 
 
 def _healthy(H, b, i):
@@ -462,6 +489,14 @@ class HoverTask(Task):
     def observe(self, v):
         return ((observe_rows, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
                                 v.global_state, v.quad_pos, v.quad_vel)),)
+
+    def reward_of(self, terms: dict) -> float:
+        """The reward from its named terms (``info["reward_terms"]``): ``(exp(-sum of the
+        costs) + precision) / (1 + w_precision + w_precision_tilt)`` (what the kernels
+        compute, for checks)."""
+        cost = sum(v for k, v in terms.items() if k != "precision")
+        w = self.config.reward
+        return (math.exp(-cost) + terms["precision"]) / (1.0 + w.w_precision + w.w_precision_tilt)
 
     def compute_reward(self, v):
         return ((reward_rows, (v.S, v.inputs, v.target, self._weights, v.hover_f, v.M_max,

@@ -68,7 +68,7 @@ from .. import fields as F
 from .. import kernel as K
 from ..config import ResetConfig, TaskOptions
 from .base import NON_FINITE
-from .hover import HoverTask, _JIT, quad_terms
+from .hover import HoverTask, _JIT, quad_terms, team_reward
 
 REFERENCES = ("circle", "figure_eight", "random")
 
@@ -261,11 +261,8 @@ def track_reward_rows(lo, hi, args):
         c[1] = w[1] * 0.5 * (3.0 - tr)
         c[2] = w[2] * K.dot(ev, ev)
         c[3] = w[3] * K.dot(Om0, Om0)
-        quad_terms(s, U[b], w, fhb, mmb, c, n)
-        cost = 0.0
-        for k in range(10):
-            cost += c[k]
-        R[b] = math.exp(-cost)
+        quad_terms(s, U[b], w, fhb, mmb, c, n, cy, sy)
+        R[b] = team_reward(c, w, ex, s[K.R0_ + 8])
 
 
 # ----------------------------------------------------------------------------- the task
