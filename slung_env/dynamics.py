@@ -38,6 +38,7 @@ removal of ``q . omega``). The error of the default step is reported by
 
 from __future__ import annotations
 
+import math
 import os
 
 import numpy as np
@@ -183,9 +184,10 @@ class SlungState:
 def _rows(state: SlungState, params: SystemParams) -> np.ndarray:
     if not isinstance(state, SlungState):
         raise TypeError(f"state must be a SlungState, got {type(state).__name__}")
-    if state.n != params.n:
+    D = 18 + 18 * params.n                      # params.state_dim, without the property call
+    if state.data.shape[-1] != D:
         raise ValueError(f"state has n={state.n} quads but params has n={params.n}")
-    return np.ascontiguousarray(state.data.reshape(-1, params.state_dim))
+    return np.ascontiguousarray(state.data.reshape(-1, D))
 
 
 def _checked_inputs(params: SystemParams, state: SlungState, f, M):
@@ -265,9 +267,9 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
     moments ``M`` (N m) held constant; re-projected onto SO(3) and S^2. Returns a new state.
     """
     dt = float(dt)
-    if not np.isfinite(dt) or dt <= 0.0:
+    if not (math.isfinite(dt) and dt > 0.0):
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
-    if int(substeps) != substeps or substeps < 1:
+    if substeps != 1 and (int(substeps) != substeps or substeps < 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     S = _rows(state, params)
     f, M = _checked_inputs(params, state, f, M)
@@ -280,7 +282,9 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
         S = kernel.step_copy(S, np.ascontiguousarray(f.reshape(B, n)),
                              np.ascontiguousarray(M.reshape(B, n, 3)), packed_params(params),
                              dt, int(substeps))
-    return SlungState.from_array(S.reshape(state.data.shape))
+    out = SlungState.__new__(SlungState)        # S is the kernel's fresh float64 array:
+    out.data = S.reshape(state.data.shape)      # no re-validation (from_array's checks)
+    return out
 
 
 def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:

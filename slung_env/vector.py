@@ -208,9 +208,9 @@ class _Batched:
         final = None
         if ended.size:
             obs_now = self._obs()
-            final_obs = np.zeros_like(obs_now)
+            final_obs = np.zeros(obs_now.shape, obs_now.dtype)      # calloc: no memset
             final_obs[ended] = obs_now[ended]
-            final_state = np.zeros_like(task.global_state)
+            final_state = np.zeros(task.global_state.shape, task.global_state.dtype)
             final_state[ended] = task.global_state[ended]
             final = (final_obs, final_state, _info(task, _reasons(task, truncated), ended),
                      ended_mask)
