@@ -222,3 +222,15 @@ def test_linear_lr_anneals_over_steps_or_the_wall_time_cap_whichever_ends_first(
     assert back(1.0) == 1e-3
     with pytest.raises(ValueError, match="lr"):
         LinearLR(0.0)
+
+
+def test_preset_and_action_mode_flags_reach_the_config(tmp_path, capsys):
+    from agents.training.cli import _train_parser
+    from agents.training.config_io import build_config
+
+    args = _train_parser().parse_args(["--preset", "realistic", "--action-mode", "ctbr"])
+    cfg = build_config(args)
+    assert cfg.realism.preset == "realistic" and cfg.action_mode == "ctbr"
+    assert cfg.realism.motor_tau > 0                      # the preset's values, not just its name
+    rc = main(["--preset", "bogus", "--out", str(tmp_path / "x"), "--no-progress"])
+    assert rc == 2 and "preset" in capsys.readouterr().err

@@ -68,6 +68,11 @@ def _train_parser() -> argparse.ArgumentParser:
                         "config's own); with --curriculum it is the starting scale")
     g.add_argument("--curriculum", type=float, default=0.0,
                    help="ramp the perturbation scale linearly to 1 over this fraction of training")
+    g.add_argument("--preset", default=None,
+                   help="realism preset for training and evaluation, e.g. realistic "
+                        "(slung_env.config.REALISM_PRESETS; docs/realism.md)")
+    g.add_argument("--action-mode", default=None,
+                   help="action abstraction: normalized (default), physical, ctbr, rotor_thrusts")
     g.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="any EnvConfig field, e.g. --set w_position=4 (repeatable; JSON values)")
     g = ap.add_argument_group("PPO (defaults: agents/training/hyperparams.json)")

@@ -42,6 +42,9 @@ def build_config(args) -> EnvConfig:
         over["control_hz"] = args.control_hz
     if args.episode_seconds is not None:
         over["episode_seconds"] = args.episode_seconds
+    for flag in ("preset", "action_mode"):
+        if getattr(args, flag, None) is not None:
+            over[flag] = getattr(args, flag)
     for item in args.set or []:
         if "=" not in item:
             raise GateError(f"--set expects FIELD=VALUE, got {item!r}")
