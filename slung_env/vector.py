@@ -493,12 +493,14 @@ class _SB3Adapter(VecEnv):
         if ended.size:
             final = self._obs()[ended_mask.repeat(k)] if k > 1 else self._obs()[ended]
             reasons = _reasons(task, truncated)
+            episode = getattr(task, "episode_info", None)   # e.g. engine_out's "lp" verdict
             j = 0
             for b in ended.tolist():
                 tl = bool(truncated[b])
+                extra = episode(b) if episode is not None else {}
                 for s in range(b * k, (b + 1) * k):
                     infos[s] = {"terminal_observation": final[j], "TimeLimit.truncated": tl,
-                                "reason": reasons[b]}
+                                "reason": reasons[b], **extra}
                     j += 1
             task.reset(ended)
         return self._obs().copy(), rewards, dones, infos

@@ -300,3 +300,27 @@ def test_vector_envs_carry_the_lp_verdict_per_system():
         for _ in range(5):
             obs, r, term, trunc, info = venv.step(np.zeros((3, 6, 4)))
         assert np.all(venv.task.health.min(axis=1) == 0.0)
+
+
+def test_sb3_vec_env_carries_the_lp_verdict_of_the_ended_episode():
+    """The SB3 parameter-sharing VecEnv puts the ended episode's verdict ("lp", as in the
+    PettingZoo info) into every one of its quads' terminal infos, before the reset draws a
+    new failure; running sub-envs keep empty infos."""
+    from slung_env.vector import SB3SharedVecEnv
+
+    venv = SB3SharedVecEnv(2, EnvConfig(task="engine_out", n=6, max_thrust=20.0,
+                                        failure_mode="release", failure_window=(0.02, 0.03),
+                                        episode_seconds=0.05))
+    venv.seed(3)
+    venv.reset()
+    want = [venv.task.episode_info(b)["lp"] for b in range(2)]
+    steps = venv.task.config.max_steps                # 5 at 100 Hz
+    for t in range(steps):
+        venv.step_async(np.zeros((12, 4)))
+        _, _, dones, infos = venv.step_wait()
+        if t < steps - 1:
+            assert not dones.any() and not any(infos)
+    assert dones.all()
+    for s, info in enumerate(infos):
+        assert info["TimeLimit.truncated"] and info["lp"] == want[s // 6]
+        assert info["lp"]["feasible"] in (True, False) and "required_thrust" in info["lp"]

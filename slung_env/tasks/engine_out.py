@@ -60,6 +60,7 @@ The reward is hover's, unchanged (the failed quad's per-quad terms are a constan
 policy cannot change).
 
 ``info["lp"]`` (the adapters built on ``TaskRow``: ``parallel_env``, ``env``, ``gym_env``;
+and ``SB3SharedVecEnv`` / ``SB3CentralVecEnv`` in the terminal info of each ended episode;
 the vector envs ``SlungVecEnv`` / ``SlungGymVectorEnv`` carry the same as per-system arrays
 ``lp_feasible``, ``lp_required_thrust``, ``lp_margin``, ``lp_margin_fraction``,
 ``failure_quad``, ``failure_time``): the static verdict of this episode's failure
