@@ -65,7 +65,8 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         now_tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
         upd = alive & finite
         pos_err[upd], tilt[upd] = now_err[upd], now_tilt[upd]
-        yaw[upd] = quad_yaw_deviation_deg(st.R[upd], _target_yaw(task)[upd])
+        if upd.any():
+            yaw[upd] = quad_yaw_deviation_deg(st.R[upd], _target_yaw(task)[upd])
         if err_hist is not None:
             err_hist[t, alive] = pos_err[alive]
         if t >= T - last:

@@ -201,6 +201,29 @@ def test_heading_cost_and_yaw_metric_follow_the_quads_yaw(psi):
                        atol=1e-9)
 
 
+def test_tilt_bonus_pays_inside_its_band_and_keeps_the_reward_bounded():
+    """With ``w_precision_tilt`` on, the bonus at the exact hover is w_precision +
+    w_precision_tilt (reward 1), and a payload tilted by precision_tilt_deg gets 1/e of
+    the tilt half."""
+    from slung_env.dynamics import SlungState
+
+    e = parallel_env(task="hover", n=3, w_precision_tilt=0.5)
+    e.reset(seed=0, options={"perturb": False})
+    _, rew, _, _, infos = e.step({a: np.zeros(4) for a in e.agents})
+    w = e.task.config.reward
+    assert math.isclose(infos["quad_0"]["reward_terms"]["precision"], 1.0, rel_tol=1e-6)
+    assert 0.99 < rew["quad_0"] <= 1.0
+    t = make_task(task="hover", n=3)
+    t.reset(seeds=[0], perturb=False)
+    st = SlungState.from_array(t.S[0].copy())
+    th = math.radians(w.precision_tilt_deg)
+    st.R0[...] = np.array([[1, 0, 0], [0, math.cos(th), -math.sin(th)], [0, math.sin(th), math.cos(th)]])
+    e.reset(seed=0, options={"state": st})
+    terms = e.task.reward_terms[0]
+    assert math.isclose(terms[e.task.REWARD_TERMS.index("precision")],
+                        w.w_precision + w.w_precision_tilt / math.e, rel_tol=1e-9)
+
+
 def test_reward_config_rejects_bad_weights_by_name():
     with pytest.raises(ValueError, match="w_heading"):
         EnvConfig(w_heading=-1.0)

@@ -254,9 +254,10 @@ def team_reward(c, w, ex, r22):
     for k in range(PRECISION):
         cost += c[k]
     sig = w[SIGMA]
-    tilt = 1.0 - math.cos(math.radians(w[SIGMA_TILT]))
-    c[PRECISION] = (w[PRECISION] * math.exp(-K.dot(ex, ex) / (sig * sig))
-                    + w[PRECISION_TILT] * math.exp(-(1.0 - r22) / tilt))
+    c[PRECISION] = w[PRECISION] * math.exp(-K.dot(ex, ex) / (sig * sig))
+    if w[PRECISION_TILT] > 0.0:                 # off by default: no work on the hot path
+        tilt = 1.0 - math.cos(math.radians(w[SIGMA_TILT]))
+        c[PRECISION] += w[PRECISION_TILT] * math.exp(-(1.0 - r22) / tilt)
     return (math.exp(-cost) + c[PRECISION]) / (1.0 + w[PRECISION] + w[PRECISION_TILT])
 
 
