@@ -58,12 +58,6 @@ def _put(m, o, v):
 
 
 @njit(**_JIT)
-def _put9(m, o, A):
-    for k in range(9):
-        m[o + k] = A[k]
-
-
-@njit(**_JIT)
 def sense_rows(lo, hi, args):
     """Measured states of rows [lo, hi) (``sensors.measure``: groups 0..5 = position,
     velocity, attitude, rate, link, link_rate; ``sig[g] = (noise std, on)``), through the
@@ -95,14 +89,14 @@ def sense_rows(lo, hi, args):
         if sig[1, 1] > 0:
             _put(m, K.V0, K.add(K.v3(s, K.V0), _e3(sig, 1, z, 3, bb, 3)))
         if sig[2, 1] > 0:
-            _put9(m, K.R0_, K.mm(K.m9(s, K.R0_), rodrigues9(_e3(sig, 2, z, 6, bb, 6))))
+            K.put9(m, K.R0_, K.mm(K.m9(s, K.R0_), rodrigues9(_e3(sig, 2, z, 6, bb, 6))))
         if sig[3, 1] > 0:
             _put(m, K.OM0, K.add(K.v3(s, K.OM0), _e3(sig, 3, z, 9, bb, 9)))
         for i in range(n):
             o = K.PAYLOAD + K.QUAD * i
             j = 12 + 12 * i
             if sig[2, 1] > 0:
-                _put9(m, o + K.R_, K.mm(K.m9(s, o + K.R_),
+                K.put9(m, o + K.R_, K.mm(K.m9(s, o + K.R_),
                                         rodrigues9(_e3(sig, 2, z, j + 6, bb, j + 6))))
             if sig[3, 1] > 0:
                 _put(m, o + K.OM, K.add(K.v3(s, o + K.OM), _e3(sig, 3, z, j + 9, bb, j + 9)))

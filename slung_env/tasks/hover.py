@@ -131,12 +131,6 @@ def _put3(out, o, v, s):
 
 
 @njit(**_JIT)
-def _put9(out, o, M):
-    for k in range(9):
-        out[o + k] = M[k]
-
-
-@njit(**_JIT)
 def observe_rows(lo, hi, args):
     """Per-quad observations and the global state of rows [lo, hi) (not NON_FINITE ones)."""
     S, An, P, TGT, code, O, G, X, V = args
@@ -151,14 +145,14 @@ def observe_rows(lo, hi, args):
         Om0 = K.v3(s, K.OM0)
         _put3(gst, G_POS, ex, 1.0 / POS_SCALE)
         _put3(gst, G_VEL, v0, 1.0 / VEL_SCALE)
-        _put9(gst, G_ATT, R0)
+        K.put9(gst, G_ATT, R0)
         _put3(gst, G_RATE, Om0, 1.0 / RATE0_SCALE)
         for i in range(n):
             o = K.PAYLOAD + K.QUAD * i
             g = G_QUADS + G_QUAD * i
             _put3(gst, g + G_LINK, K.v3(s, o + K.Q), 1.0)
             _put3(gst, g + G_LRATE, K.v3(s, o + K.W), 1.0 / RATE0_SCALE)
-            _put9(gst, g + G_QATT, K.m9(s, o + K.R_))
+            K.put9(gst, g + G_QATT, K.m9(s, o + K.R_))
             _put3(gst, g + G_QRATE, K.v3(s, o + K.OM), 1.0 / QUAD_RATE_SCALE)
             for k in range(4):
                 gst[g + G_ACT + k] = An[b, i, k]
@@ -167,11 +161,11 @@ def observe_rows(lo, hi, args):
             o = K.PAYLOAD + K.QUAD * i
             _put3(ob, O_POS, ex, 1.0 / POS_SCALE)
             _put3(ob, O_VEL, v0, 1.0 / VEL_SCALE)
-            _put9(ob, O_ATT, R0)
+            K.put9(ob, O_ATT, R0)
             _put3(ob, O_RATE, Om0, 1.0 / RATE0_SCALE)
             _put3(ob, O_LINK, K.mtv(R0, K.v3(s, o + K.Q)), 1.0)
             _put3(ob, O_LRATE, K.mtv(R0, K.v3(s, o + K.W)), 1.0 / RATE0_SCALE)
-            _put9(ob, O_QATT, K.mtm(R0, K.m9(s, o + K.R_)))
+            K.put9(ob, O_QATT, K.mtm(R0, K.m9(s, o + K.R_)))
             _put3(ob, O_QRATE, K.v3(s, o + K.OM), 1.0 / QUAD_RATE_SCALE)
             _put3(ob, O_RHO, K.v3(p, K.PQUADS + K.PQUAD * i + K.PRHO), 1.0 / POS_SCALE)
             for k in range(4):
