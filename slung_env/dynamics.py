@@ -46,6 +46,7 @@ import numpy as np
 from . import kernel
 from . import fields as _L
 from .params import SystemParams
+from .threads import run_ranges
 
 #: Default integrator step (s): the env's default physics step (100 Hz control, 2 substeps).
 DEFAULT_DT = 0.005
@@ -240,7 +241,7 @@ def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: in
     """
     B = S.shape[0]
     if B >= PARALLEL_MIN_BATCH:
-        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached)
+        run_ranges(kernel.step_range, B, (S, U, P, dt, substeps, wrench, attached))
     else:
         kernel.step_serial(S, U, P, dt, substeps, wrench, attached)
 
@@ -255,12 +256,6 @@ def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
     advance(S, U, packed_params(params), dt, substeps)
 
 
-def _nchunks(B: int) -> int:
-    import numba
-
-    return max(1, min(B, 8 * numba.get_num_threads()))
-
-
 def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
          substeps: int = 1) -> SlungState:
     """The state after ``substeps`` RK4 steps of ``dt`` (s) with thrusts ``f`` (N) and
@@ -271,6 +266,19 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
     if substeps != 1 and (int(substeps) != substeps or substeps < 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    data = state.data if isinstance(state, SlungState) else None
+    if data is not None and data.ndim == 1 and data.shape[0] == 18 + 18 * params.n:
+        # one system: one compiled call on the 1-D arrays (no reshapes, no packing here)
+        n = params.n
+        f = np.asarray(f, dtype=np.float64)
+        M = np.asarray(M, dtype=np.float64)
+        if f.shape != (n,):
+            raise ValueError(f"f must have shape {(n,)}, got {f.shape}")
+        if M.shape != (n, 3):
+            raise ValueError(f"M must have shape {(n, 3)}, got {M.shape}")
+        out = SlungState.__new__(SlungState)
+        out.data = kernel.step_copy1(data, f, M, packed_params(params), dt, int(substeps))
+        return out
     S = _rows(state, params)
     f, M = _checked_inputs(params, state, f, M)
     n = params.n

@@ -724,6 +724,30 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None):
 
 
 @njit(**_JIT)
+def step_copy1(s0, f, M, P, dt, substeps):
+    """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
+    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``)."""
+    n = f.shape[0]
+    S = np.empty((1, s0.shape[0]))
+    for j in range(s0.shape[0]):
+        S[0, j] = s0[j]
+    U = np.empty((1, n, 4))
+    for i in range(n):
+        U[0, i, 0] = f[i]
+        for k in range(3):
+            U[0, i, 1 + k] = M[i, k]
+    _step_blocks(S, U, P, dt, substeps, None, None, 0, 1)
+    return S[0]
+
+
+@njit(nogil=True, **_JIT)
+def step_range(lo, hi, S, U, P, dt, substeps, E=None, A=None):
+    """``step_serial`` of rows [lo, hi) only, without the GIL: one thread's share of a batch
+    (``slung_env.threads.run_ranges``; ``dynamics.advance`` on large batches)."""
+    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi)
+
+
+@njit(**_JIT)
 def step_copy(S0, f, M, P, dt, substeps):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
     moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy."""
@@ -741,8 +765,9 @@ def step_copy(S0, f, M, P, dt, substeps):
 
 @njit(parallel=True, **_JIT)
 def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
-    """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
-    bounds on whole blocks of LANES systems)."""
+    """Same as ``step_serial``, rows split in ``nchunks`` chunks over numba's threads
+    (chunk bounds on whole blocks of LANES systems). ``dynamics.advance`` runs
+    ``step_range`` on Python threads instead (``slung_env.threads``: faster here)."""
     nb = (S.shape[0] + LANES - 1) // LANES
     for c in prange(nchunks):
         lo = min(S.shape[0], LANES * ((c * nb) // nchunks))

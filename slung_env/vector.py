@@ -51,6 +51,7 @@ from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from . import fields as F
+from .buffers import Recycler
 from .config import EnvConfig
 from .spaces import action_box, central_action_box, observation_box, state_box
 from .tasks import make_task
@@ -131,22 +132,26 @@ def _reasons(task: Task, truncated: np.ndarray | None = None) -> np.ndarray:
     return table[code]
 
 
-def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> dict:
+def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None,
+          rec: Recycler | None = None) -> dict:
     """Per-system info arrays (copies), the PettingZoo env's per-agent infos stacked. With
     ``rows``, only those rows are filled (the others are zero / ""), which costs O(rows).
     Where the state blew up (``non_finite``) the payload position is the last finite one,
-    as in the PettingZoo env."""
+    as in the PettingZoo env. ``rec``: the ``Recycler`` the copies come from (the
+    ``rows`` form uses ``np.zeros``: fresh zero pages cost only where rows are written)."""
+    rec = _FRESH if rec is None else rec
     B = task.B
     if rows is None:
-        x0 = task.S[:, _X0].copy()
+        x0 = rec.copy(task.S[:, _X0])
         blown = task.code == NON_FINITE
         if blown.any():
             x0[blown] = (task.global_state[blown, _GPOS].astype(np.float64)
                          + task.target[blown])
-        return {"reason": reasons, "tensions": task.tensions.copy(),
-                "thrusts": task.inputs[:, :, 0].copy(), "moments": task.inputs[:, :, 1:].copy(),
-                "quad_positions": task.quad_pos.copy(), "payload_position": x0,
-                "reward_terms": task.reward_terms.copy(), **_task_info(task, None)}
+        return {"reason": reasons, "tensions": rec.copy(task.tensions),
+                "thrusts": rec.copy(task.inputs[:, :, 0]),
+                "moments": rec.copy(task.inputs[:, :, 1:]),
+                "quad_positions": rec.copy(task.quad_pos), "payload_position": x0,
+                "reward_terms": rec.copy(task.reward_terms), **_task_info(task, None)}
     part = _info(_Rows(task, rows), reasons[rows])
     out = {}
     for k, v in part.items():
@@ -155,6 +160,17 @@ def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> di
         out[k] = full
     out.update(_task_info(task, rows))
     return out
+
+
+class _Fresh:
+    """``Recycler.copy`` with a new array every time (callers without a recycler)."""
+
+    @staticmethod
+    def copy(a):
+        return a.copy()
+
+
+_FRESH = _Fresh()
 
 
 def _task_info(task, rows) -> dict:
@@ -192,6 +208,14 @@ class _Batched:
     def _obs(self) -> np.ndarray:
         raise NotImplementedError
 
+    @property
+    def _rec(self) -> Recycler:
+        """Where the step's result arrays come from (``slung_env.buffers``)."""
+        rec = self.__dict__.get("_recycler")
+        if rec is None:
+            rec = self.__dict__["_recycler"] = Recycler()
+        return rec
+
     def _reset(self, seed, options):
         _reset_task(self.task, seed, options)
         self._needs_reset = False
@@ -200,23 +224,24 @@ class _Batched:
     def _step(self, actions):
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
-        task = self.task
+        task, rec = self.task, self._rec
         terminated, truncated = task.step(actions)
-        reward = task.reward.copy()
+        reward = rec.copy(task.reward)
         ended_mask = terminated | truncated
         ended = np.flatnonzero(ended_mask)
         final = None
         if ended.size:
             obs_now = self._obs()
-            final_obs = np.zeros(obs_now.shape, obs_now.dtype)      # calloc: no memset
+            # np.zeros, not the recycler: fresh zero pages cost only where rows are written
+            final_obs = np.zeros(obs_now.shape, obs_now.dtype)
             final_obs[ended] = obs_now[ended]
             final_state = np.zeros(task.global_state.shape, task.global_state.dtype)
             final_state[ended] = task.global_state[ended]
             final = (final_obs, final_state, _info(task, _reasons(task, truncated), ended),
                      ended_mask)
             task.reset(ended)
-        return (self._obs().copy(), reward, terminated, truncated,
-                _info(task, _reasons(task)), final)
+        return (rec.copy(self._obs()), reward, terminated, truncated,
+                _info(task, _reasons(task), rec=rec), final)
 
 
 # --------------------------------------------------------------------------- SlungVecEnv
@@ -435,6 +460,7 @@ class _SB3Adapter(VecEnv):
         self._actions = None
         self._needs_reset = True
         self._info_pool: list[dict] = [{} for _ in range(self.num_envs)]
+        self._rec = Recycler()          # the observations handed out (slung_env.buffers)
 
     # --- subclass hooks
     def _spaces(self):
@@ -503,7 +529,11 @@ class _SB3Adapter(VecEnv):
                                 "reason": reasons[b], **extra}
                     j += 1
             task.reset(ended)
-        return self._obs().copy(), rewards, dones, infos
+        return self._obs_out(), rewards, dones, infos
+
+    def _obs_out(self) -> np.ndarray:
+        """A copy of the observations (from ``_rec``) for the caller."""
+        return self._rec.copy(self._obs())
 
     def _step_infos(self) -> list[dict]:
         """A new list of ``num_envs`` empty info dicts for one step.
@@ -606,12 +636,23 @@ class SB3MAPPOVecEnv(SB3SharedVecEnv):
     def _obs(self):
         return mappo_observations(self.task)
 
+    def _obs_out(self):
+        t = self.task
+        return mappo_observations(t, self._rec.empty((t.B * t.n, t.obs_dim + t.state_dim),
+                                                     np.float32))
 
-def mappo_observations(task: Task) -> np.ndarray:
+
+def mappo_observations(task: Task, out: np.ndarray | None = None) -> np.ndarray:
     """``[obs_i | state]`` of every (system b, quad i), row ``b n + i``: (B n, obs_dim +
-    state_dim) float32, a new array (``SB3MAPPOVecEnv``'s observation)."""
-    state = np.broadcast_to(task.global_state[:, None, :], (task.B, task.n, task.state_dim))
-    return np.concatenate([task.obs, state], axis=2).reshape(task.B * task.n, -1)
+    state_dim) float32 (``SB3MAPPOVecEnv``'s observation), in ``out`` if given, else a new
+    array."""
+    B, n = task.B, task.n
+    if out is None:
+        out = np.empty((B * n, task.obs_dim + task.state_dim), np.float32)
+    o = out.reshape(B, n, -1)
+    o[:, :, :task.obs_dim] = task.obs
+    o[:, :, task.obs_dim:] = task.global_state[:, None, :]
+    return out
 
 
 class SB3CentralVecEnv(_SB3Adapter):

@@ -12,6 +12,7 @@ point, u_i = -f_i R_i e3.
 from __future__ import annotations
 
 import itertools
+import threading
 
 import numpy as np
 import pytest
@@ -20,7 +21,7 @@ from scipy.spatial.transform import Rotation
 
 from agents.constant_thrust import hover_check
 from slung_env import dynamics as dyn
-from slung_env import kernel
+from slung_env import kernel, threads
 from slung_env.dynamics import SlungState
 from slung_env.params import SystemParams, box_inertia
 
@@ -555,21 +556,25 @@ def test_step_packed_serial_and_parallel_paths_bitwise(which, monkeypatch):
     f, M = random_inputs(p, rng, batch=B)
     U = packed_inputs(f, M)
     calls = {"serial": 0, "parallel": 0}
-    real_serial, real_parallel = kernel.step_serial, kernel.step_parallel
+    real_serial, real_range = kernel.step_serial, kernel.step_range
+    lock = threading.Lock()
 
     def spy_serial(*a):
         calls["serial"] += 1
         return real_serial(*a)
 
-    def spy_parallel(*a):
-        calls["parallel"] += 1
-        return real_parallel(*a)
+    def spy_range(*a):                  # one call per thread's range (slung_env.threads)
+        with lock:
+            calls["parallel"] += 1
+        return real_range(*a)
 
     monkeypatch.setattr(kernel, "step_serial", spy_serial)
-    monkeypatch.setattr(kernel, "step_parallel", spy_parallel)
+    monkeypatch.setattr(kernel, "step_range", spy_range)
     S = st.data.copy()
     dyn.step_packed(p, S, U, 0.005, substeps=4)
-    assert calls[which] == 1 and calls["serial" if which == "parallel" else "parallel"] == 0
+    expected = len(threads.ranges(B, threads.threads())) if which == "parallel" else 1
+    assert calls[which] == expected
+    assert calls["serial" if which == "parallel" else "parallel"] == 0
     calls["serial"] = 0
     for b in range(B):                                     # one row at a time (serial path)
         s = st.data[b:b + 1].copy()

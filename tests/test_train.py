@@ -154,6 +154,33 @@ def test_gate_refuses_drifting_hover_action():
                                       verbose=False)["physics"].values()) < 1e-10
 
 
+@pytest.mark.parametrize("mode", ["normalized", "ctbr"])
+def test_gate_passes_the_realistic_preset_in_still_air(mode):
+    """``--preset realistic`` trains: the gate's rollout runs without the wind, pushes,
+    randomisation and noise (they move the hover on purpose), keeping the motor lag,
+    latencies and the action mode, and a mis-mapped hover action still fails it."""
+    from agents.training.gate import undisturbed
+
+    cfg = EnvConfig(n=3, preset="realistic", action_mode=mode)
+    calm = undisturbed(cfg).realism
+    assert calm.active and calm.motor_tau == cfg.realism.motor_tau and calm.obs_latency == 1
+    assert not (calm.wind_on or calm.push_on or calm.randomization_on)
+    assert calm.noise_position == 0 and calm.bias_link == 0 and cfg.realism.wind_on
+    drift = equilibrium_gate(cfg, duration=1.0, verbose=False)
+    assert max(drift["task"].values()) < TASK_HOVER_TOL
+
+    class Biased(Policy):
+        name = "biased"
+
+        def act_task(self, task):
+            a = np.zeros((task.B, task.n, 4))
+            a[..., 0] = 1e-3
+            return a
+
+    with pytest.raises(GateError, match="drift"):
+        equilibrium_gate(cfg, duration=1.0, policy=Biased(), verbose=False)
+
+
 def test_gate_refuses_invalid_set_value(tmp_path, capsys):
     rc = main(["--set", "thrust_ratio=0.5", "--out", str(tmp_path / "x"), "--no-progress"])
     assert rc == 2 and "thrust_ratio" in capsys.readouterr().err

@@ -113,6 +113,9 @@ def _eval_parser() -> argparse.ArgumentParser:
     ap.add_argument("--no-baselines", action="store_true")
     ap.add_argument("--task", default=None,
                     help="evaluate on this registered task (default: the run's own task)")
+    ap.add_argument("--preset", default=None,
+                    help="evaluate under this realism preset, e.g. realistic (default: the run's "
+                         "own realism); the results go to their own eval_*.json")
     return ap
 
 
@@ -140,7 +143,7 @@ def main(argv=None) -> int:
 
         torch.set_num_threads(1)
         return run_eval(a.dir, a.episodes, a.seed, a.json, gif=a.gif, baselines=not a.no_baselines,
-                        task=a.task)
+                        task=a.task, preset=a.preset)
     if argv and argv[0] == "export":
         a = _export_parser().parse_args(argv[1:])
         from .export import export_run

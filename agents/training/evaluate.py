@@ -62,8 +62,10 @@ def evaluate_all(ppo_policy, config: EnvConfig, episodes: int, seed: int,
 
 
 def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_path=None,
-             gif: bool = False, baselines: bool = True, task: str | None = None) -> int:
-    """Evaluate the run directory ``directory`` (on its own task, or on ``task``); write the
+             gif: bool = False, baselines: bool = True, task: str | None = None,
+             preset: str | None = None) -> int:
+    """Evaluate the run directory ``directory`` (on its own task, or on ``task``; with its own
+    realism, or under the realism ``preset``, e.g. a policy trained without it); write the
     results (default ``directory/eval.json``) and optionally ``episode.gif``. Returns an
     exit status."""
     from agents.ppo import PPOPolicy
@@ -81,12 +83,21 @@ def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_pa
         except ValueError as exc:
             print(f"--task {task}: {exc}", file=sys.stderr)
             return 2
+    own_preset = config.realism.preset
+    if preset is not None and preset != own_preset:
+        try:
+            config = config.replace(preset=preset).check()
+        except ValueError as exc:
+            print(f"--preset {preset}: {exc}", file=sys.stderr)
+            return 2
     policy = PPOPolicy.load(directory)
     results = evaluate_all(policy, config, episodes, seed, baselines=baselines)
     # the run's recorded eval.json holds the protocol's own evaluation only; any other gets
     # a file of its own (never silently replacing the published numbers)
-    protocol = episodes == 100 and seed == EVAL_SEED and task in (None, meta["env"].get("task", "hover"))
-    default = "eval.json" if protocol else f"eval_{config.task}_seed{seed}_episodes{episodes}.json"
+    protocol = (episodes == 100 and seed == EVAL_SEED and preset in (None, own_preset)
+                and task in (None, meta["env"].get("task", "hover")))
+    tag = config.task if preset in (None, own_preset) else f"{config.task}_{preset}"
+    default = "eval.json" if protocol else f"eval_{tag}_seed{seed}_episodes{episodes}.json"
     path = json_path or os.path.join(directory, default)
     write_json(path, results)
     print(f"wrote {path}")

@@ -15,6 +15,28 @@ class GateError(Exception):
     """The configuration must not be trained on (invalid, or not in equilibrium)."""
 
 
+#: Realism fields that move a hover on purpose (zeroed by ``undisturbed``).
+_DISTURBING = ("push_rate", "payload_mass_range", "payload_inertia_range", "com_offset_range",
+               "link_length_range", "quad_mass_range", "thrust_coeff_range",
+               "motor_tau_range") + tuple(f"{k}_{g}" for k in ("noise", "bias") for g in (
+                   "position", "velocity", "attitude", "rate", "link", "link_rate"))
+
+
+def undisturbed(config):
+    """``config`` without wind, pushes, domain randomisation and sensor noise or bias, so
+    that an exact hover must hold (drag, motor lag, latencies and the action mode are kept:
+    at an exact hover in still air they change nothing, and the gate checks them)."""
+    import dataclasses
+
+    r = config.realism
+    if not r.active:
+        return config
+    calm = dataclasses.replace(r, wind_mean=(0.0, 0.0, 0.0), turbulence_sigma=(0.0, 0.0, 0.0),
+                               **{k: 0 if k == "push_rate" or "range" in k else 0.0
+                                  for k in _DISTURBING})
+    return config.replace(realism=calm)
+
+
 def equilibrium_gate(config, duration: float | None = None, tol: float | None = None,
                      task_tol: float = TASK_HOVER_TOL, policy=None, verbose: bool = True) -> dict:
     """Check the constant-thrust hover equilibrium of ``config``; raise ``GateError`` if not.
@@ -27,6 +49,9 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
        attitudes (rad) from the start; it must stay below ``task_tol`` and not terminate.
        A task with scheduled disturbances (``engine_out``'s failure) runs without them
        (its ``disable_disturbances()``): the gate checks the hover, not the scenario.
+       Likewise the realism models that move the hover on purpose (wind, pushes,
+       randomised parameters, sensor noise and bias: ``undisturbed``) are off in this
+       rollout; the action abstraction, motor lag and latencies stay on.
     Returns the drifts.
     """
     from agents.constant_thrust import HOVER_TOL, ConstantThrustPolicy, hover_check
@@ -47,10 +72,10 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
                         f"(drift {max(res.max_drift.values()):.3e} >= tolerance {tol:.0e})")
 
     policy = ConstantThrustPolicy() if policy is None else policy
-    task = make_task(config, 1)
-    undisturbed = getattr(task, "disable_disturbances", None)   # e.g. engine_out's failure
-    if undisturbed is not None:
-        undisturbed()
+    task = make_task(undisturbed(config), 1)
+    disable = getattr(task, "disable_disturbances", None)   # e.g. engine_out's failure
+    if disable is not None:
+        disable()
     task.reset(perturb=False)
     policy.reset(task)
     steps = int(round(duration * config.control_hz))

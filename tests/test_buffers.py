@@ -1,0 +1,96 @@
+"""``slung_env.buffers.Recycler``: an array is handed out again only when nothing holds it,
+so the vector envs' results keep the semantics of new arrays."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from slung_env.buffers import Recycler
+from slung_env.config import EnvConfig
+from slung_env.vector import SB3MAPPOVecEnv, SlungVecEnv, mappo_observations
+
+
+def test_released_array_is_reused_held_one_is_not():
+    rec = Recycler(keep=3)
+    a = rec.empty((4, 5), np.float32)
+    addr = a.ctypes.data
+    del a
+    b = rec.empty((4, 5), np.float32)
+    assert b.ctypes.data == addr                          # released: the same memory again
+    c = rec.empty((4, 5), np.float32)
+    assert c.ctypes.data != b.ctypes.data                 # b is held
+    view = c[1:]                                          # a view holds its base
+    del c
+    d = rec.empty((4, 5), np.float32)
+    assert not np.shares_memory(d, view) and not np.shares_memory(d, b)
+    assert rec.empty((4, 5), np.float64).dtype == np.float64   # per (shape, dtype)
+
+
+def test_copy_and_zeros_and_bounded_pool():
+    rec = Recycler(keep=2)
+    src = np.arange(12.0).reshape(3, 4)
+    held = [rec.copy(src) for _ in range(5)]              # all held: five distinct arrays
+    assert all(np.array_equal(h, src) for h in held)
+    assert len({h.ctypes.data for h in held}) == 5
+    assert len(rec._pools[((3, 4), np.dtype(np.float64))]) == 2     # at most keep remembered
+    held.clear()
+    z = rec.zeros((3, 4), np.float64)
+    assert not z.any()
+    with pytest.raises(ValueError, match="keep"):
+        Recycler(keep=0)
+
+
+def test_vector_env_results_stay_valid_while_held():
+    """A kept observation is never overwritten by later steps; a released one is recycled."""
+    env = SlungVecEnv(8, EnvConfig(n=3))
+    obs0, _ = env.reset(seed=0)
+    a = np.zeros((8, 3, 4), np.float32)
+    kept = []
+    for _ in range(5):
+        obs, r, *_ , info = env.step(a)
+        kept.append((obs, obs.copy(), info["tensions"], info["tensions"].copy(), r, r.copy()))
+    for o, oc, t, tc, r, rc in kept:
+        np.testing.assert_array_equal(o, oc)
+        np.testing.assert_array_equal(t, tc)
+        np.testing.assert_array_equal(r, rc)
+    kept.clear()
+    first = env.step(a)[0].ctypes.data
+    assert env.step(a)[0].ctypes.data == first            # released each step: recycled
+
+
+def test_mappo_observations_into_a_buffer():
+    env = SB3MAPPOVecEnv(4, EnvConfig(n=3))
+    env.seed(0)
+    o = env.reset()
+    out = np.full_like(o, np.nan)
+    assert mappo_observations(env.task, out) is out
+    np.testing.assert_array_equal(out, mappo_observations(env.task))
+    env.step_async(np.zeros((12, 4), np.float32))
+    o1 = env.step_wait()[0]
+    np.testing.assert_array_equal(o1, mappo_observations(env.task))
+
+
+def test_thread_ranges_cover_the_batch_on_block_bounds():
+    from slung_env import kernel, threads
+
+    for B, parts in ((1, 2), (7, 2), (8, 3), (4097, 2), (300, 16)):
+        rs = threads.ranges(B, parts)
+        assert rs[0][0] == 0 and rs[-1][1] == B and len(rs) <= parts
+        assert all(a[1] == b[0] for a, b in zip(rs, rs[1:]))
+        assert all(lo % kernel.LANES == 0 and hi > lo for lo, hi in rs)
+
+
+def test_run_ranges_raises_a_worker_error_after_all_ranges_ran():
+    from slung_env import threads
+
+    seen = []
+
+    def fn(lo, hi):
+        seen.append((lo, hi))
+        if lo > 0:
+            raise RuntimeError("worker failed")
+
+    with pytest.raises(RuntimeError, match="worker failed"):
+        threads.run_ranges(fn, 64, (), parts=2)
+    assert sorted(seen) == threads.ranges(64, 2)
