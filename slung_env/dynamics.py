@@ -46,7 +46,6 @@ import numpy as np
 from . import kernel
 from . import fields as _L
 from .params import SystemParams
-from .threads import run_ranges
 
 #: Default integrator step (s): the env's default physics step (100 Hz control, 2 substeps).
 DEFAULT_DT = 0.005
@@ -241,7 +240,7 @@ def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: in
     """
     B = S.shape[0]
     if B >= PARALLEL_MIN_BATCH:
-        run_ranges(kernel.step_range, B, (S, U, P, dt, substeps, wrench, attached))
+        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached)
     else:
         kernel.step_serial(S, U, P, dt, substeps, wrench, attached)
 
@@ -254,6 +253,12 @@ def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
     ``U`` (B, n, 4) holds ``(f_i, M_i)`` per quad, C-contiguous float64.
     """
     advance(S, U, packed_params(params), dt, substeps)
+
+
+def _nchunks(B: int) -> int:
+    import numba
+
+    return max(1, min(B, 8 * numba.get_num_threads()))
 
 
 def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,

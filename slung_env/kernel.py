@@ -740,13 +740,6 @@ def step_copy1(s0, f, M, P, dt, substeps):
     return S[0]
 
 
-@njit(nogil=True, **_JIT)
-def step_range(lo, hi, S, U, P, dt, substeps, E=None, A=None):
-    """``step_serial`` of rows [lo, hi) only, without the GIL: one thread's share of a batch
-    (``slung_env.threads.run_ranges``; ``dynamics.advance`` on large batches)."""
-    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi)
-
-
 @njit(**_JIT)
 def step_copy(S0, f, M, P, dt, substeps):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
@@ -765,9 +758,8 @@ def step_copy(S0, f, M, P, dt, substeps):
 
 @njit(parallel=True, **_JIT)
 def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
-    """Same as ``step_serial``, rows split in ``nchunks`` chunks over numba's threads
-    (chunk bounds on whole blocks of LANES systems). ``dynamics.advance`` runs
-    ``step_range`` on Python threads instead (``slung_env.threads``: faster here)."""
+    """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
+    bounds on whole blocks of LANES systems)."""
     nb = (S.shape[0] + LANES - 1) // LANES
     for c in prange(nchunks):
         lo = min(S.shape[0], LANES * ((c * nb) // nchunks))

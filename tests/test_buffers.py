@@ -70,27 +70,3 @@ def test_mappo_observations_into_a_buffer():
     o1 = env.step_wait()[0]
     np.testing.assert_array_equal(o1, mappo_observations(env.task))
 
-
-def test_thread_ranges_cover_the_batch_on_block_bounds():
-    from slung_env import kernel, threads
-
-    for B, parts in ((1, 2), (7, 2), (8, 3), (4097, 2), (300, 16)):
-        rs = threads.ranges(B, parts)
-        assert rs[0][0] == 0 and rs[-1][1] == B and len(rs) <= parts
-        assert all(a[1] == b[0] for a, b in zip(rs, rs[1:]))
-        assert all(lo % kernel.LANES == 0 and hi > lo for lo, hi in rs)
-
-
-def test_run_ranges_raises_a_worker_error_after_all_ranges_ran():
-    from slung_env import threads
-
-    seen = []
-
-    def fn(lo, hi):
-        seen.append((lo, hi))
-        if lo > 0:
-            raise RuntimeError("worker failed")
-
-    with pytest.raises(RuntimeError, match="worker failed"):
-        threads.run_ranges(fn, 64, (), parts=2)
-    assert sorted(seen) == threads.ranges(64, 2)

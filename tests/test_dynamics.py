@@ -12,7 +12,6 @@ point, u_i = -f_i R_i e3.
 from __future__ import annotations
 
 import itertools
-import threading
 
 import numpy as np
 import pytest
@@ -21,7 +20,7 @@ from scipy.spatial.transform import Rotation
 
 from agents.constant_thrust import hover_check
 from slung_env import dynamics as dyn
-from slung_env import kernel, threads
+from slung_env import kernel
 from slung_env.dynamics import SlungState
 from slung_env.params import SystemParams, box_inertia
 
@@ -556,25 +555,21 @@ def test_step_packed_serial_and_parallel_paths_bitwise(which, monkeypatch):
     f, M = random_inputs(p, rng, batch=B)
     U = packed_inputs(f, M)
     calls = {"serial": 0, "parallel": 0}
-    real_serial, real_range = kernel.step_serial, kernel.step_range
-    lock = threading.Lock()
+    real_serial, real_parallel = kernel.step_serial, kernel.step_parallel
 
     def spy_serial(*a):
         calls["serial"] += 1
         return real_serial(*a)
 
-    def spy_range(*a):                  # one call per thread's range (slung_env.threads)
-        with lock:
-            calls["parallel"] += 1
-        return real_range(*a)
+    def spy_parallel(*a):
+        calls["parallel"] += 1
+        return real_parallel(*a)
 
     monkeypatch.setattr(kernel, "step_serial", spy_serial)
-    monkeypatch.setattr(kernel, "step_range", spy_range)
+    monkeypatch.setattr(kernel, "step_parallel", spy_parallel)
     S = st.data.copy()
     dyn.step_packed(p, S, U, 0.005, substeps=4)
-    expected = len(threads.ranges(B, threads.threads())) if which == "parallel" else 1
-    assert calls[which] == expected
-    assert calls["serial" if which == "parallel" else "parallel"] == 0
+    assert calls[which] == 1 and calls["serial" if which == "parallel" else "parallel"] == 0
     calls["serial"] = 0
     for b in range(B):                                     # one row at a time (serial path)
         s = st.data[b:b + 1].copy()
@@ -599,3 +594,22 @@ def test_parallel_kernel_equals_serial_kernel_large_batch():
         S2[...] = st.data
         kernel.step_parallel(S2, U, P, 0.005, 2, nchunks)
         assert np.array_equal(S1, S2), nchunks
+
+
+def test_unbatched_step_is_the_batched_step_bitwise():
+    """``step`` of an unbatched state takes its own one-call path; it must give the batch
+    path's numbers exactly, return a new state, and name a wrong input."""
+    rng = np.random.default_rng(97)
+    for n in (1, 3, 6):
+        p = random_params(rng, n)
+        st = random_state(p, rng, rate=2.0)
+        f, M = random_inputs(p, rng)
+        one = dyn.step(p, st, f, M, 0.004, substeps=3)
+        batch = dyn.step(p, SlungState.from_array(st.data[None]), f[None], M[None], 0.004,
+                         substeps=3)
+        assert one.data.shape == st.data.shape and not np.shares_memory(one.data, st.data)
+        assert np.array_equal(one.data, batch.data[0])
+        with pytest.raises(ValueError, match="f must have shape"):
+            dyn.step(p, st, f[:-1], M, 0.004)
+        with pytest.raises(ValueError, match="M must have shape"):
+            dyn.step(p, st, f, M[..., :2], 0.004)

@@ -121,6 +121,21 @@ def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path
     assert abs(ppo["success_rate"] - p) <= 3 * sigma + 1e-9, (ppo["success_rate"], p)
 
 
+def test_eval_under_a_preset_writes_its_own_file(tmp_path, capsys):
+    """``train.py eval DIR --preset realistic``: the policy meets the preset's wind, noise and
+    latencies (different episodes from its own env), into a file of its own; a bad preset
+    is refused naming the parameter."""
+    directory = os.path.join(ROOT, "agents", "pretrained", "shared_n3")
+    plain, windy = tmp_path / "plain.json", tmp_path / "windy.json"
+    assert main(["eval", directory, "--episodes", "2", "--no-baselines", "--json", str(plain)]) == 0
+    assert main(["eval", directory, "--episodes", "2", "--no-baselines", "--preset", "realistic",
+                 "--json", str(windy)]) == 0
+    a, b = (json.loads(f.read_text())["ppo_shared"] for f in (plain, windy))
+    assert a["mean_return"] != b["mean_return"]
+    assert main(["eval", directory, "--episodes", "1", "--preset", "gale"]) == 2
+    assert "preset" in capsys.readouterr().err
+
+
 # ---------------------------------------------------------------------------- equilibrium gate
 def test_gate_refuses_payload_outside_attachment_hull(tmp_path, capsys):
     p = SystemParams.paper_example(3).to_dict()
