@@ -57,8 +57,10 @@ def train_run(flags: list, out: str, seed: int) -> dict:
     with open(os.path.join(out, "eval_log.json")) as fh:
         log = json.load(fh)
     with open(os.path.join(out, "eval.json")) as fh:
-        final = json.load(fh)["ppo_shared"]
-    return {"flags": flags, "seed": seed, "command_s": round(wall, 1),
+        evals = json.load(fh)
+    name = next(k for k in evals if k.startswith("ppo_"))     # the run's mode: ppo_<mode>
+    final = evals[name]
+    return {"flags": flags, "seed": seed, "policy": name, "command_s": round(wall, 1),
             "train_s": thr["wall_s"], "timesteps": thr["timesteps"],
             "steps_per_s": thr["steps_per_s"], "update_share": thr["update_share"],
             "time_to_95": log.get("time_to_95"),
@@ -93,7 +95,7 @@ def plot(rows: list, path: str) -> None:
     ax.set_ylabel("training throughput (k timesteps/s)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    ax.set_title("train.py (shared, n = 3): speed against samples to 95 %")
+    ax.set_title("train.py (n = 3): speed against samples to 95 %")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 

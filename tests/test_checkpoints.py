@@ -19,8 +19,9 @@ from agents.training import checkpoints
 from agents.training.cli import main
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-#: A tiny run: 8 systems x 3 quads = 24 SB3 envs, 768 samples per rollout (3 minibatches).
-TINY = ["--num-envs", "8", "--n-steps", "32", "--batch-size", "256", "--n-epochs", "1",
+#: A tiny shared-mode run: 8 systems x 3 quads = 24 SB3 envs, 768 samples per rollout (3
+#: minibatches).
+TINY = ["--mode", "shared", "--num-envs", "8", "--n-steps", "32", "--batch-size", "256", "--n-epochs", "1",
         "--net", "16,16", "--episode-seconds", "1", "--eval-freq", "100000000",
         "--eval-episodes", "2", "--final-episodes", "2", "--checkpoint-freq", "768",
         "--no-progress", "--no-gif", "--seed", "3"]

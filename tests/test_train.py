@@ -221,7 +221,8 @@ def test_registry_lists_exactly_the_baselines_and_each_builds():
 def test_hyperparams_tables_are_valid_and_copied():
     hp = hyperparams("shared")
     assert hp["net_arch"] == (128, 128) and hp["num_envs"] == 64
-    assert hyperparams("central")["net_arch"] == (256, 256)
+    central = hyperparams("central")        # the fast default (docs/training.md, "Time to policy")
+    assert central["net_arch"] == (128, 128) and central["lr_schedule"] == "constant"
     hp["learning_rate"] = -1.0                        # a copy: the table is unchanged
     assert hyperparams("shared")["learning_rate"] > 0
     with pytest.raises(ValueError, match="unknown mode"):

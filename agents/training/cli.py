@@ -28,16 +28,23 @@ import sys  # noqa: E402
 DESCRIPTION = "Train and evaluate PPO policies for the slung-payload tasks (default: hover)."
 
 
+#: The mode a run trains when ``--mode`` is not given, per backend: SB3's default is the
+#: central policy, the fastest to learn (docs/training.md, "Time to policy"); RLlib trains
+#: the shared policy only.
+DEFAULT_MODE = {"sb3": "central", "rllib": "shared"}
+
+
 def _train_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="train.py", description=DESCRIPTION,
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Evaluate: python train.py eval DIR [--episodes N] "
                                         "[--seed S] [--json PATH]")
     g = ap.add_argument_group("run")
-    g.add_argument("--mode", choices=("shared", "central", "mappo"), default="shared",
-                   help="shared: one policy per quad on its own obs (parameter sharing); "
-                        "central: one policy on the global state, 4n actions; "
-                        "mappo: shared actors on own obs, a critic on the global state")
+    g.add_argument("--mode", choices=("shared", "central", "mappo"), default=None,
+                   help="central (the default: ~1 min to 95 %% success on 2 cores): one policy on "
+                        "the global state, 4n actions; shared (the default of --backend rllib): "
+                        "one policy per quad on its own obs (parameter sharing); mappo: shared "
+                        "actors on own obs, a critic on the global state")
     g.add_argument("--backend", choices=("sb3", "rllib"), default="sb3",
                    help="sb3 (default): Stable-Baselines3 in this process; rllib: shared-policy "
                         "PPO on a Ray cluster (slung_env/integrations/rllib.py, extra rllib)")
@@ -150,6 +157,8 @@ def main(argv=None) -> int:
 
         return export_run(a.src, a.dst)
     args = _train_parser().parse_args(argv)
+    if args.mode is None:
+        args.mode = DEFAULT_MODE["rllib" if args.backend == "rllib" else "sb3"]
     if args.backend == "rllib":
         from slung_env.integrations import MissingExtraError
         from slung_env.integrations.rllib import main_from_args
