@@ -1,9 +1,10 @@
 #!/usr/bin/env python
 """Train and evaluate PPO policies for the slung-payload hover task (issue 6).
 
-Train (the defaults are the reference run: n = 3, parameter sharing)::
+Train (the defaults: n = 3, the central policy, ~2 min; 95 % success within the first
+minute on 2 cores; ``--mode shared`` for parameter sharing)::
 
-    python train.py [--mode shared|central] [--n-quads 3] [--total-timesteps N]
+    python train.py [--mode central|shared|mappo] [--max-minutes M] [--n-quads 3] [--total-timesteps N]
                     [--num-envs B] [--seed S] [--out DIR] [--device cpu|auto] [--resume]
                     [--config FILE] [--control-hz HZ] [--episode-seconds T]
                     [--perturb-scale X] [--curriculum FRAC] [--set FIELD=VALUE ...]
@@ -11,6 +12,7 @@ Train (the defaults are the reference run: n = 3, parameter sharing)::
 Evaluate a run directory (PPO + every baseline in ``agents/registry.py``)::
 
     python train.py eval DIR [--episodes 100] [--seed 10000] [--json PATH]
+                         [--task NAME] [--preset realistic]
 
 Ship a run's policy (slim model.zip without optimizer, stats, config, eval)::
 
