@@ -40,8 +40,8 @@ class Recycler:
     """Arrays for one producer's results, reused when released (see the module docstring).
 
     ``empty(shape, dtype)`` returns an array with unspecified contents that nobody else
-    holds; ``copy(a)`` a copy of ``a``; ``zeros(shape, dtype)`` a zeroed one. ``keep``
-    arrays per (shape, dtype) are remembered (oldest replaced first).
+    holds; ``copy(a)`` a copy of ``a``. ``keep`` arrays per (shape, dtype) are remembered
+    (oldest replaced first).
     """
 
     def __init__(self, keep: int = 4):
@@ -72,9 +72,4 @@ class Recycler:
     def copy(self, a: np.ndarray) -> np.ndarray:
         out = self.empty(a.shape, a.dtype)
         np.copyto(out, a)
-        return out
-
-    def zeros(self, shape, dtype) -> np.ndarray:
-        out = self.empty(shape, dtype)
-        out.fill(0)
         return out

@@ -727,15 +727,11 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None):
 def step_copy1(s0, f, M, P, dt, substeps):
     """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
     (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``)."""
-    n = f.shape[0]
     S = np.empty((1, s0.shape[0]))
-    for j in range(s0.shape[0]):
-        S[0, j] = s0[j]
-    U = np.empty((1, n, 4))
-    for i in range(n):
-        U[0, i, 0] = f[i]
-        for k in range(3):
-            U[0, i, 1 + k] = M[i, k]
+    S[0, :] = s0
+    U = np.empty((1, f.shape[0], 4))
+    U[0, :, 0] = f
+    U[0, :, 1:] = M
     _step_blocks(S, U, P, dt, substeps, None, None, 0, 1)
     return S[0]
 

@@ -27,7 +27,7 @@ def test_released_array_is_reused_held_one_is_not():
     assert rec.empty((4, 5), np.float64).dtype == np.float64   # per (shape, dtype)
 
 
-def test_copy_and_zeros_and_bounded_pool():
+def test_copy_and_bounded_pool():
     rec = Recycler(keep=2)
     src = np.arange(12.0).reshape(3, 4)
     held = [rec.copy(src) for _ in range(5)]              # all held: five distinct arrays
@@ -35,8 +35,8 @@ def test_copy_and_zeros_and_bounded_pool():
     assert len({h.ctypes.data for h in held}) == 5
     assert len(rec._pools[((3, 4), np.dtype(np.float64))]) == 2     # at most keep remembered
     held.clear()
-    z = rec.zeros((3, 4), np.float64)
-    assert not z.any()
+    again = rec.copy(src + 1.0)                           # released: reused, fully overwritten
+    assert np.array_equal(again, src + 1.0)
     with pytest.raises(ValueError, match="keep"):
         Recycler(keep=0)
 
