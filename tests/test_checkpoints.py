@@ -65,6 +65,7 @@ def test_sigkill_then_resume_continues_from_the_checkpoint(tmp_path, capsys):
     _wait_for(out, 2, proc)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
+    proc.stdout.close()
     d, manifest = checkpoints.latest_valid(str(out))
     count0, adam0, steps0 = _stats(d)
     assert steps0 >= 2 * 768

@@ -5,6 +5,7 @@ termination/truncation, and agreement with the PettingZoo env (the same task).""
 from __future__ import annotations
 
 import contextlib
+import gc
 import io
 import subprocess
 import sys
@@ -33,6 +34,7 @@ ALLOWED = ("observation space minimum value is -infinity",
 
 
 def checked(fn, *args, allowed=ALLOWED, **kwargs):
+    gc.collect()        # earlier tests' garbage warns when collected: not inside the checker
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
         fn(*args, **kwargs)

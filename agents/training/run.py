@@ -195,9 +195,11 @@ def train(args) -> int:
     if interrupt.set:
         print(f"\ninterrupted (SIGINT): checkpoint {saver.last} saved; continue with --resume",
               file=sys.stderr)
+        model.logger.close()
         venv.close()
         return 130
     monitor.validate("final")
+    model.logger.close()                # flush and close progress.csv (and TB) before reading it
     train_seconds = time.perf_counter() - t_train
     thr = monitor.stats()
     thr["train_call_s"] = round(train_seconds, 1)
