@@ -139,19 +139,18 @@ def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None,
     Where the state blew up (``non_finite``) the payload position is the last finite one,
     as in the PettingZoo env. ``rec``: the ``Recycler`` the copies come from (the
     ``rows`` form uses ``np.zeros``: fresh zero pages cost only where rows are written)."""
-    rec = _FRESH if rec is None else rec
+    copy = np.copy if rec is None else rec.copy
     B = task.B
     if rows is None:
-        x0 = rec.copy(task.S[:, _X0])
+        x0 = copy(task.S[:, _X0])
         blown = task.code == NON_FINITE
         if blown.any():
             x0[blown] = (task.global_state[blown, _GPOS].astype(np.float64)
                          + task.target[blown])
-        return {"reason": reasons, "tensions": rec.copy(task.tensions),
-                "thrusts": rec.copy(task.inputs[:, :, 0]),
-                "moments": rec.copy(task.inputs[:, :, 1:]),
-                "quad_positions": rec.copy(task.quad_pos), "payload_position": x0,
-                "reward_terms": rec.copy(task.reward_terms), **_task_info(task, None)}
+        return {"reason": reasons, "tensions": copy(task.tensions),
+                "thrusts": copy(task.inputs[:, :, 0]), "moments": copy(task.inputs[:, :, 1:]),
+                "quad_positions": copy(task.quad_pos), "payload_position": x0,
+                "reward_terms": copy(task.reward_terms), **_task_info(task, None)}
     part = _info(_Rows(task, rows), reasons[rows])
     out = {}
     for k, v in part.items():
@@ -160,17 +159,6 @@ def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None,
         out[k] = full
     out.update(_task_info(task, rows))
     return out
-
-
-class _Fresh:
-    """``Recycler.copy`` with a new array every time (callers without a recycler)."""
-
-    @staticmethod
-    def copy(a):
-        return a.copy()
-
-
-_FRESH = _Fresh()
 
 
 def _task_info(task, rows) -> dict:
@@ -203,18 +191,11 @@ class _Batched:
     """Reset/step logic shared by ``SlungVecEnv`` and ``SlungGymVectorEnv`` (one task)."""
 
     task: Task
+    _rec: Recycler                      # set by the subclass constructors
     _needs_reset = True
 
     def _obs(self) -> np.ndarray:
         raise NotImplementedError
-
-    @property
-    def _rec(self) -> Recycler:
-        """Where the step's result arrays come from (``slung_env.buffers``)."""
-        rec = self.__dict__.get("_recycler")
-        if rec is None:
-            rec = self.__dict__["_recycler"] = Recycler()
-        return rec
 
     def _reset(self, seed, options):
         _reset_task(self.task, seed, options)
@@ -276,6 +257,7 @@ class SlungVecEnv(_Batched):
         self.single_observation_space = observation_box(self.task)
         self.state_space = state_box(self.task)
         self._needs_reset = True
+        self._rec = Recycler()          # the step's result arrays (slung_env.buffers)
 
     def _obs(self):
         return self.task.obs
@@ -368,6 +350,7 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = True
         self._pending = np.zeros(self.num_envs, dtype=bool)   # NEXT_STEP: reset at next step
+        self._rec = Recycler()          # the step's result arrays (slung_env.buffers)
 
     def _obs(self):
         return self.task.global_state
