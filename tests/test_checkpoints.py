@@ -129,3 +129,32 @@ def test_eval_with_other_seeds_does_not_overwrite_the_record(tmp_path):
     assert (run / "eval.json").read_text() == recorded
     other = json.loads((run / "eval_hover_seed7_episodes3.json").read_text())
     assert other["ppo_shared"]["episodes"] == 3 and other["ppo_shared"]["seed"] == 7
+
+
+def test_init_from_starts_a_new_run_from_a_trained_policy(tmp_path, capsys):
+    """``--init-from DIR``: a fresh run (step counter at 0) under another config starts from
+    DIR's policy weights and normalisation statistics; a run with other networks is
+    refused by name, before any training."""
+    import pickle
+
+    import torch
+    from stable_baselines3 import PPO
+
+    src = tmp_path / "src"
+    assert main(["--total-timesteps", str(2 * 768), "--out", str(src), *TINY]) == 0
+    dst = tmp_path / "dst"
+    # one rollout at learning rate 0: the weights stay the loaded ones, the statistics go on
+    assert main(["--total-timesteps", "768", "--out", str(dst), "--init-from", str(src),
+                 "--preset", "realistic", "--learning-rate", "0", "--lr-schedule", "constant",
+                 *TINY]) == 0
+    assert f"initialised from {src}" in capsys.readouterr().out
+    a = PPO.load(str(src / "model.zip"), device="cpu").policy.state_dict()
+    b = PPO.load(str(dst / "model.zip"), device="cpu").policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    with open(src / "vecnormalize.pkl", "rb") as fh, open(dst / "vecnormalize.pkl", "rb") as gh:
+        va, vb = pickle.load(fh), pickle.load(gh)
+    assert vb.obs_rms.count > va.obs_rms.count + 768       # continued, not restarted
+    bad = [a_ if a_ != "16,16" else "8,8" for a_ in TINY]
+    assert main(["--total-timesteps", "768", "--out", str(tmp_path / "bad"), "--init-from",
+                 str(src), *bad]) == 2
+    assert "--init-from" in capsys.readouterr().err

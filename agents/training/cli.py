@@ -58,6 +58,10 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--out", default=None, help="output directory (default runs/<mode>_n<n>)")
     g.add_argument("--device", default="cpu", help="torch device: cpu (default) or auto")
     g.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
+    g.add_argument("--init-from", default=None, metavar="DIR",
+                   help="start from a trained run or exported policy DIR (its model.zip "
+                        "weights and vecnormalize.pkl statistics; same mode and network), "
+                        "e.g. fine-tune a plain policy under --preset realistic")
     g.add_argument("--max-minutes", type=float, default=0.0,
                    help="cap the training wall time (minutes; default 0: no cap): the learning "
                         "rate anneals over the cap too, and the best-validated model is kept; "

@@ -78,6 +78,32 @@ class _InterruptFlag:
         return False
 
 
+def warm_start(model, venv, directory: str) -> None:
+    """Load the policy weights (``model.zip``: networks, log-std; the optimizer state where
+    the file has it, else the optimizer starts fresh) and the
+    observation / return normalisation statistics (``vecnormalize.pkl``) of a trained run
+    or exported policy into a fresh ``model`` and its ``VecNormalize`` ``venv``. The step
+    counter starts at 0. Raises ``ValueError`` where the networks do not match."""
+    import pickle
+
+    for f in ("model.zip", "vecnormalize.pkl"):
+        if not os.path.exists(os.path.join(directory, f)):
+            raise OSError(f"no {f} in {directory}")
+    with open(os.path.join(directory, "vecnormalize.pkl"), "rb") as fh:
+        src = pickle.load(fh)
+    if src.obs_rms.mean.shape != venv.obs_rms.mean.shape:
+        raise ValueError(f"observation size {src.obs_rms.mean.shape} there, "
+                         f"{venv.obs_rms.mean.shape} here (another mode or n?)")
+    try:
+        # exact_match False: an exported policy carries no optimizer state
+        model.set_parameters(os.path.join(directory, "model.zip"), exact_match=False,
+                             device=model.device)
+    except RuntimeError as exc:
+        raise ValueError(f"its networks do not match this run's (same --mode and --net?): "
+                         f"{str(exc).splitlines()[0]}") from None
+    venv.obs_rms, venv.ret_rms = src.obs_rms, src.ret_rms
+
+
 def train(args) -> int:
     """Train PPO as ``args`` (the ``train.py`` parser's namespace) say; exit status."""
     import torch
@@ -162,6 +188,13 @@ def train(args) -> int:
                     policy_kwargs=dict(net_arch=dict(pi=list(hp["net_arch"]), vf=list(hp["net_arch"])),
                                        activation_fn=act, log_std_init=hp["log_std_init"], **extra),
                     tensorboard_log=tb_dir, seed=args.seed, device=args.device, verbose=0)
+        if getattr(args, "init_from", None):
+            try:
+                warm_start(model, venv, args.init_from)
+            except (OSError, ValueError, RuntimeError) as exc:
+                print(f"\nREFUSING TO TRAIN: --init-from {args.init_from}: {exc}", file=sys.stderr)
+                return 2
+            print(f"initialised from {args.init_from} (weights and normalisation statistics)")
     model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
 
     meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,
