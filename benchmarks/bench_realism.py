@@ -8,7 +8,9 @@ default timing (100 Hz, 2 substeps), driven by the constant-thrust action (the z
 action); systems that end are reset in the same loop (a partial reset, as a vector env
 does), so both variants do their reset work. Each variant and action mode is timed in
 turn, ``--rounds`` times interleaved (load from other processes hits all alike), after a
-warm-up; the best round is reported with the median, in env-steps/s (B x steps / s).
+warm-up; the best round is reported with the median, in env-steps/s (B x steps / s), and
+the fraction of plain both as best / best and as the median over the rounds of each
+round's plain-to-preset time ratio ("paired": the two run back to back in one round).
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py: the script's own folder)
 from slung_env.tasks import make_task  # noqa: E402
 
 
@@ -64,16 +67,22 @@ def main(argv=None) -> int:
                   "median_steps_per_s": args.B * args.steps / statistics.median(v)}
     print(f"B = {args.B}, {args.steps} steps x {args.rounds} rounds, "
           f"{os.cpu_count()} CPUs")
-    print(f"{'variant':<24} {'best steps/s':>14} {'median steps/s':>15} {'vs plain':>9}")
+    print(f"{'variant':<24} {'best steps/s':>14} {'median steps/s':>15} {'vs plain':>9} "
+          f"{'paired':>7}")
     for k, r in res.items():
-        base = res["plain/" + k.split("/")[1]]["best_steps_per_s"]
+        plain = "plain/" + k.split("/")[1]
+        base = res[plain]["best_steps_per_s"]
         r["fraction_of_plain"] = r["best_steps_per_s"] / base
+        # each round times plain then preset back to back: the median of the rounds' ratios
+        # is robust to the machine's slow and fast phases, which best / best is not
+        r["paired_fraction_median"] = statistics.median(
+            p / q for p, q in zip(times[plain], times[k]))
         print(f"{k:<24} {r['best_steps_per_s']:>14,.0f} {r['median_steps_per_s']:>15,.0f} "
-              f"{r['fraction_of_plain']:>8.0%}")
+              f"{r['fraction_of_plain']:>8.0%} {r['paired_fraction_median']:>6.0%}")
     if args.json:
         with open(args.json, "w") as fh:
-            json.dump({"B": args.B, "steps": args.steps, "rounds": args.rounds, "results": res},
-                      fh, indent=1)
+            json.dump({"B": args.B, "steps": args.steps, "rounds": args.rounds,
+                       "machine": machine_info(), "results": res}, fh, indent=1)
     return 0
 
 

@@ -661,24 +661,26 @@ ROW_TAIL = 2
 
 
 @njit(**_JIT)
-def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
+def block_scratch(S, U, P, E, A):
+    """The scratch arrays of ``step_range`` for these arrays (allocate once, reuse)."""
     n = n_quads(P[0])
     D = S.shape[1]
-    sb = np.empty((D, LANES))
-    ub = np.empty((n, 4, LANES))
-    pb = np.empty((P.shape[1], LANES))
-    eb = new_block(E)
-    ab = new_block(A)
-    work = np.empty((3, D, LANES))
-    h = np.empty((n, 3, LANES))
-    u = np.empty((n, 3, LANES))
+    return (np.empty((D, LANES)), np.empty((n, 4, LANES)), np.empty((P.shape[1], LANES)),
+            new_block(E), new_block(A), np.empty((3, D, LANES)), np.empty((n, 3, LANES)),
+            np.empty((n, 3, LANES)), np.empty((3, D)), np.empty((n, 3)), np.empty((n, 3)))
+
+
+@njit(**_JIT)
+def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
+    """``substeps`` RK4 steps of rows [lo, hi) (block-aligned ``lo``), then ``measure``
+    (``M`` None: no measurement); ``scr`` from ``block_scratch``."""
+    n = n_quads(P[0])
+    D = S.shape[1]
+    sb, ub, pb, eb, ab, work, h, u, work1, h1, u1 = scr
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
         if cnt <= ROW_TAIL:
-            work1 = np.empty((3, D))
-            h1 = np.empty((n, 3))
-            u1 = np.empty((n, 3))
             for b in range(b0, b0 + cnt):
                 p, e, att = row(P, b), row(E, b), row(A, b)
                 for _ in range(substeps):
@@ -702,6 +704,11 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
             for j in range(D):
                 r[j] = sb[j, ln]
         measure(sb, ub, pb, eb, ab, M, S, b0, cnt)
+
+
+@njit(**_JIT)
+def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
+    step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
 
 
 @njit(**_JIT)

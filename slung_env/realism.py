@@ -5,18 +5,21 @@ action map has an onboard inner loop (``ctbr``); otherwise nothing here runs and
 is exactly the plain one. Its three entry points, called by ``Task``:
 
 ``on_reset(idx)``
-    per system, from a CHILD of the system's seed sequence (``rngs[b].bit_generator.
-    seed_seq.spawn``: the task's own stream, hence its start states, are untouched): the
-    episode's noise key, domain randomisation (``slung_env.randomization``, applied with
-    ``Task.set_system_params``: hover shares follow), the wind direction, the Dryden
-    start state, the sensor biases; actuator states back to the hover input.
-``advance()``
-    replaces ``dynamics.advance`` for one control period: action latency, then either
-    ONE call with all substeps (no per-substep model on) or, when wind/drag, motor lag or
-    an inner loop is on, one ``advance(..., substeps=1, wrench=...)`` per physics step with
-    the wind stepped, the drag recomputed from the current state, the CTBR rate loop and
-    the motor lag updated at the physics rate. Pushes are held over the control period.
-    Afterwards ``task.inputs`` holds the inputs applied in the last physics step.
+    each system's episode key from a CHILD of its seed sequence (``rngs[b].bit_generator.
+    seed_seq.spawn``: the task's own stream, hence its start states, are untouched), then,
+    vectorised over the systems from their keys (``disturbances.noise``): domain
+    randomisation (``slung_env.randomization``, applied with ``Task.set_packed_params``:
+    hover shares follow), the wind direction, the Dryden start state, the sensor biases;
+    actuator states back to the hover input.
+``physics_job(code, T, X, V)``
+    replaces the plain ``kernel.step_measure`` as the first job of ``Task.step``'s one
+    compiled pass (``realism_kernels.physics_rows``): per block of systems the command
+    through the action latency, the push (held over the control period), then per physics
+    step the CTBR rate loop, the motor lag and thrust coefficients, the wind (Dryden) and
+    the drag from the current state, and one RK4 step; then the measurement. With no
+    per-substep model on, one RK4 call with every substep. Afterwards ``task.inputs``
+    holds the inputs applied in the last physics step. ``advance_reference()`` is the same
+    period in numpy with ``dynamics.advance`` (its definition, for the tests).
 ``observe_view(v, rows)``
     with sensors on: the measured state (``slung_env.sensors``) that the observation is
     built from (also ``task.S_measured``, which the baselines read).
@@ -38,7 +41,7 @@ from .disturbances import Dryden, face_areas, noise, payload_drag, rotor_drag
 from .dynamics import advance
 from . import fields as F
 from . import randomization, sensors
-from .realism_kernels import sense_rows, wrench_rows
+from .realism_kernels import physics_rows, push_batch, sense_rows, wrench_rows
 
 
 class Realism:
@@ -78,17 +81,26 @@ class Realism:
         self._nopush = np.zeros((1, 3))
         # randomisation
         self.randomize = rc.randomization_on
+        self._line = randomization.hull_line(np.asarray(task.params.rho)[:, :2])
         self.thrust_coeff = np.ones((B, n)) if rc.thrust_coeff_range > 0 else None
         self.tau = np.full((B, n), float(rc.motor_tau))
-        self.true_values = [dict() for _ in range(B)]
         self._true = [None] * B
+        nom = task.params
+        self._physical = randomization.physical(rc)
+        self._drawn = dict(m0=np.full(B, float(nom.m0)), J0_scale=np.ones(B),
+                           com_offset=np.zeros((B, 3)),
+                           rho=np.repeat(np.asarray(nom.rho, dtype=np.float64)[None], B, 0),
+                           l=np.repeat(np.asarray(nom.l, dtype=np.float64)[None], B, 0),
+                           m=np.repeat(np.asarray(nom.m, dtype=np.float64)[None], B, 0),
+                           thrust_coeff=np.ones((B, n)), motor_tau=np.full((B, n), rc.motor_tau))
+        self._P0 = np.asarray(task.P[0]).copy()
         # actuators
         self.inner = getattr(task.action_map, "inner_loop", False)
         width = 7 if self.inner else 4
         self.delay = CommandDelay(rc.action_latency, (B, n, width)) if rc.action_latency else None
         self.lag = rc.motor_tau > 0
         self.U_act = task.inputs.copy() if self.lag else None
-        self._alpha = lag_factor(self.dt, self.tau)[..., None] if self.lag else None
+        self._alpha = lag_factor(self.dt, self.tau)[..., None].copy() if self.lag else None
         # sensors
         self.sensors_on = rc.sensors_on or rc.realism_force
         self.bias = np.zeros((B, sensors.noise_dim(n)))
@@ -104,46 +116,66 @@ class Realism:
                      else np.zeros((1, 1, task.S.shape[1])))
         self.per_substep = bool(self.drag_on or self.lag or self.inner or rc.realism_force)
         self.applied_wrench = None
+        self._applied = np.zeros((B, F.wrench_dim(n)))
+        # the physics job's stand-ins for arrays of models that are off (k, mcap: 0 rows)
+        self._dummy = dict(J=np.zeros((1, 9)), gain=np.zeros(3), mcap=np.zeros((0, 1, 3)),
+                           U=np.zeros((1, 1, 4)), alpha=np.zeros((1, 1, 1)), k=np.ones((0, 1)),
+                           rate=np.zeros((1, 1, 3)), dbuf=np.zeros((1, 1, 1, 7)))
+        self._J = (np.ascontiguousarray(np.asarray(task.action_map.J).reshape(n, 9))
+                   if self.inner else None)
         self._all_rows = np.arange(B, dtype=np.int64)
         self._Xm, self._Vm = np.zeros((B, n, 3)), np.zeros((B, n, 3))
 
     # ------------------------------------------------------------------ parameters
     def true_params(self, b: int):
         """System b's true ``SystemParams`` (the nominal one where not randomised)."""
+        if not (self.randomize and self._physical):
+            return self.task.params
         p = self._true[b]
         if p is None:
-            return self.task.params
-        if not hasattr(p, "to_system_params"):
-            return p
-        self._true[b] = p = p.to_system_params()
+            d = {k: v[b:b + 1] for k, v in self._drawn.items()}
+            self._true[b] = p = randomization.params_of(self.task.params, d, 0).to_system_params()
         return p
+
+    def true_values(self, b: int) -> dict:
+        """System b's drawn values ``{name: value}`` this episode (domain randomisation)."""
+        if not self.randomize:
+            return {}
+        return randomization.values(self.rc, {k: v[b:b + 1] for k, v in self._drawn.items()}, 0)
 
     # ------------------------------------------------------------------ reset
     def on_reset(self, idx: np.ndarray) -> None:
         task, rc = self.task, self.rc
-        new_params, rows = [], []
+        idx = np.asarray(idx, dtype=np.int64)
         for b in idx:
-            rng = np.random.default_rng(task.rngs[b].bit_generator.seed_seq.spawn(1)[0])
-            self.keys[b] = np.uint64(rng.integers(0, 2 ** 63))
-            if self.randomize:
-                d = randomization.draw(rc, task.params, rng)
-                self.true_values[b] = d["values"]
-                if self.thrust_coeff is not None:
-                    self.thrust_coeff[b] = d["thrust_coeff"]
-                self.tau[b] = d["motor_tau"]
-                self._true[b] = d["params"]
-                if d["params"] is not None:
-                    new_params.append(d["params"])
-                    rows.append(b)
-            self.heading[b] = rng.uniform(0.0, 2.0 * math.pi) if rc.wind_direction_random else 0.0
-            if self.sensors_on:
-                self.bias[b] = sensors.draw_bias(rc, self.n, rng, self._bias_scale)
-        if rows:
-            task.set_system_params(rows, new_params,
-                                   hover_f=randomization.hover_thrusts_batch(new_params))
-            task.inputs[idx, :, 0] = np.broadcast_to(task.hover_f, (task.B, task.n))[idx]
+            child = task.rngs[b].bit_generator.seed_seq.spawn(1)[0]
+            self.keys[b] = child.generate_state(1, np.uint64)[0] >> np.uint64(1)
+        keys = self.keys[idx]
+        m = randomization.n_uniforms(self.n)
+        u = noise.uniforms(keys, np.zeros(len(idx), dtype=np.int64), noise.RESET, m + 1)
+        if self.randomize:
+            d = randomization.draw_batch(rc, task.params, u[:, :m], self._line)
+            for name in self._drawn:
+                self._drawn[name][idx] = d[name]
+            if self.thrust_coeff is not None:
+                self.thrust_coeff[idx] = d["thrust_coeff"]
+            self.tau[idx] = d["motor_tau"]
+            for b in idx:
+                self._true[b] = None
+            if d["physical"]:
+                from .dynamics import hover_thrusts
+
+                hover = randomization.hover_thrusts_arrays(
+                    d["m0"], d["rho"], d["m"], task.params.g,
+                    lambda j: hover_thrusts(randomization.params_of(task.params, d, j)))
+                task.set_packed_params(idx, randomization.packed_rows(self._P0, task.params, d),
+                                       hover)
+                task.inputs[idx, :, 0] = task.hover_f[idx]
+        self.heading[idx] = 2.0 * math.pi * u[:, m] if rc.wind_direction_random else 0.0
+        if self.sensors_on:
+            self.bias[idx] = sensors.draw_biases(keys, self._bias_scale)
         if self.lag:
-            self._alpha = lag_factor(self.dt, self.tau)[..., None]
+            self._alpha[idx, :, 0] = lag_factor(self.dt, self.tau[idx])
             self.U_act[idx] = task.inputs[idx]
         c, s = np.cos(self.heading[idx]), np.sin(self.heading[idx])
         w = np.asarray(rc.wind_mean, dtype=np.float64)
@@ -173,15 +205,20 @@ class Realism:
         return w
 
     def _push_force(self) -> np.ndarray | None:
+        """The push force (B, 3) of this control step (N, inertial; None: pushes off)."""
         if not self.push_on:
             return None
-        t = self.task.t
-        p = -math.expm1(-self.rc.push_rate * self.control_dt)
-        u = noise.uniforms(self.keys, t, noise.PUSH, 1)[:, 0]
-        d = noise.normals(self.keys, t, noise.PUSH + 100, 3)
-        d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
-        hit = (u < p)[:, None]
-        return np.where(hit, d * (self.rc.push_impulse / self.control_dt), 0.0)
+        out = np.empty((self.B, 3))
+        push_batch(self.keys, np.ascontiguousarray(self.task.t, dtype=np.int64),
+                   *self._push_args(), out)
+        return out
+
+    def _push_args(self) -> tuple:
+        """(probability of a push in one control step, its force (N))."""
+        if not self.push_on:
+            return 0.0, 0.0
+        return (-math.expm1(-self.rc.push_rate * self.control_dt),
+                self.rc.push_impulse / self.control_dt)
 
     def _wrench(self, base, push, counters):
         """The wrench of this physics step (compiled: ``realism_kernels.wrench_rows``)."""
@@ -225,14 +262,54 @@ class Realism:
                 Wq[..., 0:3] += Fq
         return W
 
-    def advance(self) -> None:
-        """One control period of physics for every system (see the module docstring)."""
+    def _command(self) -> np.ndarray:
+        """The command (B, n, 4, or 7 with an inner loop's body rates) that acts during
+        this control period: the action map's, through the action latency."""
         task = self.task
         cmd = task.inputs
         if self.inner:
             cmd = np.concatenate([cmd, task.action_map.rate_cmd], axis=-1)
         if self.delay is not None:
-            cmd = self.delay.push(task.t, cmd)
+            return self.delay.push(task.t, cmd)
+        return cmd.copy() if cmd is task.inputs else cmd
+
+    def physics_job(self, code, T, X, V) -> tuple:
+        """The compiled job (``realism_kernels.physics_rows``) that advances every system
+        one control period with the models on and measures it into ``code, T, X, V``;
+        built before ``task.t`` counts the step. Afterwards ``task.inputs`` holds the
+        inputs of the last physics step and ``applied_wrench`` its wrench."""
+        task = self.task
+        need_w = self.drag_on or self.push_on
+        E = self._applied if need_w else task.wrench
+        self.applied_wrench = E
+        inner = self.inner
+        am = task.action_map
+        t = task.t.astype(np.int64)          # a copy: the step counts t before the pass
+        p_hit, force = self._push_args()
+        d = self._dummy
+        delay = self.delay is not None and self.delay.k > 0
+        args = (task.S, task.P, task.attached, self.dt, self.substeps, self.per_substep,
+                am.rate_cmd if inner else d["rate"], self.delay.k if delay else 0,
+                self.delay.buf if delay else d["dbuf"],
+                task.inputs, inner, self._J if inner else d["J"],
+                am.gain if inner else d["gain"],
+                np.ascontiguousarray(task.M_max, dtype=np.float64),
+                task.moment_cap if inner and task.moment_cap is not None else d["mcap"],
+                self.lag, self.U_act if self.lag else d["U"],
+                self._alpha if self.lag else d["alpha"],
+                d["k"] if self.thrust_coeff is None else self.thrust_coeff,
+                E, self._applied if need_w else None, self.keys, t * self.substeps, t,
+                self.dryden is not None and self.per_substep,
+                self._Ad, self._G, self._C, self._x, self.wind_mean, self.heading,
+                self._W0 if task.wrench is None else task.wrench, float(p_hit), float(force),
+                self._coef, float(self.rc.rotor_drag), self.wind, code, T, X, V)
+        return physics_rows, args
+
+    def advance_reference(self) -> None:
+        """One control period with numpy and ``dynamics.advance`` (the definition the
+        compiled ``physics_job`` is tested against; not used by the task)."""
+        task = self.task
+        cmd = self._command()
         base = task.wrench
         push = self._push_force()
         k = None if self.thrust_coeff is None else self.thrust_coeff[..., None]
@@ -252,7 +329,7 @@ class Realism:
                     U = self.U_act.copy()
                 if k is not None:
                     U *= k
-                W = self._wrench(base, push, task.t * self.substeps + s)
+                W = self._wrench_numpy(base, push, task.t * self.substeps + s)
                 advance(task.S, U, task.P, self.dt, 1, W, task.attached)
         task.inputs[:] = U
         self.applied_wrench = W
@@ -273,7 +350,8 @@ class Realism:
         ov = SimpleNamespace(**vars(v))
         ov.S, ov.quad_pos, ov.quad_vel = Sm, Xm, Vm
         job = (sense_rows, (v.S, v.code, r, t, self.keys, self.bias, self._sig,
-                            self.line.k, self._buf, Sm, self.task.S_measured, v.P, Xm, Vm))
+                            self.line.k, self._buf, Sm, self.task.S_measured, rows is None, v.P,
+                            Xm, Vm))
         return ov, (job,), E
 
 

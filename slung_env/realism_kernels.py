@@ -1,8 +1,11 @@
-"""Compiled row kernels of the realism pipeline (``slung_env.realism``): the sensor
-measurement with its delay line, and the wind/drag/push wrench. Each is the compiled form
-of a numpy reference (``sensors.measure``, ``disturbances.Dryden`` / ``drag``), which the
-tests compare it with; both draw the same counter-based normals (``disturbances.noise``).
-Row kernels ``fn(lo, hi, args)`` over rows [lo, hi), run with ``tasks.base.run_jobs``.
+"""Compiled row kernels of the realism pipeline (``slung_env.realism``): one control
+period of physics with the models at the physics rate (``physics_rows``, the first job of
+``Task.step``'s pass), the sensor measurement with its delay line (``sense_rows``), and the
+wind/drag/push wrench (``wrench_rows``). Each is the compiled form of a numpy reference
+(``Realism.advance_reference``, ``sensors.measure``, ``disturbances.Dryden`` / ``drag``),
+which the tests compare it with; both draw the same counter-based normals
+(``disturbances.noise``). Row kernels ``fn(lo, hi, args)`` over rows [lo, hi), run with
+``tasks.base.run_jobs``.
 """
 
 from __future__ import annotations
@@ -13,31 +16,26 @@ import numpy as np
 from numba import njit
 
 from . import kernel as K
-from .disturbances.noise import SENSOR, WIND, _uniform, fill_normals
+from .lanes import ld, st, vsqrt, zero_like
+from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uniform_from
 
 _JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 
 
 @njit(**_JIT)
-def normal_j(key, counter, stream, j):
-    """The j-th normal of (key, counter, stream), as ``noise.normals`` draws it."""
-    jj = j - (j % 2)
-    u1 = _uniform(key, counter, stream, jj)
-    u2 = _uniform(key, counter, stream, jj + 1)
-    r = math.sqrt(-2.0 * math.log(u1))
-    if j % 2 == 0:
-        return r * math.cos(2.0 * math.pi * u2)
-    return r * math.sin(2.0 * math.pi * u2)
-
-
-@njit(**_JIT)
 def rodrigues9(p):
-    th = math.sqrt(K.dot(p, p))
-    if th > 1e-12:
-        a = math.sin(th) / th
-        c = (1.0 - math.cos(th)) / (th * th)
+    """exp(hat(p)) (9-tuple, row-major) of rotation vector p: ``I + a H + c H^2`` with
+    ``a = sin(th) / th``, ``c = (1 - cos th) / th^2``; for th < 0.01 (sensor noise) by
+    their Taylor series to t^3 in t = th^2 (the next terms are below 3e-22, under the
+    last bit), with no sqrt or trigonometric call."""
+    t = K.dot(p, p)
+    if t < 1e-4:
+        a = 1.0 - t / 6.0 * (1.0 - t / 20.0 * (1.0 - t / 42.0))
+        c = 0.5 - t / 24.0 * (1.0 - t / 30.0 * (1.0 - t / 56.0))
     else:
-        a, c = 1.0, 0.5
+        th = math.sqrt(t)
+        a = math.sin(th) / th
+        c = (1.0 - math.cos(th)) / t
     H = K.hat(p)
     H2 = K.mm(H, H)
     return (1.0 + a * H[0] + c * H2[0], a * H[1] + c * H2[1], a * H[2] + c * H2[2],
@@ -45,14 +43,14 @@ def rodrigues9(p):
             a * H[6] + c * H2[6], a * H[7] + c * H2[7], 1.0 + a * H[8] + c * H2[8])
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _e3(sig, g, z, j, bias, jb):
     """sigma_g * normals j..j+2 + bias jb..jb+2."""
     s = sig[g, 0]
     return (s * z[j] + bias[jb], s * z[j + 1] + bias[jb + 1], s * z[j + 2] + bias[jb + 2])
 
 
-@njit(**_JIT)
+@njit(inline="always", **_JIT)
 def _put(m, o, v):
     m[o], m[o + 1], m[o + 2] = v[0], v[1], v[2]
 
@@ -62,8 +60,9 @@ def sense_rows(lo, hi, args):
     """Measured states of rows [lo, hi) (``sensors.measure``: groups 0..5 = position,
     velocity, attitude, rate, link, link_rate; ``sig[g] = (noise std, on)``), through the
     k-step delay line ``buf`` (k + 1, B_all, D) at the systems' global rows, into ``Sm``
-    (local rows) and ``Smg`` (global rows), then the measured quad positions/velocities."""
-    S, code, rows, t, keys, bias, sig, k, buf, Sm, Smg, P, Xm, Vm = args
+    (local rows) and ``Smg`` (global rows; ``same``: they are one array, every row), then
+    the measured quad positions/velocities."""
+    S, code, rows, t, keys, bias, sig, k, buf, Sm, Smg, same, P, Xm, Vm = args
     n = K.n_quads(P[0])
     D = S.shape[1]
     noisy = False
@@ -121,14 +120,81 @@ def sense_rows(lo, hi, args):
             src = (ctr - k) % (k + 1)
             for j in range(D):
                 Sm[b, j] = buf[src, g, j]
-        for j in range(D):
-            Smg[g, j] = Sm[b, j]
         ok = True
         for j in range(D):
             if not np.isfinite(Sm[b, j]):
                 ok = False
+        if not same:
+            for j in range(D):
+                Smg[g, j] = Sm[b, j]
         if ok:
             K.quad_pos_vel_row(Sm[b], K.row(P, b), Xm[b], Vm[b])
+
+
+@njit(inline="always", **_JIT)
+def wind_row(b, key, ctr, turb, Ad, G, C, x, wmean, heading, wind, xi):
+    """System b's wind (m/s, inertial) at physics step ``ctr``: its mean plus, with
+    ``turb``, the Dryden gust (filter state ``x[b]`` stepped once, normals of (key, ctr,
+    WIND)) turned into the mean wind's heading; written to ``wind[b]`` and returned.
+    ``xi`` (5,) is scratch."""
+    w0, w1, w2 = wmean[b, 0], wmean[b, 1], wmean[b, 2]
+    if turb:
+        fill_normals(key, ctr, WIND, xi)
+        xu = Ad[0, 0, 0] * x[b, 0] + G[0, 0, 0] * xi[0]
+        x[b, 0] = xu
+        gu = C[0, 0] * xu
+        gvw = (0.0, 0.0)
+        for a in range(1, 3):
+            o = 1 + 2 * (a - 1)
+            y0 = Ad[a, 0, 0] * x[b, o] + Ad[a, 0, 1] * x[b, o + 1]
+            y1 = Ad[a, 1, 0] * x[b, o] + Ad[a, 1, 1] * x[b, o + 1]
+            y0 += G[a, 0, 0] * xi[o] + G[a, 0, 1] * xi[o + 1]
+            y1 += G[a, 1, 0] * xi[o] + G[a, 1, 1] * xi[o + 1]
+            x[b, o], x[b, o + 1] = y0, y1
+            ga = C[a, 0] * y0 + C[a, 1] * y1
+            gvw = (ga, gvw[1]) if a == 1 else (gvw[0], ga)
+        nm = math.sqrt(w0 * w0 + w1 * w1)
+        if nm > 0:
+            c, s = w0 / nm, w1 / nm
+        else:
+            c, s = math.cos(heading[b]), math.sin(heading[b])
+        w0 += c * gu - s * gvw[0]
+        w1 += s * gu + c * gvw[0]
+        w2 += gvw[1]
+    wind[b, 0], wind[b, 1], wind[b, 2] = w0, w1, w2
+    return (w0, w1, w2)
+
+
+@njit(**_JIT)
+def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V):
+    """The wrench ``Wo`` (6 + 6 n) of state ``s_`` with parameters ``p`` in wind ``wv``
+    (3-tuple, m/s): the task's own ``W0``, the push force ``pf`` (3-tuple, N) and the
+    quadratic drag (``coef``: 1/2 rho C_d A per payload body axis) on the payload, the
+    linear rotor drag ``crot`` (body x, y) on each quad. Written over the lanes DSL: a row
+    (``Wo`` (W,), numbers) or a block of ``LANES`` systems (``Wo`` (W, LANES), Lanes), the
+    same bits. ``X``, ``V`` (n, 3[, LANES]) are scratch."""
+    n = K.n_quads(p)
+    for j in range(Wo.shape[0]):
+        st(Wo, j, ld(W0, j))
+    for j in range(3):
+        st(Wo, j, ld(Wo, j) + pf[j])
+    if coef[0] > 0 or coef[1] > 0 or coef[2] > 0:
+        R0 = K.m9(s_, K.R0_)
+        vb = K.mtv(R0, K.sub(K.v3(s_, K.V0), wv))
+        sp = vsqrt(K.dot(vb, vb))
+        Fb = (-coef[0] * sp * vb[0], -coef[1] * sp * vb[1], -coef[2] * sp * vb[2])
+        F = K.mv(R0, Fb)
+        for j in range(3):
+            st(Wo, j, ld(Wo, j) + F[j])
+    if crot > 0:
+        K.quad_pos_vel_row(s_, p, X, V)
+        for i in range(n):
+            Ri = K.m9(s_, K.PAYLOAD + K.QUAD * i + K.R_)
+            vb = K.mtv(Ri, K.sub(K.v3r(V, i), wv))
+            F = K.mv(Ri, (-crot * vb[0], -crot * vb[1], zero_like(vb[0])))
+            o = K.EQUADS + K.EQUAD * i + K.EF
+            for j in range(3):
+                st(Wo, o + j, ld(Wo, o + j) + F[j])
 
 
 @njit(**_JIT)
@@ -143,54 +209,197 @@ def wrench_rows(lo, hi, args):
     V = np.empty((n, 3))
     xi = np.empty(5)
     for b in range(lo, hi):
-        w0, w1, w2 = wmean[b, 0], wmean[b, 1], wmean[b, 2]
-        if turb:
-            fill_normals(keys[b], ctr[b], WIND, xi)
-            xu = Ad[0, 0, 0] * x[b, 0] + G[0, 0, 0] * xi[0]
-            x[b, 0] = xu
-            gu = C[0, 0] * xu
-            gvw = (0.0, 0.0)
-            for a in range(1, 3):
-                o = 1 + 2 * (a - 1)
-                y0 = Ad[a, 0, 0] * x[b, o] + Ad[a, 0, 1] * x[b, o + 1]
-                y1 = Ad[a, 1, 0] * x[b, o] + Ad[a, 1, 1] * x[b, o + 1]
-                y0 += G[a, 0, 0] * xi[o] + G[a, 0, 1] * xi[o + 1]
-                y1 += G[a, 1, 0] * xi[o] + G[a, 1, 1] * xi[o + 1]
-                x[b, o], x[b, o + 1] = y0, y1
-                ga = C[a, 0] * y0 + C[a, 1] * y1
-                gvw = (ga, gvw[1]) if a == 1 else (gvw[0], ga)
-            nm = math.sqrt(w0 * w0 + w1 * w1)
-            if nm > 0:
-                c, s = w0 / nm, w1 / nm
-            else:
-                c, s = math.cos(heading[b]), math.sin(heading[b])
-            w0 += c * gu - s * gvw[0]
-            w1 += s * gu + c * gvw[0]
-            w2 += gvw[1]
-        wind[b, 0], wind[b, 1], wind[b, 2] = w0, w1, w2
-        wv = (w0, w1, w2)
-        base = K.row(W0, b)
+        wv = wind_row(b, keys[b], ctr[b], turb, Ad, G, C, x, wmean, heading, wind, xi)
         pb = K.row(push, b)
-        for j in range(W.shape[1]):
-            W[b, j] = base[j]
-        for j in range(3):
-            W[b, j] += pb[j]
-        s_ = S[b]
-        if coef[0] > 0 or coef[1] > 0 or coef[2] > 0:
-            R0 = K.m9(s_, K.R0_)
-            vb = K.mtv(R0, K.sub(K.v3(s_, K.V0), wv))
-            sp = math.sqrt(K.dot(vb, vb))
-            Fb = (-coef[0] * sp * vb[0], -coef[1] * sp * vb[1], -coef[2] * sp * vb[2])
-            F = K.mv(R0, Fb)
-            for j in range(3):
-                W[b, j] += F[j]
-        if crot > 0:
-            p = K.row(P, b)
-            K.quad_pos_vel_row(s_, p, X, V)
+        drag_wrench(S[b], K.row(P, b), wv, (pb[0], pb[1], pb[2]), K.row(W0, b), coef, crot,
+                    W[b], X, V)
+
+
+@njit(**_JIT)
+def push_row(key, t, p_hit, force, out, d):
+    """The push of control step t into ``out`` (3,): with probability ``p_hit`` a force of
+    magnitude ``force`` (N) in a uniformly random direction, else zero (``Realism.
+    _push_force``); ``d`` (3,) is scratch."""
+    u = uniform_from(base_hash(key, t, PUSH), 0)
+    fill_normals(key, t, PUSH + 100, d)
+    nd = max(math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]), 1e-12)
+    for j in range(3):
+        out[j] = d[j] / nd * force if u < p_hit else 0.0
+
+
+@njit(**_JIT)
+def push_batch(keys, t, p_hit, force, out):
+    d = np.empty(3)
+    for b in range(keys.shape[0]):
+        push_row(keys[b], t[b], p_hit, force, out[b], d)
+
+
+@njit(inline="always", **_JIT)
+def inputs_row(b, s_, cmd, Uo, inner, J, gain, Mmax, mcap, lag, Uact, alpha, kc, u):
+    """System b's inputs ``Uo`` (n, 4) applied during one physics step (``actuators``): the
+    command ``cmd`` (n, 7: thrust, moments or the body-rate command of an inner loop), its rate
+    loop (``inner``: ``actions.ctbr``, ``J`` (n, 9) the nominal inertias, moments clipped
+    to ``Mmax`` (1|B, n, 3) and ``mcap`` (B, n, 3; unused with 0 rows) on the true state
+    ``s_``, the motor lag (``lag``: ``Uact`` (B, n, 4) its state, ``alpha`` (B, n, 1)) and
+    the thrust coefficient ``kc`` (B, n; unused with 0 rows). Flags and empty stand-ins,
+    not None: the function is inlined, and numba drops None branches only in calls.
+    ``u`` (4,) is scratch."""
+    n = Uo.shape[0]
+    for i in range(n):
+        c = cmd[i]
+        for k in range(4):
+            u[k] = c[k]
+        if inner:
+            Om = K.v3(s_, K.PAYLOAD + K.QUAD * i + K.OM)
+            Ji = K.m9(J[i], 0)
+            e = (gain[0] * (c[4] - Om[0]), gain[1] * (c[5] - Om[1]), gain[2] * (c[6] - Om[2]))
+            M = K.add(K.mv(Ji, e), K.cross(Om, K.mv(Ji, Om)))
+            lim = K.row(Mmax, b)
+            for k in range(3):
+                lk = lim[i, k]
+                if mcap.shape[0] > 0:
+                    lk = min(lk, mcap[b, i, k])
+                u[1 + k] = min(max(M[k], -lk), lk)
+        if lag:
+            for k in range(4):
+                Uact[b, i, k] += alpha[b, i, 0] * (u[k] - Uact[b, i, k])
+                u[k] = Uact[b, i, k]
+        if kc.shape[0] > 0:
+            for k in range(4):
+                Uo[i, k] = u[k] * kc[b, i]
+        else:
+            for k in range(4):
+                Uo[i, k] = u[k]
+
+
+@njit(inline="always", **_JIT)
+def command_row(b, t, src, rate, inner, dk, dbuf, c):
+    """System b's command for control step t into ``c`` (n, 7): the action map's
+    ``src[b]`` (n, 4) and, with an inner loop, its body rates ``rate[b]`` (n, 3), through
+    the action latency of ``dk`` steps (``actuators.CommandDelay``: ring ``dbuf`` (dk + 1,
+    B, n, 7), written at slot t, read at slot t - dk)."""
+    n = src.shape[1]
+    for i in range(n):
+        for k in range(4):
+            c[i, k] = src[b, i, k]
+        for k in range(3):
+            c[i, 4 + k] = rate[b, i, k] if inner else 0.0
+    if dk > 0:
+        w = dbuf.shape[3]
+        slot, back = t % (dk + 1), (t - dk) % (dk + 1)
+        for i in range(n):
+            for k in range(w):
+                dbuf[slot, b, i, k] = c[i, k]
+            for k in range(w):
+                c[i, k] = dbuf[back, b, i, k]
+
+
+@njit(**_JIT)
+def physics_rows(lo, hi, args):
+    """One control period of rows [lo, hi) with the realism models at the physics rate,
+    then the measurement (a row job: the first job of ``Task.step``'s pass); see
+    ``realism_blocks``."""
+    (S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain, Mmax, mcap, lag, Uact,
+     alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x, wmean, heading, W0, p_hit,
+     push_force, coef, crot, wind, code, T, X, V) = args
+    realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain,
+                   Mmax, mcap, lag, Uact, alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x,
+                   wmean, heading, W0, p_hit, push_force, coef, crot, wind, (code, T, X, V))
+
+
+@njit(**_JIT)
+def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain,
+                   Mmax, mcap, lag, Uact, alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x,
+                   wmean, heading, W0, p_hit, push_force, coef, crot, wind, M):
+    """Per block of ``LANES`` systems (as ``kernel.step_range``, whose pieces it uses): the
+    state, parameters and flags gathered once; each system's command (``command_row``:
+    ``U`` holds the action map's on entry) and push (both held over the period); then per
+    physics step each system's inputs (``inputs_row``) and, where ``Wc`` is not None (then
+    ``E`` is ``Wc``), its wind (``wind_row``) and the block's wind/drag/push wrench
+    (``drag_wrench`` over the lanes) from its current state, and one RK4 step of the
+    block. ``per`` False
+    (nothing changes within the period): the inputs once, then every substep. Afterwards
+    ``U`` and ``Wc`` hold the last physics step's inputs and wrench, and ``M = (code, T, X,
+    V)`` the measurement."""
+    n = K.n_quads(P[0])
+    D = S.shape[1]
+    sb, ub, pb, eb, ab, work, h, u, work1, h1, u1 = K.block_scratch(S, U, P, E, A)
+    w0b = K.new_block(W0)
+    Xb, Vb = np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES))
+    Xs, Vs = np.empty((n, 3)), np.empty((n, 3))
+    xi = np.empty(5)
+    us = np.empty(4)
+    d3 = np.empty(3)
+    pushes = np.zeros((3, K.LANES))
+    wl = np.empty((3, K.LANES))
+    cmd = np.empty((K.LANES, n, 7))
+    calls = substeps if per else 1
+    steps = 1 if per else substeps
+    first = True
+    for b0 in range(lo, hi, K.LANES):
+        cnt = min(K.LANES, hi - b0)
+        for b in range(b0, b0 + cnt):
+            command_row(b, t[b], U, rate, inner, dk, dbuf, cmd[b - b0])
+        if p_hit > 0:
+            for ln in range(K.LANES):
+                if ln < cnt:
+                    push_row(keys[b0 + ln], t[b0 + ln], p_hit, push_force, pushes[:, ln], d3)
+                else:
+                    for j in range(3):
+                        pushes[j, ln] = pushes[j, cnt - 1]
+        if cnt <= K.ROW_TAIL:
+            for b in range(b0, b0 + cnt):
+                ln = b - b0
+                p, att = K.row(P, b), K.row(A, b)
+                for s in range(calls):
+                    inputs_row(b, S[b], cmd[ln], U[b], inner, J, gain, Mmax, mcap, lag,
+                               Uact, alpha, kc, us)
+                    if Wc is not None:
+                        wv = wind_row(b, keys[b], ctr0[b] + s, turb, Ad, G, C, x, wmean,
+                                      heading, wind, xi)
+                        drag_wrench(S[b], p, wv, (pushes[0, ln], pushes[1, ln], pushes[2, ln]),
+                                    K.row(W0, b), coef, crot, Wc[b], Xs, Vs)
+                    for _ in range(steps):
+                        K.rk4_row(S[b], U[b], p, dt, work1, h1, u1, K.row(E, b), att)
+                K.measure(S[b], U[b], p, K.row(E, b), att, M, S, b, 1)
+            continue
+        K.gather(S, sb, b0, cnt, True)
+        K.gather(P, pb, b0, cnt, first)
+        K.gather(A, ab, b0, cnt, first)
+        if Wc is None:
+            K.gather(E, eb, b0, cnt, first)
+        else:
+            K.gather(W0, w0b, b0, cnt, first)
+        first = False
+        for s in range(calls):
+            for ln in range(K.LANES):
+                if ln >= cnt:                       # padding: a copy of the last system
+                    for i in range(n):
+                        for k in range(4):
+                            ub[i, k, ln] = ub[i, k, cnt - 1]
+                    for j in range(3):
+                        wl[j, ln] = wl[j, cnt - 1]
+                    continue
+                b = b0 + ln
+                inputs_row(b, sb[:, ln], cmd[ln], ub[:, :, ln], inner, J, gain, Mmax, mcap,
+                           lag, Uact, alpha, kc, us)
+                if Wc is not None:
+                    w = wind_row(b, keys[b], ctr0[b] + s, turb, Ad, G, C, x, wmean, heading,
+                                 wind, xi)
+                    wl[0, ln], wl[1, ln], wl[2, ln] = w[0], w[1], w[2]
+            if Wc is not None:
+                drag_wrench(sb, pb, K.v3(wl, 0), K.v3(pushes, 0), w0b, coef, crot, eb, Xb,
+                            Vb)
+            for _ in range(steps):
+                K.rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
+        for ln in range(cnt):
+            b = b0 + ln
+            for j in range(D):
+                S[b, j] = sb[j, ln]
             for i in range(n):
-                Ri = K.m9(s_, K.PAYLOAD + K.QUAD * i + K.R_)
-                vb = K.mtv(Ri, K.sub(K.v3(V[i], 0), wv))
-                F = K.mv(Ri, (-crot * vb[0], -crot * vb[1], 0.0))
-                o = K.EQUADS + K.EQUAD * i + K.EF
-                for j in range(3):
-                    W[b, o + j] += F[j]
+                for k in range(4):
+                    U[b, i, k] = ub[i, k, ln]
+            if Wc is not None:
+                for j in range(eb.shape[0]):
+                    Wc[b, j] = eb[j, ln]
+        K.measure(sb, ub, pb, eb, ab, M, S, b0, cnt)

@@ -110,12 +110,12 @@ def measure(S: np.ndarray, n: int, rc, keys, counters, bias: np.ndarray) -> np.n
     return out
 
 
-def draw_bias(rc, n: int, rng, scale=None) -> np.ndarray:
-    """One system's constant biases (12 + 12 n), scaled by ``bias_<group>`` (``scale``:
-    ``bias_scale(rc, n)``, precomputed)."""
-    if scale is None:
-        scale = bias_scale(rc, n)
-    return rng.standard_normal(noise_dim(n)) * scale
+def draw_biases(keys: np.ndarray, scale: np.ndarray) -> np.ndarray:
+    """The constant biases (k, 12 + 12 n) of the systems with episode keys ``keys``:
+    normals of (key, 0, ``noise.BIAS``) scaled by ``bias_<group>`` (``scale``:
+    ``bias_scale(rc, n)``)."""
+    return noise.normals(keys, np.zeros(len(keys), dtype=np.int64), noise.BIAS,
+                         scale.shape[0]) * scale
 
 
 def bias_scale(rc, n: int) -> np.ndarray:

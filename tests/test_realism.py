@@ -97,9 +97,10 @@ def test_preset_is_deterministic_per_system():
 
     c = _run(make_task(num_envs=3, preset="realistic"), 60, ConstantThrustPolicy(), seeds=[7, 8, 9])
     d = _run(make_task(num_envs=1, preset="realistic"), 60, ConstantThrustPolicy(), seeds=[8])
-    # the same random streams; batched numpy (einsum, matmul) may round differently with
-    # the batch size, at 1e-16
-    np.testing.assert_allclose(c["S"][:, 1], d["S"][:, 0], rtol=0, atol=1e-12)
+    # the same random streams, and one compiled pass whose block (SIMD) and row paths give
+    # the same bits: a system does not depend on the batch (3 systems: a padded block;
+    # 1: the row path)
+    np.testing.assert_array_equal(c["S"][:, 1], d["S"][:, 0])
 
 
 # ----------------------------------------------------------------------------- wind
@@ -153,17 +154,30 @@ def test_randomised_values_in_range_and_uniform():
                        link_length_range=0.1, quad_mass_range=0.1, thrust_coeff_range=0.05,
                        motor_tau=0.025, motor_tau_range=0.2)
     p = EnvConfig().system_params
-    rng = np.random.default_rng(3)
-    draws = [randomization.draw(rc, p, rng) for _ in range(2000)]
-    full = draws[0]["params"].to_system_params()             # valid as a SystemParams
-    np.testing.assert_allclose(full.J0inv, draws[0]["params"].J0inv, rtol=1e-12)
+    from slung_env.disturbances import noise
+
+    keys = np.arange(2000, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
+    u = noise.uniforms(keys, np.zeros(2000, np.int64), noise.RESET,
+                       randomization.n_uniforms(p.n))
+    d = randomization.draw_batch(rc, p, u)
+    full = randomization.params_of(p, d, 0).to_system_params()   # valid as a SystemParams
+    np.testing.assert_allclose(full.J0inv, np.linalg.inv(full.J0), rtol=1e-12)
+    # the packed rows are the packed SystemParams of each system
+    from slung_env.dynamics import packed_params
+
+    P = randomization.packed_rows(packed_params(p)[0], p, d)
+    for j in (0, 7, 1999):
+        np.testing.assert_allclose(
+            P[j], packed_params(randomization.params_of(p, d, j).to_system_params())[0],
+            rtol=1e-14, atol=0)
     checks = {
-        "payload_mass": (np.array([d["params"].m0 for d in draws]), p.m0, 0.2),
-        "link_length": (np.array([d["params"].l for d in draws]).ravel(), p.l[0], 0.1),
-        "quad_mass": (np.array([d["params"].m for d in draws]).ravel(), p.m[0], 0.1),
-        "thrust_coeff": (np.array([d["thrust_coeff"] for d in draws]).ravel(), 1.0, 0.05),
-        "motor_tau": (np.array([d["motor_tau"] for d in draws]).ravel(), 0.025, 0.2),
-        "com": (np.array([p.rho[0] - d["params"].rho[0] for d in draws]).ravel() + 1.0, 1.0, 0.02),
+        "payload_mass": (d["m0"], p.m0, 0.2),
+        "payload_inertia": (d["J0_scale"], 1.0, 0.1),
+        "link_length": (d["l"].ravel(), p.l[0], 0.1),
+        "quad_mass": (d["m"].ravel(), p.m[0], 0.1),
+        "thrust_coeff": (d["thrust_coeff"].ravel(), 1.0, 0.05),
+        "motor_tau": (d["motor_tau"].ravel(), 0.025, 0.2),
+        "com": ((p.rho[0] - d["rho"][:, 0]).ravel() + 1.0, 1.0, 0.02),
     }
     for name, (v, nominal, r) in checks.items():
         lo, hi = nominal * (1 - r), nominal * (1 + r)
@@ -329,11 +343,12 @@ def test_baselines_in_every_abstraction(mode):
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["normalized", "ctbr"])
 def test_geometric_with_the_realistic_preset(mode):
+    """The issue's bar on the evaluation protocol itself (100 episodes from seed 10000)."""
     from agents.registry import make_baseline
     from slung_env.evaluation import evaluate
 
     cfg = EnvConfig.make(preset="realistic", action_mode=mode)
-    r = evaluate(make_baseline("geometric", cfg), cfg, episodes=20)
+    r = evaluate(make_baseline("geometric", cfg), cfg, episodes=100)
     assert r["success_rate"] >= 0.9, r
 
 
@@ -376,6 +391,61 @@ def test_compiled_kernels_match_the_numpy_definitions():
     np.testing.assert_allclose(r.wind, w1, rtol=0, atol=1e-13)
     np.testing.assert_allclose(W1, W2, rtol=0, atol=1e-12)
     assert np.all(np.abs(W1[:, 0:3]) > 0) and np.any(W1[:, 6:9] != 0)
+
+
+@pytest.mark.parametrize("mode, B", [("normalized", 10), ("ctbr", 11), ("physical", 11)])
+def test_fused_physics_matches_the_numpy_reference(mode, B):
+    """``Realism.physics_job`` (one compiled pass: blocks of 8 with a padded last block,
+    or a 2-system row tail) against ``advance_reference`` (numpy + ``dynamics.advance``)
+    over 40 steps with every per-substep model on: the same states, inputs and wrench to
+    rounding."""
+    kw = dict(preset="realistic", push_rate=5.0, push_impulse=0.3)
+    runs = []
+    for reference in (False, True):
+        t = make_task(num_envs=B, action_mode=mode, **kw)
+        t.reset(seeds=range(B))
+        rng = np.random.default_rng(0)
+        out = []
+        for _ in range(40):
+            a = rng.uniform(-0.3, 0.3, (B, t.n, 4))
+            if reference:
+                t.apply_actions(a)
+                t.before_physics()
+                t.realism.advance_reference()
+                t.t += 1
+                t.update(None)
+            else:
+                t.step(a)
+            out.append((t.S.copy(), t.inputs.copy(), t.realism.applied_wrench.copy(),
+                        t.obs.copy()))
+        runs.append(out)
+    for (S, U, W, o), (S2, U2, W2, o2) in zip(*runs):
+        np.testing.assert_allclose(S, S2, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(U, U2, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(W, W2, rtol=0, atol=1e-11)
+        np.testing.assert_allclose(o, o2, rtol=0, atol=1e-5)
+    assert np.any(runs[0][-1][2][:, 0:3] != 0)
+
+
+def test_ziggurat_normals_are_standard_normal():
+    """The counter-based ziggurat (``noise.normal_from``): 2M draws pass a
+    Kolmogorov-Smirnov test, their moments and the tail beyond the base layer's R match
+    N(0, 1); draws of other counters and streams are uncorrelated."""
+    from scipy import stats
+
+    from slung_env.disturbances import noise
+
+    keys = np.arange(20000, dtype=np.uint64)
+    z = noise.normals(keys, np.zeros(20000, np.int64), noise.SENSOR, 100).ravel()
+    assert stats.kstest(z, "norm").pvalue > 1e-3
+    assert abs(z.mean()) < 5 / math.sqrt(z.size) and abs(z.var() - 1) < 5 * math.sqrt(2 / z.size)
+    p_tail = 2 * stats.norm.sf(noise.ZIG_R)
+    assert abs((np.abs(z) > noise.ZIG_R).mean() - p_tail) < 5 * math.sqrt(p_tail / z.size)
+    assert abs((np.abs(z) > 2.0).mean() - 2 * stats.norm.sf(2.0)) < 5e-4
+    z1 = noise.normals(keys, np.ones(20000, np.int64), noise.SENSOR, 100).ravel()
+    zw = noise.normals(keys, np.zeros(20000, np.int64), noise.WIND, 100).ravel()
+    assert abs(np.corrcoef(z, z1)[0, 1]) < 5 / math.sqrt(z.size)
+    assert abs(np.corrcoef(z, zw)[0, 1]) < 5 / math.sqrt(z.size)
 
 
 @pytest.mark.parametrize("n", [2, 4])

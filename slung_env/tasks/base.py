@@ -70,7 +70,7 @@ from .. import kernel as K
 from ..actions import action_map_class
 from ..actions.base import nominal_limits
 from ..config import EnvConfig, RewardConfig, TaskOptions
-from ..dynamics import PARALLEL_MIN_BATCH, SlungState, advance, hover_state, packed_params
+from ..dynamics import PARALLEL_MIN_BATCH, SlungState, hover_state, packed_params
 from ..threads import run_ranges
 
 _JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
@@ -364,13 +364,16 @@ class Task:
 
             self.realism = Realism(self)
 
-    def _advance(self) -> None:
-        """One control period of physics (the realism pipeline where it is on)."""
-        if self.realism is None:
-            advance(self.S, self.inputs, self.P, self._dt, self._substeps, self.wrench,
-                    self.attached)
-        else:
-            self.realism.advance()
+    def _physics_job(self) -> tuple:
+        """The first job of a step's pass: advance every system one control period
+        (``kernel.step_measure``, or the realism pipeline's ``physics_job`` where it is
+        on), then measure it. Built before ``t`` counts the step."""
+        if self.realism is not None:
+            return self.realism.physics_job(self.code, self.tensions, self.quad_pos,
+                                            self.quad_vel)
+        return (K.step_measure, (self.S, self.inputs, self.P, self._dt, self._substeps,
+                                 self.wrench, self.attached, self.code, self.tensions,
+                                 self.quad_pos, self.quad_vel))
 
     # ------------------------------------------------------------------ per-system setters
     def set_reset_ranges(self, ranges) -> None:
@@ -395,18 +398,23 @@ class Task:
         if len(params) != len(idx):
             raise ValueError(f"need one SystemParams per system: {len(idx)} systems, "
                              f"{len(params)} params")
+        for p in params:
+            if p.n != self.n:
+                raise ValueError(f"params must have n = {self.n}, got n = {p.n}")
+        if hover_f is None:
+            hover_f = [hover_thrusts(p, link_tilt=self.config.system.link_tilt)
+                       for p in params]
+        self.set_packed_params(idx, [packed_params(p)[0] for p in params], hover_f)
+
+    def set_packed_params(self, idx, rows, hover_f) -> None:
+        """``set_system_params`` from packed parameter rows (len(idx), LP) (``kernel.
+        pack_params`` layout, e.g. ``randomization.packed_rows``) and their hover shares
+        (len(idx), n), N."""
         if self.P.shape[0] == 1:
             self.P = np.repeat(self.P, self.B, axis=0)
             self.hover_f = np.repeat(self.hover_f, self.B, axis=0)
-        for b, p in zip(idx, params):
-            if p.n != self.n:
-                raise ValueError(f"params must have n = {self.n}, got n = {p.n}")
-            self.P[b] = packed_params(p)[0]
-        if hover_f is not None:
-            self.hover_f[idx] = hover_f
-        else:
-            for b, p in zip(idx, params):
-                self.hover_f[b] = hover_thrusts(p, link_tilt=self.config.system.link_tilt)
+        self.P[idx] = rows
+        self.hover_f[idx] = hover_f
 
     def cap_quads(self, b, quads, thrust=None, moment=None) -> None:
         """Cap the thrust (N) and/or moments (N m, per axis) of ``quads`` of system(s) ``b``
@@ -547,34 +555,31 @@ class Task:
         """Apply actions (B, n, k), advance every system one control period, observe.
 
         Returns ``(terminated, truncated)`` boolean arrays; the other results are in the
-        buffers. Systems are not reset here (the adapters decide). Without the realism
-        pipeline the physics, the measurement and the task's jobs run in one compiled pass
-        over each chunk of systems (``kernel.step_measure`` as the first job).
+        buffers. Systems are not reset here (the adapters decide). The physics (with the
+        realism models where they are on), the measurement and the task's jobs run in one
+        compiled pass over each chunk of systems (``_physics_job`` as the first job).
         """
         self.apply_actions(actions)
         self.before_physics()
-        fused = self.realism is None
-        if not fused:
-            self._advance()
+        physics = self._physics_job()
         self.t += 1
-        self.update(None, physics=fused)
+        self.update(None, physics=physics)
         terminated = self.code != OK
         truncated = (self.t >= self._max_steps) & ~terminated
         return terminated, truncated
 
-    def update(self, rows=None, physics: bool = False) -> None:
+    def update(self, rows=None, physics=None) -> None:
         """Measure, observe, reward and terminate every system (rows None) or the index
-        array ``rows`` (gathered, evaluated, scattered back). ``physics``: first advance
-        every system one control period in the same pass (rows None, no realism)."""
+        array ``rows`` (gathered, evaluated, scattered back). ``physics``: a job from
+        ``_physics_job`` that first advances every system one control period and measures
+        it, in the same pass (rows None only)."""
         v = self if rows is None else _Rows(self, rows)
         ov, extra, E = (v, (), v.wrench) if self.realism is None else \
             self.realism.observe_view(v, rows)
-        if physics:
-            if rows is not None or self.realism is not None:
-                raise ValueError("update(physics=True) steps every system without realism")
-            measure = (K.step_measure, (v.S, v.inputs, v.P, self._dt, self._substeps, E,
-                                        v.attached, v.code, v.tensions, v.quad_pos,
-                                        v.quad_vel))
+        if physics is not None:
+            if rows is not None:
+                raise ValueError("update(physics=...) steps every system (rows=None)")
+            measure = physics
         else:
             measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
                                       v.tensions, v.quad_pos, v.quad_vel))
