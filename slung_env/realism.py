@@ -82,17 +82,19 @@ class Realism:
         # randomisation
         self.randomize = rc.randomization_on
         self._line = randomization.hull_line(np.asarray(task.params.rho)[:, :2])
-        self.thrust_coeff = np.ones((B, n)) if rc.thrust_coeff_range > 0 else None
-        self.tau = np.full((B, n), float(rc.motor_tau))
         self._true = [None] * B
         nom = task.params
         self._physical = randomization.physical(rc)
+        # this episode's draws per system (``randomization.draw_batch``'s arrays)
         self._drawn = dict(m0=np.full(B, float(nom.m0)), J0_scale=np.ones(B),
                            com_offset=np.zeros((B, 3)),
                            rho=np.repeat(np.asarray(nom.rho, dtype=np.float64)[None], B, 0),
                            l=np.repeat(np.asarray(nom.l, dtype=np.float64)[None], B, 0),
                            m=np.repeat(np.asarray(nom.m, dtype=np.float64)[None], B, 0),
-                           thrust_coeff=np.ones((B, n)), motor_tau=np.full((B, n), rc.motor_tau))
+                           thrust_coeff=np.ones((B, n)),
+                           motor_tau=np.full((B, n), float(rc.motor_tau)))
+        self.thrust_coeff = self._drawn["thrust_coeff"] if rc.thrust_coeff_range > 0 else None
+        self.tau = self._drawn["motor_tau"]
         self._P0 = np.asarray(task.P[0]).copy()
         # actuators
         self.inner = getattr(task.action_map, "inner_loop", False)
@@ -155,11 +157,8 @@ class Realism:
         u = noise.uniforms(keys, np.zeros(len(idx), dtype=np.int64), noise.RESET, m + 1)
         if self.randomize:
             d = randomization.draw_batch(rc, task.params, u[:, :m], self._line)
-            for name in self._drawn:
+            for name in self._drawn:        # self.thrust_coeff and self.tau are its arrays
                 self._drawn[name][idx] = d[name]
-            if self.thrust_coeff is not None:
-                self.thrust_coeff[idx] = d["thrust_coeff"]
-            self.tau[idx] = d["motor_tau"]
             for b in idx:
                 self._true[b] = None
             if d["physical"]:
