@@ -69,16 +69,6 @@ def hull_line(xy: np.ndarray):
     return None
 
 
-def _in_hull_plane(line, c: np.ndarray) -> np.ndarray:
-    """The horizontal CoM offset ``c`` kept where a level hover exists: for attachment
-    points that span only a line (``line``, from ``hull_line``: n = 2, collinear layouts)
-    its component off that line is dropped (a level payload cannot hang with its CoM off
-    the line of its links)."""
-    if line is not None:
-        return line * float(line @ c)
-    return c
-
-
 def physical(rc) -> bool:
     """Whether ``rc`` draws any physical parameter (the first five of ``FIELDS``)."""
     return any(getattr(rc, f) > 0 for f in FIELDS[:5])
@@ -204,15 +194,3 @@ def hover_thrusts_arrays(m0, rho, m, g, fallback=None) -> np.ndarray:
     for j in np.flatnonzero(~ok):
         out[j] = fallback(j)
     return out
-
-
-def hover_thrusts_batch(params: list) -> np.ndarray:
-    """``dynamics.hover_thrusts`` of many systems (len, n) at once (``hover_thrusts_arrays``
-    of their ``SystemParams`` / ``DrawnParams``)."""
-    from .dynamics import hover_thrusts
-
-    return hover_thrusts_arrays(np.array([p.m0 for p in params]),
-                                np.stack([np.asarray(p.rho, dtype=np.float64) for p in params]),
-                                np.stack([np.asarray(p.m, dtype=np.float64) for p in params]),
-                                np.array([p.g for p in params]),
-                                lambda j: hover_thrusts(params[j]))
