@@ -305,14 +305,28 @@ class RewardConfig:
 
 @dataclass(frozen=True)
 class TaskOptions:
-    """Options every task has: ``target`` (m, inertial; the payload's nominal hover point).
-    A task with options of its own subclasses this (field names unique across groups)."""
+    """Options every task has. A task with options of its own subclasses this (field names
+    unique across groups).
+
+    ``target``                  (m, inertial) the payload's nominal hover point
+    ``position_integral``       append the integral of the observed payload position error
+                                to every observation and the global state (off by default;
+                                ``slung_env.tasks.base``, "position integral"): the memory a
+                                feed-forward policy needs to cancel a steady disturbance
+    ``position_integral_limit`` (m s) its anti-windup bound per axis, > 0
+    """
 
     target: tuple = (0.0, 0.0, 0.0)
+    position_integral: bool = False
+    position_integral_limit: float = 1.0
 
     def __post_init__(self):
         t = _vector(self, "target")
         _require(len(t) == 3 and _finite(t), "target", "3 finite numbers (m)", t)
+        _require(isinstance(self.position_integral, (bool, np.bool_)), "position_integral",
+                 "True or False", self.position_integral)
+        _scalar(self, ["position_integral_limit"], "a finite number in (0, 100] (m s)",
+                lambda v: 0 < v <= 100)
 
 
 # ---------------------------------------------------------------------------- realism

@@ -18,7 +18,6 @@ from hypothesis import strategies as st
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, seed_test
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-import slung_env
 from agents import GeometricController
 from slung_env import EnvConfig, task_names
 from slung_env.evaluation import evaluate

@@ -23,6 +23,15 @@ hook                             job
 ``after_update(v)``              Python work after them (default: nothing)
 ================================ ==========================================================
 
+**Position integral** (``position_integral=True``, any task; off by default): the base
+appends ``I``, the integral of the OBSERVED payload position error (the observation's
+``position_error`` field, after the sensors and their latency; m s, inertial axes), to every
+quad's observation and to the global state, after the task's own fields (names
+``"position_integral"`` in ``obs_structure`` / ``state_structure``). ``I = 0`` at reset;
+each step ``I += e * control_dt``, clipped per axis to ``+-position_integral_limit``
+(anti-windup). A memoryless policy gets the integral action it needs to cancel a steady
+disturbance (a mean wind, a mass it was not told about).
+
 ``v`` is the task itself (every system) or a view of some rows (partial resets): a hook
 reads and writes only ``v``'s arrays, so it never needs to know which. The three middle
 hooks return compiled **jobs**, ``(kernel, args)`` pairs with ``kernel(lo, hi, args)`` a
@@ -238,6 +247,31 @@ def measure_rows(lo, hi, args):
         K.quad_pos_vel_row(s, p, X[b], V[b])
 
 
+# ----------------------------------------------------------------------------- position integral
+_O_POS = F.OBS_FIELDS["position_error"][0]
+
+
+@njit(**_JIT)
+def position_integral_rows(lo, hi, args):
+    """Rows [lo, hi) of the position integral (module docstring): ``I += dt e`` clipped to
+    +-limit (``integrate``) or ``I = 0`` (a reset), e = quad 0's observed position error
+    (every quad observes the same one); written to every quad's observation at column
+    ``o`` and to the global state at ``g``. Rows whose state is not finite are left."""
+    code, O, G, I, o, g, e_off, dt, limit, integrate = args
+    n = O.shape[1]
+    for b in range(lo, hi):
+        if code[b] == NON_FINITE:
+            continue
+        for k in range(3):
+            x = 0.0
+            if integrate:
+                x = min(max(I[b, k] + dt * O[b, 0, e_off + k], -limit), limit)
+            I[b, k] = x
+            for i in range(n):
+                O[b, i, o + k] = x
+            G[b, g + k] = x
+
+
 # ----------------------------------------------------------------------------- row views
 class _Rows:
     """The task's arrays restricted to some systems (gathered copies); per-system arrays of
@@ -277,9 +311,9 @@ class Task:
     _PER_SYSTEM = ("P", "target", "hover_f", "f_max", "M_max", "thrust_cap", "moment_cap",
                    "attached", "wrench")
     _BATCH = ("S", "inputs", "last_action", "obs", "global_state", "tensions", "quad_pos",
-              "quad_vel", "reward", "reward_terms", "code", "t")
+              "quad_vel", "reward", "reward_terms", "code", "t", "pos_integral")
     _OUTPUTS = ("obs", "global_state", "tensions", "quad_pos", "quad_vel", "reward",
-                "reward_terms", "code")
+                "reward_terms", "code", "pos_integral")
 
     # ------------------------------------------------------------------ config
     @classmethod
@@ -309,6 +343,24 @@ class Task:
     def global_state_structure(cls, n: int) -> dict:
         return F.global_state_structure(n)
 
+    def _layout(self) -> tuple:
+        """This instance's (obs_dim, state_dim, obs structure, state structure) before the
+        base's own additions (a task whose layout depends on its config overrides it)."""
+        n = self.n
+        return (self.observation_dim(n), self.global_state_dim(n),
+                self.observation_structure(n), self.global_state_structure(n))
+
+    @property
+    def obs_structure(self) -> dict:
+        """``name -> slice`` of one quad's observation of THIS task (its config's extras
+        included, e.g. ``"position_integral"``)."""
+        return dict(self._obs_structure)
+
+    @property
+    def state_structure(self) -> dict:
+        """``name -> slice`` of this task's global state."""
+        return dict(self._state_structure)
+
     # ------------------------------------------------------------------ construction
     def __init__(self, config: EnvConfig, num_envs: int = 1):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
@@ -323,8 +375,16 @@ class Task:
         self.B = B = int(num_envs)
         self.n = n = config.n
         self.action_map = action_map_class(config.action_mode)(config)
-        self.obs_dim = self.observation_dim(n)
-        self.state_dim = self.global_state_dim(n)
+        self.obs_dim, self.state_dim, so, ss = self._layout()
+        self._obs_structure, self._state_structure = dict(so), dict(ss)
+        self._integral = None
+        if config.options.position_integral:       # appended after the task's own fields
+            self._integral = (self.obs_dim, self.state_dim)
+            self._obs_structure["position_integral"] = slice(self.obs_dim, self.obs_dim + 3)
+            self._state_structure["position_integral"] = slice(self.state_dim,
+                                                               self.state_dim + 3)
+            self.obs_dim += 3
+            self.state_dim += 3
         # per-system arrays
         self.P = packed_params(self.params)
         self.target = np.tile(np.asarray(config.target, dtype=np.float64), (B, 1))
@@ -345,6 +405,7 @@ class Task:
         self.quad_pos = np.zeros((B, n, 3))
         self.quad_vel = np.zeros((B, n, 3))
         self.t = np.zeros(B, dtype=np.int64)
+        self.pos_integral = np.zeros((B, 3))
         self.rngs = [np.random.default_rng() for _ in range(B)]
         self.reset_ranges = config.reset
         self._dt, self._substeps = config.physics_dt, config.timing.substeps
@@ -583,12 +644,23 @@ class Task:
         else:
             measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
                                       v.tensions, v.quad_pos, v.quad_vel))
-        run_jobs((measure, *extra, *self.observe(ov), *self.compute_reward(v),
-                  *self.terminate(v)), v.B)
+        run_jobs((measure, *extra, *self.observe(ov), *self._integral_job(v, physics),
+                  *self.compute_reward(v), *self.terminate(v)), v.B)
         self.after_update(v)
         if rows is not None:
             for k in self._OUTPUTS:
                 getattr(self, k)[rows] = getattr(v, k)
+
+    def _integral_job(self, v, physics) -> tuple:
+        """The position-integral job (none where it is off): integrate on a step (a
+        ``physics`` job runs), zero on a reset's update."""
+        if self._integral is None:
+            return ()
+        o, g = self._integral
+        return ((position_integral_rows,
+                 (v.code, v.obs, v.global_state, v.pos_integral, o, g, _O_POS,
+                  self.config.control_dt, float(self.config.options.position_integral_limit),
+                  physics is not None)),)
 
     # ------------------------------------------------------------------ views
     def state(self, b: int) -> SlungState:

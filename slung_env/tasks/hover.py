@@ -38,7 +38,10 @@ Observation of quad i (float32, ``obs_dim = 43 + 6 (n - 1)``)
       +6        relative velocity ``R0^T (v_j - v_i)``               / 1 m/s
     ========= ===================================================== =================
     Only the payload's own attitude carries the world yaw (the target fixes the yaw it
-    must hold); every per-quad quantity is in the payload frame.
+    must hold); every per-quad quantity is in the payload frame. With
+    ``position_integral=True`` (off by default, any task) three more numbers follow, in
+    the observation and in the global state: the clipped integral of the observed
+    position error (m s; ``slung_env.tasks.base``, "position integral").
 
 Global state (``state()``, float32, ``global_state_dim = 18 + 22 n``)
     ``x0 - target, v0, R0, Omega0`` (as above), then per quad ``q_i, omega_i, R_i, Omega_i``
@@ -87,7 +90,6 @@ Termination (all quads together), checked after every step, first reason reporte
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -326,6 +328,12 @@ def draws_per_reset(n: int) -> int:
     return 11 + 10 * n
 
 
+def perturbation_draws(rngs, n: int) -> np.ndarray:
+    """The uniform draws of one perturbed reset, (E, ``draws_per_reset(n)``): one row per
+    generator in ``rngs``, each advanced by that many doubles."""
+    return np.stack([rng.random(draws_per_reset(n)) for rng in rngs])
+
+
 def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
     """Perturb the packed start states S (E, D) (hover configurations) in place with
     seeded uniform draws, one system per generator in ``rngs``; returns S.
@@ -336,18 +344,28 @@ def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
     perpendicular to the link), quad tilt angle and axis (2), body rate (3). Tilts are
     about a uniformly random horizontal axis by an angle uniform in [0, max].
     """
+    n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
+    return perturbed_from(ranges, S, perturbation_draws(rngs, n))
+
+
+def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, tilt_scale=None) -> np.ndarray:
+    """``sample_perturbed`` from its draws ``d`` (E, draws_per_reset(n)), in place on S;
+    ``tilt_scale`` (a number) multiplies the link and payload tilt ranges (the only draws
+    that move quads relative to each other; ``HoverTask._keep_quads_apart``)."""
     c = ranges
     E = S.shape[0]
     n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
-    d = np.stack([rng.random(draws_per_reset(n)) for rng in rngs])
+    payload_tilt, link_tilt = c.payload_tilt_deg, c.link_tilt_deg
+    if tilt_scale is not None:
+        payload_tilt, link_tilt = payload_tilt * tilt_scale, link_tilt * tilt_scale
     u = lambda scale, k: scale * (2.0 * d[:, k:k + 3] - 1.0)  # noqa: E731  (U[-scale, scale])
     S[:, K.X0:K.X0 + 3] += u(c.payload_offset, 0)
     S[:, K.V0:K.V0 + 3] = u(c.payload_velocity, 3)
-    S[:, K.R0_:K.R0_ + 9] = _tilts(c.payload_tilt_deg, d[:, 6], d[:, 7]).reshape(E, 9)
+    S[:, K.R0_:K.R0_ + 9] = _tilts(payload_tilt, d[:, 6], d[:, 7]).reshape(E, 9)
     S[:, K.OM0:K.OM0 + 3] = u(c.payload_rate, 8)
     for i in range(n):
         o, j = K.PAYLOAD + K.QUAD * i, 11 + 10 * i
-        q = _tilts(c.link_tilt_deg, d[:, j], d[:, j + 1])[:, :, 2]
+        q = _tilts(link_tilt, d[:, j], d[:, j + 1])[:, :, 2]
         w = u(c.link_rate, j + 2)
         S[:, o + K.Q:o + K.Q + 3] = q
         S[:, o + K.W:o + K.W + 3] = w - np.sum(w * q, axis=1, keepdims=True) * q
@@ -429,29 +447,26 @@ class HoverTask(Task):
 
     # --- hooks
     def sample_state(self, idx):
-        saved = [self.rngs[b].bit_generator.state for b in idx]
-        S = self._perturbed_start(idx, [self.rngs[b] for b in idx])
-        return self._keep_quads_apart(idx, S, saved) if self.KEEP_QUADS_APART else S
+        d = perturbation_draws([self.rngs[b] for b in idx], self.n)
+        S = self._perturbed_start(idx, d)
+        return self._keep_quads_apart(idx, S, d) if self.KEEP_QUADS_APART else S
 
-    def _perturbed_start(self, idx, rngs, scale: float = 1.0):
-        """Perturbed hover starts of systems ``idx`` drawn from ``rngs``: the draws of
-        ``sample_perturbed``, about the tilted hover (``about_hover``) where the config
-        tilts the links; ``scale`` multiplies the link and payload tilt ranges (the only
-        draws that move quads relative to each other)."""
-        r = self.reset_ranges
-        if scale != 1.0:    # only the ranges that move quads relative to each other
-            r = dataclasses.replace(r, link_tilt_deg=r.link_tilt_deg * scale,
-                                    payload_tilt_deg=r.payload_tilt_deg * scale)
-        S = sample_perturbed(r, self.hover_start(idx), rngs)
+    def _perturbed_start(self, idx, d, scale: float = 1.0):
+        """Perturbed hover starts of systems ``idx`` from their draws ``d``
+        (``perturbation_draws``; ``sample_perturbed``), about the tilted hover
+        (``about_hover``) where the config tilts the links; ``scale`` multiplies the link
+        and payload tilt ranges (the only draws that move quads relative to each other)."""
+        S = perturbed_from(self.reset_ranges, self.hover_start(idx), d,
+                           None if scale == 1.0 else scale)
         if self.config.system.link_tilt:
             about_hover(S, self.hover_equilibrium())
         return S
 
-    def _keep_quads_apart(self, idx, S, saved):
+    def _keep_quads_apart(self, idx, S, d):
         """Scale down the starts in which two quads are closer than ``start_clearance``
         (``collision_distance + min(START_MARGIN, slack / 2)``, slack = the hover spacing
-        minus the collision distance): the SAME draws (the generator states ``saved``
-        before them, replayed on copies) with the link and payload tilt ranges times
+        minus the collision distance): the SAME draws ``d`` with the link and payload tilt
+        ranges times
         ``START_SHRINK**k`` (every other draw unchanged), for the least k >= 1 that
         clears; after 60 tries the links and payload start untilted (the hover geometry,
         spacing >= the clearance). The streams themselves advance as for one draw, so
@@ -463,11 +478,8 @@ class HoverTask(Task):
         for k in range(1, 62):
             if not bad.size:
                 break
-            rngs = [np.random.default_rng() for _ in bad]
-            for g, j in zip(rngs, bad):
-                g.bit_generator.state = saved[j]          # replay the same draws
             scale = self.START_SHRINK ** k if k <= 60 else 0.0
-            S[bad] = self._perturbed_start(idx[bad], rngs, scale)
+            S[bad] = self._perturbed_start(idx[bad], d[bad], scale)
             bad = bad[quad_clearance(S[bad], P if P.shape[0] == 1 else P[bad]) < need]
         return S
 

@@ -312,11 +312,6 @@ class TrackTask(HoverTask):
         self._horizon = int(config.options.reference_horizon)
         super().__init__(config, num_envs)
         B, Kh = self.B, self._horizon
-        # the classmethods give the default horizon's sizes: this instance's own
-        self.obs_dim = F.obs_dim(self.n) + self._extra(Kh)
-        self.state_dim = F.global_state_dim(self.n) + self._extra(Kh)
-        self.obs = np.zeros((B, self.n, self.obs_dim), dtype=np.float32)
-        self.global_state = np.zeros((B, self.state_dim), dtype=np.float32)
         o = config.options
         self.ref_vel = np.zeros((B, 3))
         self.ref_acc = np.zeros((B, 3))
@@ -329,7 +324,13 @@ class TrackTask(HoverTask):
         self._splines = [None] * B
         self._ref_t = np.zeros(B)
 
-    # the dims depend on the configured horizon: the instance's own
+    def _layout(self):
+        # the classmethods default to a horizon of 4: this instance's own
+        n, Kh = self.n, self._horizon
+        return (self.observation_dim(n, Kh), self.global_state_dim(n, Kh),
+                self.observation_structure(n, Kh), self.global_state_structure(n, Kh))
+
+    # the offsets of the reference block (after the hover fields)
     def _dims(self):
         return F.obs_dim(self.n), F.global_state_dim(self.n)
 
