@@ -154,6 +154,25 @@ def test_init_from_starts_a_new_run_from_a_trained_policy(tmp_path, capsys):
     with open(src / "vecnormalize.pkl", "rb") as fh, open(dst / "vecnormalize.pkl", "rb") as gh:
         va, vb = pickle.load(fh), pickle.load(gh)
     assert vb.obs_rms.count > va.obs_rms.count + 768       # continued, not restarted
+    # --freeze-obs-norm: the observation statistics stay DIR's, the return statistics adapt;
+    # a run started from that one without the flag updates them again
+    frz = tmp_path / "frozen"
+    assert main(["--total-timesteps", "768", "--out", str(frz), "--init-from", str(src),
+                 "--freeze-obs-norm", "--preset", "realistic", *TINY]) == 0
+    assert "frozen (--freeze-obs-norm)" in capsys.readouterr().out
+    with open(frz / "vecnormalize.pkl", "rb") as fh:
+        vf = pickle.load(fh)
+    assert vf.obs_rms.count == va.obs_rms.count
+    assert (vf.obs_rms.mean == va.obs_rms.mean).all() and (vf.obs_rms.var == va.obs_rms.var).all()
+    assert vf.ret_rms.count > va.ret_rms.count
+    again = tmp_path / "again"
+    assert main(["--total-timesteps", "768", "--out", str(again), "--init-from", str(frz),
+                 *TINY]) == 0
+    with open(again / "vecnormalize.pkl", "rb") as fh:
+        assert pickle.load(fh).obs_rms.count > vf.obs_rms.count
+    assert main(["--total-timesteps", "768", "--out", str(tmp_path / "nofrom"),
+                 "--freeze-obs-norm", *TINY]) == 2
+    assert "--freeze-obs-norm needs --init-from" in capsys.readouterr().err
     bad = [a_ if a_ != "16,16" else "8,8" for a_ in TINY]
     assert main(["--total-timesteps", "768", "--out", str(tmp_path / "bad"), "--init-from",
                  str(src), *bad]) == 2

@@ -62,6 +62,9 @@ def _train_parser() -> argparse.ArgumentParser:
                    help="start from a trained run or exported policy DIR (its model.zip "
                         "weights and vecnormalize.pkl statistics; same mode and network), "
                         "e.g. fine-tune a plain policy under --preset realistic")
+    g.add_argument("--freeze-obs-norm", action="store_true",
+                   help="with --init-from: keep its observation normalisation statistics "
+                        "fixed while fine-tuning (the return statistics still adapt)")
     g.add_argument("--max-minutes", type=float, default=0.0,
                    help="cap the training wall time (minutes; default 0: no cap): the learning "
                         "rate anneals over the cap too, and the best-validated model is kept; "

@@ -86,6 +86,8 @@ def warm_start(model, venv, directory: str) -> None:
     counter starts at 0. Raises ``ValueError`` where the networks do not match."""
     import pickle
 
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
     for f in ("model.zip", "vecnormalize.pkl"):
         if not os.path.exists(os.path.join(directory, f)):
             raise OSError(f"no {f} in {directory}")
@@ -102,6 +104,16 @@ def warm_start(model, venv, directory: str) -> None:
         raise ValueError(f"its networks do not match this run's (same --mode and --net?): "
                          f"{str(exc).splitlines()[0]}") from None
     venv.obs_rms, venv.ret_rms = src.obs_rms, src.ret_rms
+    # statistics frozen in DIR's run (FrozenRunningMeanStd) update again unless frozen anew
+    venv.obs_rms.__class__ = RunningMeanStd
+
+
+def freeze_obs_statistics(venv) -> None:
+    """Stop ``venv``'s observation statistics from updating (``--freeze-obs-norm``); the
+    return statistics still adapt. Saved with the run (``vecnormalize.pkl``)."""
+    from .wrappers import FrozenRunningMeanStd
+
+    venv.obs_rms.__class__ = FrozenRunningMeanStd
 
 
 def train(args) -> int:
@@ -195,6 +207,13 @@ def train(args) -> int:
                 print(f"\nREFUSING TO TRAIN: --init-from {args.init_from}: {exc}", file=sys.stderr)
                 return 2
             print(f"initialised from {args.init_from} (weights and normalisation statistics)")
+            if getattr(args, "freeze_obs_norm", False):
+                freeze_obs_statistics(venv)
+                print("observation normalisation statistics frozen (--freeze-obs-norm)")
+        elif getattr(args, "freeze_obs_norm", False):
+            print("\nREFUSING TO TRAIN: --freeze-obs-norm needs --init-from DIR (statistics "
+                  "to freeze)", file=sys.stderr)
+            return 2
     model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
 
     meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,

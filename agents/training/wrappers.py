@@ -9,7 +9,17 @@ from __future__ import annotations
 import time
 
 
+from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor
+
+
+class FrozenRunningMeanStd(RunningMeanStd):
+    """Normalisation statistics that no longer update (``train.py --freeze-obs-norm``): a
+    fine-tuned policy keeps seeing its inputs on the scale it was trained on, instead of
+    the running mean drifting to the new dynamics' offsets under it."""
+
+    def update(self, arr) -> None:
+        pass
 
 
 class TimedVecEnv(VecEnvWrapper):
