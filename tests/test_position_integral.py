@@ -35,7 +35,7 @@ def _run(config, steps, B=5, seed=3, reset_at=None):
     return task, np.array(obs), np.array(states), resets
 
 
-def _reference(task, obs, resets, base_obs_dim):
+def _reference(task, obs, resets):
     """The definition, in numpy: I = 0 at reset, then I += dt e (clipped), e the observed
     position error of quad 0."""
     dt, lim = task.config.control_dt, task.config.options.position_integral_limit
@@ -60,7 +60,7 @@ def test_the_integral_is_the_clipped_sum_of_the_observed_error(task_name):
     assert task.obs_structure["position_integral"] == slice(base, base + 3)
     assert task.state_structure["position_integral"] == slice(ptask.state_dim,
                                                               ptask.state_dim + 3)
-    want = _reference(task, obs, resets, base)
+    want = _reference(task, obs, resets)
     got_obs = obs[:, :, :, base:base + 3].astype(np.float64)
     for i in range(task.n):                       # every quad sees the same integral
         np.testing.assert_allclose(got_obs[:, :, i], want, atol=1e-6)
@@ -89,7 +89,7 @@ def test_the_integral_reads_the_measured_error_under_the_sensors():
     cfg = EnvConfig.make(preset="realistic", position_integral=True, position_integral_limit=5.0)
     task, obs, states, resets = _run(cfg, steps=30)
     base = task.obs_structure["position_integral"].start
-    want = _reference(task, obs, resets, base)
+    want = _reference(task, obs, resets)
     np.testing.assert_allclose(obs[:, :, 0, base:base + 3], want, atol=1e-6)
 
 

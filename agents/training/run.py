@@ -146,6 +146,8 @@ def train(args) -> int:
         config = build_config(args)
         if not 0.0 < args.perturb_scale <= 1.0:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
+        if getattr(args, "freeze_obs_norm", False) and not getattr(args, "init_from", None):
+            raise GateError("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
         drift = equilibrium_gate(config)
@@ -210,10 +212,6 @@ def train(args) -> int:
             if getattr(args, "freeze_obs_norm", False):
                 freeze_obs_statistics(venv)
                 print("observation normalisation statistics frozen (--freeze-obs-norm)")
-        elif getattr(args, "freeze_obs_norm", False):
-            print("\nREFUSING TO TRAIN: --freeze-obs-norm needs --init-from DIR (statistics "
-                  "to freeze)", file=sys.stderr)
-            return 2
     model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
 
     meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,

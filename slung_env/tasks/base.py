@@ -311,9 +311,9 @@ class Task:
     _PER_SYSTEM = ("P", "target", "hover_f", "f_max", "M_max", "thrust_cap", "moment_cap",
                    "attached", "wrench")
     _BATCH = ("S", "inputs", "last_action", "obs", "global_state", "tensions", "quad_pos",
-              "quad_vel", "reward", "reward_terms", "code", "t", "pos_integral")
+              "quad_vel", "reward", "reward_terms", "code", "t")
     _OUTPUTS = ("obs", "global_state", "tensions", "quad_pos", "quad_vel", "reward",
-                "reward_terms", "code", "pos_integral")
+                "reward_terms", "code")
 
     # ------------------------------------------------------------------ config
     @classmethod
@@ -377,9 +377,12 @@ class Task:
         self.action_map = action_map_class(config.action_mode)(config)
         self.obs_dim, self.state_dim, so, ss = self._layout()
         self._obs_structure, self._state_structure = dict(so), dict(ss)
-        self._integral = None
+        self._integral = self.pos_integral = None
         if config.options.position_integral:       # appended after the task's own fields
             self._integral = (self.obs_dim, self.state_dim)
+            self.pos_integral = np.zeros((B, 3))   # (B, 3) m s; rows gathered on resets
+            self._BATCH = type(self)._BATCH + ("pos_integral",)
+            self._OUTPUTS = type(self)._OUTPUTS + ("pos_integral",)
             self._obs_structure["position_integral"] = slice(self.obs_dim, self.obs_dim + 3)
             self._state_structure["position_integral"] = slice(self.state_dim,
                                                                self.state_dim + 3)
@@ -405,7 +408,6 @@ class Task:
         self.quad_pos = np.zeros((B, n, 3))
         self.quad_vel = np.zeros((B, n, 3))
         self.t = np.zeros(B, dtype=np.int64)
-        self.pos_integral = np.zeros((B, 3))
         self.rngs = [np.random.default_rng() for _ in range(B)]
         self.reset_ranges = config.reset
         self._dt, self._substeps = config.physics_dt, config.timing.substeps

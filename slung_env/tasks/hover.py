@@ -348,16 +348,14 @@ def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
     return perturbed_from(ranges, S, perturbation_draws(rngs, n))
 
 
-def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, tilt_scale=None) -> np.ndarray:
+def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, tilt_scale: float = 1.0) -> np.ndarray:
     """``sample_perturbed`` from its draws ``d`` (E, draws_per_reset(n)), in place on S;
-    ``tilt_scale`` (a number) multiplies the link and payload tilt ranges (the only draws
-    that move quads relative to each other; ``HoverTask._keep_quads_apart``)."""
+    ``tilt_scale`` multiplies the link and payload tilt ranges (the only draws that move
+    quads relative to each other; ``HoverTask._keep_quads_apart``)."""
     c = ranges
     E = S.shape[0]
     n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
-    payload_tilt, link_tilt = c.payload_tilt_deg, c.link_tilt_deg
-    if tilt_scale is not None:
-        payload_tilt, link_tilt = payload_tilt * tilt_scale, link_tilt * tilt_scale
+    payload_tilt, link_tilt = c.payload_tilt_deg * tilt_scale, c.link_tilt_deg * tilt_scale
     u = lambda scale, k: scale * (2.0 * d[:, k:k + 3] - 1.0)  # noqa: E731  (U[-scale, scale])
     S[:, K.X0:K.X0 + 3] += u(c.payload_offset, 0)
     S[:, K.V0:K.V0 + 3] = u(c.payload_velocity, 3)
@@ -456,8 +454,7 @@ class HoverTask(Task):
         (``perturbation_draws``; ``sample_perturbed``), about the tilted hover
         (``about_hover``) where the config tilts the links; ``scale`` multiplies the link
         and payload tilt ranges (the only draws that move quads relative to each other)."""
-        S = perturbed_from(self.reset_ranges, self.hover_start(idx), d,
-                           None if scale == 1.0 else scale)
+        S = perturbed_from(self.reset_ranges, self.hover_start(idx), d, scale)
         if self.config.system.link_tilt:
             about_hover(S, self.hover_equilibrium())
         return S
@@ -466,9 +463,8 @@ class HoverTask(Task):
         """Scale down the starts in which two quads are closer than ``start_clearance``
         (``collision_distance + min(START_MARGIN, slack / 2)``, slack = the hover spacing
         minus the collision distance): the SAME draws ``d`` with the link and payload tilt
-        ranges times
-        ``START_SHRINK**k`` (every other draw unchanged), for the least k >= 1 that
-        clears; after 60 tries the links and payload start untilted (the hover geometry,
+        ranges times ``START_SHRINK**k`` (every other draw unchanged), for the least k >= 1
+        that clears; after 60 tries the links and payload start untilted (the hover geometry,
         spacing >= the clearance). The streams themselves advance as for one draw, so
         seeded resets repeat. It never triggers where no draw comes that close (the
         paper's n = 3 start stays >= 0.45 m apart)."""
