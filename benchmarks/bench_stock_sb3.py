@@ -38,7 +38,7 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from machine import machine_info  # noqa: E402
 
 
-def make_env(kind: str, systems: int, seed: int, n: int):
+def make_env(kind: str, systems: int, seed: int, n: int, sets: dict):
     from stable_baselines3.common.env_util import make_vec_env
 
     import slung_env  # noqa: F401  (registers SlungPayload-v0)
@@ -47,33 +47,34 @@ def make_env(kind: str, systems: int, seed: int, n: int):
     from slung_env.vector import SB3SharedVecEnv
 
     if kind == "gym":
-        return make_vec_env(ENV_ID, n_envs=systems, seed=seed, env_kwargs={"n": n}), "central"
-    env = SB3SharedVecEnv(systems, EnvConfig(n=n))
+        return (make_vec_env(ENV_ID, n_envs=systems, seed=seed, env_kwargs={"n": n, **sets}),
+                "central")
+    env = SB3SharedVecEnv(systems, EnvConfig(n=n, **sets))
     env.seed(seed)
     return env, "shared"
 
 
-def score(model, vn, mode: str, n: int, episodes: int) -> dict:
+def score(model, vn, mode: str, n: int, episodes: int, sets: dict) -> dict:
     from agents.ppo import ObsNormalizer, PPOPolicy
     from slung_env import EnvConfig
     from slung_env.evaluation import EVAL_SEED, evaluate
 
     pol = PPOPolicy(model.policy, ObsNormalizer.from_vecnormalize(vn), mode,
                     name=type(model).__name__.lower())
-    m = evaluate(pol, EnvConfig(n=n), episodes=episodes, seed=EVAL_SEED)
+    m = evaluate(pol, EnvConfig(n=n, **sets), episodes=episodes, seed=EVAL_SEED)
     return {k: m[k] for k in ("success_rate", "mean_return", "mean_survival_time",
                               "mean_final_position_error", "mean_final_yaw_deg")}
 
 
 def run(algo: str, kind: str, seed: int, steps: int, every: int, systems: int, n: int,
-        episodes: int, threads: int) -> dict:
+        episodes: int, threads: int, sets: dict) -> dict:
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     torch.set_num_threads(threads)
-    env, mode = make_env(kind, systems, seed, n)
+    env, mode = make_env(kind, systems, seed, n, sets)
     if kind == "shared":
         env = VecMonitor(env)
     vn = VecNormalize(env)
@@ -90,7 +91,7 @@ def run(algo: str, kind: str, seed: int, steps: int, every: int, systems: int, n
                 t = time.perf_counter()
                 row = {"timesteps": int(self.num_timesteps),
                        "wall_s": round(t - self.t0 - self.eval_s, 1),
-                       **score(self.model, vn, mode, n, episodes)}
+                       **score(self.model, vn, mode, n, episodes, sets)}
                 self.eval_s += time.perf_counter() - t
                 curve.append(row)
                 print(f"  {algo} {kind} seed {seed}: {row['timesteps']:>9d} steps "
@@ -112,7 +113,8 @@ def plot(results: list, path: str) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for r in results:
         c = r["curve"]
-        label = f"{r['algo'].upper()} {r['env']} seed {r['seed']}"
+        label = f"{r['algo'].upper()} {r['env']} seed {r['seed']}" + "".join(
+            f" {k}={v}" for k, v in r.get("set", {}).items())
         for ax, key in zip(axes, ("timesteps", "wall_s")):
             ax.plot([p[key] for p in c], [100 * p["success_rate"] for p in c], "o-", label=label)
     axes[0].set_xlabel("SB3 timesteps")
@@ -139,15 +141,32 @@ def main(argv=None) -> int:
     ap.add_argument("--n", type=int, default=3)
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--torch-threads", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="an EnvConfig field for training and evaluation (JSON value; "
+                         "repeatable); the issue's check uses none")
     ap.add_argument("--json", default=None, help="append the results to this JSON file")
     ap.add_argument("--plot", default=None, help="figure of every run in the JSON file")
     a = ap.parse_args(argv)
     if a.steps < 1 or a.eval_every < 1 or a.systems < 1:
         ap.error("--steps, --eval-every and --systems must be >= 1")
+    sets = {}
+    for item in a.set:
+        if "=" not in item:
+            ap.error(f"--set expects FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        try:
+            sets[k.strip()] = json.loads(v)
+        except json.JSONDecodeError:
+            sets[k.strip()] = v
+    from slung_env import EnvConfig
+    try:
+        EnvConfig(n=a.n, **sets)
+    except (TypeError, ValueError) as exc:
+        ap.error(f"--set: {exc}")
     info = machine_info(("numpy", "numba", "torch", "stable_baselines3", "gymnasium"))
     print(json.dumps(info))
     results = [run(a.algo, a.env, s, a.steps, a.eval_every, a.systems, a.n, a.episodes,
-                   a.torch_threads) for s in a.seeds]
+                   a.torch_threads, sets) for s in a.seeds]
     final = [r["curve"][-1]["success_rate"] for r in results if r["curve"]]
     if final:
         print(f"{a.algo} {a.env}: success at {results[0]['curve'][-1]['timesteps']} steps per "
@@ -157,8 +176,12 @@ def main(argv=None) -> int:
         if os.path.exists(a.json):
             with open(a.json) as fh:
                 old = json.load(fh).get("runs", [])
-        keep = [r for r in old if (r["algo"], r["env"], r["seed"]) not in
-                {(x["algo"], x["env"], x["seed"]) for x in results}]
+        def key(r):
+            return r["algo"], r["env"], r["seed"], json.dumps(r.get("set", {}), sort_keys=True)
+
+        for r in results:
+            r["set"] = sets
+        keep = [r for r in old if key(r) not in {key(x) for x in results}]
         settings = {k: v for k, v in vars(a).items() if k not in ("json", "plot")}
         for r in results:
             r["settings"], r["machine"] = settings, info

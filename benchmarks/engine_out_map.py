@@ -70,31 +70,10 @@ def run_cell(n: int, mode: str, thrust: float, episodes: int) -> dict:
     m = evaluate(GeometricController(cfg), cfg, episodes=episodes, seed=SEED + 1000 * n)
     return {"n": n, "mode": mode, "thrust": thrust, "lp_feasible": worst.feasible,
             "required": worst.required_thrust, "margin_fraction": worst.margin_fraction,
+            "tension_margin": min(v.tension_margin for v in verdicts),
+            "degenerate": any(v.degenerate for v in verdicts),
             "survived": m["success_rate"], "no_termination": m["survival_rate"],
             "terminations": m["terminations"], "final_err": m["mean_final_position_error"]}
-
-
-def max_min_tension(n: int, mode: str, thrust: float, k: int) -> float:
-    """The largest minimum tension (N) over the surviving links of a static hover after quad
-    k fails (LP: maximise t with T_i >= t, T_i + m_i g <= thrust, force and moment balance);
-    -inf where none exists. Near 0: the hover needs a slack link (degenerate)."""
-    from scipy.optimize import linprog
-
-    p = EnvConfig.make(n=n).system_params
-    wg = p.m * p.g
-    work = [i for i in range(n) if i != k]
-    load = p.m0 * p.g + (wg[k] if mode == "dead_weight" else 0.0)
-    mom = wg[k] * p.rho[k, :2] if mode == "dead_weight" else np.zeros(2)
-    nw = len(work)
-    c = np.zeros(nw + 1)
-    c[-1] = -1.0
-    A_ub = np.hstack([-np.eye(nw), np.ones((nw, 1))])              # t - T_i <= 0
-    A_eq = np.zeros((3, nw + 1))
-    A_eq[0, :nw] = 1.0
-    A_eq[1:, :nw] = p.rho[work, :2].T
-    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(nw), A_eq=A_eq, b_eq=[load, *mom],
-                  bounds=[(0.0, thrust - wg[i]) for i in work] + [(None, None)], method="highs")
-    return float(res.x[-1]) if res.status == 0 else -math.inf
 
 
 def undamped(episodes: int) -> list:
@@ -114,10 +93,15 @@ def undamped(episodes: int) -> list:
 
 
 def verdict_class(r: dict) -> str:
-    """What the acceptance expects of the cell: ``survive`` (feasible, margin >= 10%),
-    ``fail`` (infeasible), ``margin<10%`` (feasible but marginal: explained)."""
+    """What the acceptance expects of the cell: ``survive`` (feasible with a thrust margin
+    >= 10% and a positive tension margin), ``fail`` (infeasible), ``degenerate``
+    (thrust-feasible, but every static hover after some failure needs a slack link:
+    ``FailureVerdict.degenerate``; explained), ``margin<10%`` (feasible but marginal:
+    explained)."""
     if not r["lp_feasible"]:
         return "fail"
+    if r["degenerate"]:
+        return "degenerate"
     return "survive" if r["margin_fraction"] >= 0.10 else "margin<10%"
 
 
@@ -126,19 +110,26 @@ def agrees(r: dict) -> bool:
     return (r["survived"] >= 0.95) if c == "survive" else (r["survived"] == 0.0) if c == "fail" else True
 
 
+def _mark(r: dict) -> str:
+    c = verdict_class(r)
+    if c in ("margin<10%", "degenerate"):
+        return "(marginal)" if c == "margin<10%" else "(degenerate)"
+    return "yes" if agrees(r) else "**NO**"
+
+
 def table(rows: list) -> str:
-    head = ("| n | mode | level | thrust (N) | LP s* (N) | LP verdict | margin | survived | "
-            "no term | terminations | agrees |")
-    out = [head, "|" + "---|" * 11]
+    head = ("| n | mode | level | thrust (N) | LP s* (N) | LP verdict | margin | tension margin "
+            "(N) | survived | no term | terminations | agrees |")
+    out = [head, "|" + "---|" * 12]
     for r in rows:
         req = "never" if math.isinf(r["required"]) else f"{r['required']:.2f}"
         mar = "-" if math.isinf(r["margin_fraction"]) else f"{100 * r['margin_fraction']:+.0f}%"
+        ten = "-" if math.isinf(r["tension_margin"]) else f"{r['tension_margin']:.2f}"
         term = ", ".join(f"{k} {v}" for k, v in r["terminations"].items())
-        c = verdict_class(r)
-        ok = "yes" if agrees(r) and c != "margin<10%" else ("(marginal)" if c == "margin<10%" else "**NO**")
         out.append(f"| {r['n']} | {r['mode']} | {r['level']} | {r['thrust']:.2f} | {req} | "
-                   f"{'feasible' if r['lp_feasible'] else 'infeasible'} | {mar} | "
-                   f"{100 * r['survived']:.0f}% | {100 * r['no_termination']:.0f}% | {term} | {ok} |")
+                   f"{'feasible' if r['lp_feasible'] else 'infeasible'} | {mar} | {ten} | "
+                   f"{100 * r['survived']:.0f}% | {100 * r['no_termination']:.0f}% | {term} | "
+                   f"{_mark(r)} |")
     return "\n".join(out)
 
 
@@ -159,8 +150,8 @@ def figure(rows: list, path: str) -> None:
             if r["mode"] != mode:
                 continue
             i, j = NS.index(r["n"]), LEVELS.index(r["level"])
-            lp = ("LP: never" if math.isinf(r["required"]) else
-                  f"LP {'ok' if r['lp_feasible'] else 'no'} {100 * r['margin_fraction']:+.0f}%")
+            lp = ("LP: never" if math.isinf(r["required"]) else "LP: slack" if r["degenerate"]
+                  else f"LP {'ok' if r['lp_feasible'] else 'no'} {100 * r['margin_fraction']:+.0f}%")
             ax.text(j, i, f"{100 * r['survived']:.0f}%\n{lp}\n{r['thrust']:.1f} N",
                     ha="center", va="center", fontsize=7.5)
         ax.set_xticks(range(len(LEVELS)), ["below s*", "near s*", "above s*"])
@@ -212,19 +203,17 @@ def explain(r: dict) -> str | None:
                     "terminated within 6 s (the payload sags or drifts slowly: too little "
                     "thrust or an unbalanced moment, but not yet past a termination bound).")
         return None
-    tmin = min(max_min_tension(r["n"], r["mode"], r["thrust"], k) for k in range(r["n"]))
-    if tmin < 0.05:
+    if c == "degenerate":
         return (f"n = {r['n']} {r['mode']} {r['level']} (survived {100 * r['survived']:.0f}%): "
-                f"**statically feasible but degenerate.** The best static hover leaves a "
-                f"surviving link at zero tension (largest achievable minimum tension "
-                f"{max(tmin, 0.0) + 0.0:.2f} N)"
+                f"**thrust-feasible ({100 * r['margin_fraction']:+.0f}%) but degenerate.** "
+                f"Every static hover leaves a surviving link at zero tension (tension margin "
+                f"{r['tension_margin']:.2f} N)"
                 + (": losing one corner of the square leaves the centre of mass ON the "
                    "diagonal between its two neighbours, so the third quad can carry no "
                    "tension at all" if r["n"] == 4 else "")
-                + ". The thrust margin is real, but the hover sits on "
-                "the slack boundary, and any transient slackens that link (``link_slack``; a "
-                "cable cannot push). The LP's thrust margin does not measure this; a tension "
-                "margin would.")
+                + ". The hover sits on the slack boundary, and any transient slackens that "
+                "link (``link_slack``; a cable cannot push). The LP reports it "
+                "(`FailureVerdict.degenerate`): no survival claim.")
     if c == "margin<10%":
         return (f"n = {r['n']} {r['mode']} {r['level']}: feasible with a margin under 10% "
                 f"({100 * r['margin_fraction']:+.1f}%): no claim; survived "
@@ -256,7 +245,10 @@ def report(rows, und, episodes, elapsed) -> str:
         "s* (the least capability that survives the loss of ANY quad, "
         "`failure_verdict` maximised over k): 0.85 s* (at least 1.03 x the hover share), "
         "1.05 s* and 1.3 s*; where no thrust survives (s* = never), 2, 3 and 4 x the hover "
-        "share. Margin: the worst failed quad's `margin_fraction` = (thrust - s*) / thrust.",
+        "share. Margin: the worst failed quad's `margin_fraction` = (thrust - s*) / thrust. "
+        "Tension margin: the smallest over the failed quads of `FailureVerdict.tension_margin`, "
+        "the largest minimum working-link tension of a static hover at that thrust (how far "
+        "the best hover keeps every cable from going slack); 0 = `degenerate`.",
         "",
         "**survived** = the task's success: no termination, and the payload within 0.3 m of "
         "the target over the last 2 s (a static hover exists and was reached). **no term** "
@@ -264,9 +256,10 @@ def report(rows, und, episodes, elapsed) -> str:
         "task's default `dead_link_damping = 15` 1/s (joint friction at the dead link; see "
         "`slung_env/tasks/engine_out.py`); the undamped case is below.",
         "",
-        f"**Acceptance.** Cells the LP calls feasible with >= 10% margin: {ok_s} of "
-        f"{len(surv)} survive >= 95%. Cells the LP calls infeasible: {ok_f} of {len(fail)} "
-        "survive in no episode. Every other cell is explained below.",
+        f"**Acceptance.** Cells the LP calls feasible with >= 10% thrust margin (and not "
+        f"degenerate): {ok_s} of {len(surv)} survive >= 95%. Cells the LP calls infeasible: "
+        f"{ok_f} of {len(fail)} survive in no episode. Every other cell (degenerate, or a "
+        "margin under 10%) is explained below.",
         "",
         table(rows),
         "",

@@ -324,3 +324,52 @@ def test_sb3_vec_env_carries_the_lp_verdict_of_the_ended_episode():
     for s, info in enumerate(infos):
         assert info["TimeLimit.truncated"] and info["lp"] == want[s // 6]
         assert info["lp"]["feasible"] in (True, False) and "required_thrust" in info["lp"]
+
+
+@pytest.mark.parametrize("n, mode, thrust", [(6, "release", 20.0), (6, "dead_weight", 20.0),
+                                             (5, "release", 16.0), (6, "partial", 20.0)])
+def test_tension_margin_is_the_edge_of_the_thrust_lp(n, mode, thrust):
+    """The tension margin t* (the largest minimum working-link tension at the capability)
+    checked through the OTHER LP: with every working link pre-loaded by t (its tension
+    T_i = t + T'_i, T'_i >= 0), the least capability ``_min_max_thrust`` needs is within
+    the capability at t*, and beyond it just above t*."""
+    from slung_env.design.engine_out import _min_max_thrust
+
+    p = EnvConfig.make(n=n).system_params
+    k = 0
+    v = failure_verdict(p.rho, p.m0, p.m, thrust, k, mode, fraction=0.5)
+    assert v.feasible and v.tension_margin > 0.0 and not v.degenerate
+    wg, rxy = p.m * p.g, p.rho[:, :2]
+    if mode == "partial":
+        work, cap = np.arange(n), np.where(np.arange(n) == k, 0.5, 1.0)
+        load, mom = p.m0 * p.g, np.zeros(2)
+    else:
+        work, cap = np.flatnonzero(np.arange(n) != k), np.ones(n - 1)
+        load = p.m0 * p.g + (wg[k] if mode == "dead_weight" else 0.0)
+        mom = wg[k] * rxy[k] if mode == "dead_weight" else np.zeros(2)
+
+    def need(t):
+        s, _ = _min_max_thrust(rxy[work], wg[work] + t, load - t * work.size,
+                               mom - t * rxy[work].sum(axis=0), cap)
+        return s
+
+    t = v.tension_margin
+    assert need(t) <= thrust * (1 + 1e-9)
+    assert need(t * 1.01 + 1e-6) > thrust
+
+
+def test_square_losing_a_corner_is_degenerate():
+    """n = 4 release: thrust-feasible with a wide margin, but the load sits on the diagonal
+    of the lost quad's neighbours, so the opposite link carries nothing in EVERY static
+    hover: tension margin 0, ``degenerate``; with the info keys."""
+    p = EnvConfig.make(n=4).system_params
+    v = failure_verdict(p.rho, p.m0, p.m, 19.2, 1, "release")
+    assert v.feasible and v.margin_fraction > 0.2
+    assert v.tension_margin == 0.0 and v.degenerate
+    d = v.as_dict()
+    assert d["tension_margin"] == 0.0 and d["degenerate"] is True
+    never = failure_verdict(EnvConfig.make(n=3).system_params.rho, 1.5, 0.755, 50.0, 0, "release")
+    assert never.tension_margin == -math.inf and not never.degenerate
+    t = _task(failure_mode="release", max_thrust=19.2)
+    arr = t.episode_info_arrays()
+    assert arr["lp_degenerate"].all() and (arr["lp_tension_margin"] == 0.0).all()

@@ -105,3 +105,58 @@ def test_ppo_learns_through_two_remote_env_runners(ray_head):
     # above the first two (RLlib's mean is over the last 20 episodes)
     slope = np.polyfit(np.arange(len(ret)), ret, 1)[0]
     assert slope > 0 and ret[-3:].mean() > ret[:2].mean(), ret.round(1).tolist()
+
+
+def test_central_mode_samples_batched_vector_envs_and_evaluates(ray_head):
+    """The central mode: each remote runner steps ONE SlungGymVectorEnv of its systems
+    (RLlib's VECTOR_ENTRY_POINT), the policy starts at the asked log std, the observation
+    filter's statistics come back, and the trained module acts on the evaluation protocol
+    through RLlibPolicy with that filter."""
+    import torch
+
+    from slung_env import EnvConfig
+    from slung_env.evaluation import evaluate
+    from slung_env.integrations.rllib import (CENTRAL_MODULE, RLlibPolicy, build, obs_filter,
+                                              ppo_config)
+    from slung_env.vector import SlungGymVectorEnv
+
+    env_config = {"n": 3, "episode_seconds": 1.0}
+    cfg = ppo_config(2, env_config, mode="central", num_envs_per_env_runner=8,
+                     rollout_fragment_length=25, minibatch_size=200, log_std_init=-1.5)
+    algo = build(cfg)
+    try:
+        def probe(runner):
+            env = runner.env.unwrapped
+            logstd = [p.detach().numpy().copy() for n_, p in runner.module.named_parameters()
+                      if n_.endswith("log_std")]
+            last = [m for m in runner.module.pi.modules() if isinstance(m, torch.nn.Linear)][-1]
+            w = last.weight.detach().numpy()
+            # SB3's policy head: orthogonal rows of norm 0.01, zero bias
+            head = bool(np.allclose(np.linalg.norm(w, axis=1), 0.01)
+                        and not last.bias.detach().numpy().any())
+            return type(env).__name__, env.num_envs, float(logstd[0].mean()), head
+        info = algo.env_runner_group.foreach_env_runner(probe, local_env_runner=False)
+        assert info == [(SlungGymVectorEnv.__name__, 8, -1.5, True)] * 2
+        rows = [algo.train() for _ in range(2)]
+        assert rows[-1]["env_runners"]["num_env_steps_sampled_lifetime"] >= 2 * 2 * 8 * 25
+        mean, std, clip = obs_filter(algo)
+        dim = EnvConfig(**env_config).n * 22 + 18
+        assert mean.shape == std.shape == (dim,) and np.all(std > 0) and clip == 10.0
+        # the free log std stays one number per action, state-independent, on the learner
+        mod = algo.get_module(CENTRAL_MODULE)
+        ls = [p for n_, p in mod.named_parameters() if n_.endswith("log_std")][0]
+        assert ls.shape == (12,) and torch.all((ls + 1.5).abs() < 0.1)
+        pol = RLlibPolicy(mod, mode="central", obs_filter=(mean, std, clip))
+        m = evaluate(pol, EnvConfig(**env_config), episodes=4)
+        assert m["episodes"] == 4 and np.isfinite(m["mean_return"])
+    finally:
+        algo.stop()
+
+
+def test_bad_mode_and_settings_are_refused():
+    from slung_env.integrations.rllib import ppo_config
+
+    with pytest.raises(ValueError, match="mode must be one of"):
+        ppo_config(1, mode="mappo")
+    with pytest.raises(ValueError, match=r"unknown settings \['lr_schedule'\]"):
+        ppo_config(1, mode="central", lr_schedule="linear")

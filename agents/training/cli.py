@@ -29,8 +29,8 @@ DESCRIPTION = "Train and evaluate PPO policies for the slung-payload tasks (defa
 
 
 #: The mode a run trains when ``--mode`` is not given, per backend: SB3's default is the
-#: central policy, the fastest to learn (docs/training.md, "Time to policy"); RLlib trains
-#: the shared policy only.
+#: central policy, the fastest to learn (docs/training.md, "Time to policy"); RLlib's is the
+#: shared policy (it trains ``central`` too, on the batched vector env).
 DEFAULT_MODE = {"sb3": "central", "rllib": "shared"}
 
 
@@ -46,8 +46,8 @@ def _train_parser() -> argparse.ArgumentParser:
                         "one policy per quad on its own obs (parameter sharing); mappo: shared "
                         "actors on own obs, a critic on the global state")
     g.add_argument("--backend", choices=("sb3", "rllib"), default="sb3",
-                   help="sb3 (default): Stable-Baselines3 in this process; rllib: shared-policy "
-                        "PPO on a Ray cluster (slung_env/integrations/rllib.py, extra rllib)")
+                   help="sb3 (default): Stable-Baselines3 in this process; rllib: PPO on a Ray "
+                        "cluster, shared or central (slung_env/integrations/rllib.py, extra rllib)")
     g.add_argument("--task", default=None,
                    help="registered task name (slung_env.task_names(); default hover)")
     g.add_argument("--n-quads", type=int, default=None, help="number of quads (default 3)")
@@ -170,8 +170,8 @@ def main(argv=None) -> int:
         from slung_env.integrations import MissingExtraError
         from slung_env.integrations.rllib import main_from_args
 
-        if args.mode != "shared":
-            print("--backend rllib trains the shared policy (--mode shared)", file=sys.stderr)
+        if args.mode not in ("shared", "central"):
+            print("--backend rllib trains --mode shared or central", file=sys.stderr)
             return 2
         try:
             return main_from_args(args)

@@ -126,6 +126,39 @@ def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.
     return float(np.max(need)), T
 
 
+def _max_min_tension(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.ndarray,
+                     thrust: float, cap=None) -> float:
+    """LP: the largest ``t`` with ``T_i >= t``, ``T_i + w_i <= cap_i thrust``, ``sum T_i =
+    load`` and ``sum T_i rho_i = moment`` (the links of ``_min_max_thrust``, at a given
+    capability): how far the best static hover keeps every working link from going slack
+    (N). ``-inf`` where no allocation fits the caps; 0 where every one needs a slack link."""
+    from scipy.optimize import linprog
+
+    nw = len(wg)
+    if nw == 0:
+        return -math.inf
+    capv = np.ones(nw) if cap is None else np.asarray(cap, dtype=np.float64)
+    hi = capv * float(thrust) - wg
+    if np.any(hi < 0.0):                     # a quad cannot lift even itself
+        return -math.inf
+    scale = max(float(np.max(np.abs(rho_xy))), 1e-300)
+    c = np.zeros(nw + 1)
+    c[-1] = -1.0
+    A_ub = np.hstack([-np.eye(nw), np.ones((nw, 1))])              # t - T_i <= 0
+    A_eq = np.zeros((3, nw + 1))
+    A_eq[0, :nw] = 1.0
+    A_eq[1:, :nw] = rho_xy.T / scale
+    b_eq = np.array([load, moment[0] / scale, moment[1] / scale])
+    res = linprog(c, A_ub=A_ub, b_ub=np.zeros(nw), A_eq=A_eq, b_eq=b_eq,
+                  bounds=[(0.0, h) for h in hi] + [(None, None)], method="highs")
+    if res.status == 2:
+        return -math.inf
+    if res.status != 0:
+        raise RuntimeError(f"engine-out tension LP failed: {res.message}")
+    t = float(res.x[-1])
+    return t if t > 0.0 else 0.0
+
+
 def _failure_case(rho_xy: np.ndarray, m0g: float, wg: np.ndarray, thrust: float,
                   k: int) -> FailureCase:
     n = len(wg)
@@ -327,6 +360,15 @@ class FailureVerdict:
     thrust``; ``tensions`` (n,) N of the least-thrust allocation (None if none): the failed
     quad's entry is ``-m_k g`` for ``dead_weight`` (its link pulls it down), 0 for
     ``release``, its own tension for ``partial``.
+
+    ``tension_margin`` (N): the largest minimum working-link tension of any static hover
+    at ``thrust`` (``-inf`` where infeasible): the distance of the best hover from the
+    other edge of the feasible set, where a cable goes slack (a cable cannot push).
+    A hover can be thrust-feasible with a wide ``margin`` yet need a link at zero
+    tension (e.g. a square losing one corner: the load sits on the diagonal of its two
+    neighbours, and the third link carries nothing): the statics then hold only on the
+    slack boundary, and any transient slackens that link: ``degenerate`` says so (feasible
+    with ``tension_margin`` zero, to 1e-9 of the capability: the LP's round-off).
     """
 
     mode: str
@@ -337,13 +379,19 @@ class FailureVerdict:
     margin: float
     margin_fraction: float
     tensions: np.ndarray | None = field(repr=False, compare=False)
+    tension_margin: float = -math.inf
+
+    @property
+    def degenerate(self) -> bool:
+        return self.feasible and self.tension_margin <= 1e-9 * self.thrust
 
     def as_dict(self) -> dict:
-        """JSON-friendly ``{feasible, required_thrust, margin, margin_fraction, mode,
-        failed}`` (an episode's ``info["lp"]``)."""
+        """JSON-friendly ``{feasible, required_thrust, margin, margin_fraction,
+        tension_margin, degenerate, mode, failed}`` (an episode's ``info["lp"]``)."""
         return {"mode": self.mode, "failed": self.failed, "feasible": self.feasible,
                 "required_thrust": self.required_thrust, "margin": self.margin,
-                "margin_fraction": self.margin_fraction}
+                "margin_fraction": self.margin_fraction, "tension_margin": self.tension_margin,
+                "degenerate": self.degenerate}
 
 
 def failure_verdict(rho, m0: float, m, thrust: float, failed: int, mode: str = "dead_weight",
@@ -370,6 +418,9 @@ def failure_verdict(rho, m0: float, m, thrust: float, failed: int, mode: str = "
     if mode == "dead_weight":
         case = _failure_case(rxy, m0 * g, wg, thrust, failed)
         s, T = case.required_thrust, case.tensions
+        work = np.flatnonzero(np.arange(n) != failed)
+        tmin = _max_min_tension(rxy[work], wg[work], m0 * g + wg[failed],
+                                wg[failed] * rxy[failed], thrust)
         if T is not None:
             tensions = np.array(T)
             tensions[failed] = -wg[failed]
@@ -389,10 +440,14 @@ def failure_verdict(rho, m0: float, m, thrust: float, failed: int, mode: str = "
             s, T = math.inf, None
         else:
             s, T = _min_max_thrust(rxy[work], wg[work], m0 * g, np.zeros(2), cap)
+        tmin = _max_min_tension(rxy[work], wg[work], m0 * g, np.zeros(2), thrust, cap)
         if T is None:
             tensions = None
         else:
             tensions[work] = T
     margin = thrust - s
+    if s > thrust:
+        tmin = -math.inf                     # no hover within the caps (LP round-off aside)
     return FailureVerdict(mode, failed, thrust, bool(s <= thrust), float(s), float(margin),
-                          float(margin / thrust), None if tensions is None else _readonly(tensions))
+                          float(margin / thrust), None if tensions is None else _readonly(tensions),
+                          float(tmin))

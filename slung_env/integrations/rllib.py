@@ -1,8 +1,29 @@
-"""Shared-policy PPO on Ray RLlib over the PettingZoo env (extra ``rllib``).
+"""PPO on Ray RLlib (extra ``rllib``): the shared policy over the PettingZoo env, or the
+central policy over the batched Gymnasium vector env.
 
-The distributed path: RLlib's ``ParallelPettingZooEnv`` wraps ``parallel_env(**env_config)``
-(one system of n quads per env copy) and every quad maps to ONE RLlib module
-(``"shared"``: parameter sharing, decentralised observations, the team reward per quad).
+Two modes (``MODES``):
+
+* ``shared`` (the default): RLlib's ``ParallelPettingZooEnv`` wraps
+  ``parallel_env(**env_config)`` (one system of n quads per env copy) and every quad maps
+  to ONE RLlib module (``"shared"``: parameter sharing, decentralised observations, the
+  team reward per quad). RLlib steps each env copy in Python, about 1k system steps/s per
+  runner.
+* ``central``: one policy on the global state (``4 n`` actions). Each env runner builds the
+  batched ``slung_env.vector.SlungGymVectorEnv`` of ``num_envs_per_env_runner`` systems
+  through RLlib's ``VECTOR_ENTRY_POINT`` mode (NEXT_STEP autoreset, RLlib's convention):
+  one compiled step for all of a runner's systems. Its defaults (``DEFAULTS["central"]``)
+  are ``train.py --mode central``'s (docs/training.md): gamma 0.995, learning rate 1e-3,
+  [128, 128] tanh, 5 epochs over minibatches of 4096, SB3's initialisation (orthogonal
+  hidden layers of gain sqrt 2, the policy's output layer of gain 0.01: the first actions
+  are near zero, i.e. hover thrust and no moment, where RLlib's default output layer
+  starts at means of about +-0.5 per action), initial log std -1 (a free,
+  state-independent log std, as SB3's), observations normalised by RLlib's
+  ``MeanStdFilter`` connector (running statistics merged over the runners, as
+  ``VecNormalize``), no KL penalty (RLlib's PPO adds one by default; SB3's has none:
+  the clipped ratio alone). The value loss is not clipped and the gradient not clipped
+  (RLlib's ``grad_clip`` is one global norm over policy and value, and the returns are
+  not normalised: a large value gradient would otherwise shrink the policy's).
+
 The env runners are Ray actors, so sampling scales over the cores of every node of the
 cluster the driver joins:
 
@@ -11,6 +32,7 @@ cluster the driver joins:
     ray start --head --port 6379 --num-cpus 2          # on the head node
     ray start --address HEAD_IP:6379                   # on each worker node (optional)
     python train.py --backend rllib --address auto --num-env-runners 2 --out runs/rllib
+    python train.py --backend rllib --mode central --max-minutes 25 --out runs/rllib_central
 
 (``python -m slung_env.integrations.rllib ...`` takes the same flags.) ``--address local``
 starts a private in-process instance instead (no cluster). See docs/marl.md.
@@ -29,8 +51,26 @@ import time
 from . import require
 
 ENV_NAME = "slung_env_parallel"
+CENTRAL_ENV_NAME = "slung_env_central"
 MODULE = "shared"
+#: RLlib's single-agent module id (``ray.rllib.core.DEFAULT_MODULE_ID``)
+CENTRAL_MODULE = "default_policy"
+MODES = ("shared", "central")
 _EXTRA = "rllib"
+
+#: ``ppo_config``'s settings per mode (any of them can be overridden by keyword).
+DEFAULTS = {
+    "shared": dict(num_envs_per_env_runner=1, rollout_fragment_length=500,
+                   train_batch_size=None, minibatch_size=1000, num_epochs=5, lr=3e-4,
+                   gamma=0.99, hidden=(128, 128), normalize_obs=False, log_std_init=None,
+                   grad_clip=0.5, vf_clip_param=100.0, use_kl_loss=True, pi_output_gain=None,
+                   orthogonal_init=False),
+    "central": dict(num_envs_per_env_runner=64, rollout_fragment_length=128,
+                    train_batch_size=None, minibatch_size=4096, num_epochs=5, lr=1e-3,
+                    gamma=0.995, hidden=(128, 128), normalize_obs=True, log_std_init=-1.0,
+                    grad_clip=None, vf_clip_param=None, use_kl_loss=False, pi_output_gain=0.01,
+                    orthogonal_init=True),
+}
 
 
 def _ray():
@@ -50,20 +90,63 @@ def env_creator(env_config: dict | None = None):
     return ParallelPettingZooEnv(parallel_env(**cfg))
 
 
+def central_env_creator(env_config: dict | None = None):
+    """The RLlib single-agent env of the central mode. RLlib's ``VECTOR_ENTRY_POINT`` mode
+    calls it with ``env_config["num_envs"]``: then the batched ``SlungGymVectorEnv`` of that
+    many systems (NEXT_STEP autoreset); without it, one ``SlungGymEnv``. The other keys are
+    EnvConfig keywords."""
+    from ..gym_env import SlungGymEnv
+    from ..vector import SlungGymVectorEnv
+
+    cfg = {k: v for k, v in dict(env_config or {}).items() if k != "num_envs"}
+    if "num_envs" in dict(env_config or {}):
+        return SlungGymVectorEnv(int(env_config["num_envs"]), autoreset_mode="NextStep", **cfg)
+    return SlungGymEnv(**cfg)
+
+
 def _shared(agent_id, *args, **kwargs) -> str:
     return MODULE
 
 
+def _central_obs_filter(env=None, spaces=None, device=None):
+    from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
+
+    return MeanStdFilter(multi_agent=False)
+
+
+def _shared_obs_filter(env=None, spaces=None, device=None):
+    from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
+
+    return MeanStdFilter(multi_agent=True)
+
+
+def _check_mode(mode: str) -> str:
+    if mode not in MODES:
+        raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    return mode
+
+
+def module_id(mode: str) -> str:
+    """The RLlib module that acts in ``mode``."""
+    return MODULE if _check_mode(mode) == "shared" else CENTRAL_MODULE
+
+
 def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
-               num_envs_per_env_runner: int = 1, rollout_fragment_length: int = 500,
-               train_batch_size: int | None = None, minibatch_size: int = 1000,
-               num_epochs: int = 5, lr: float = 3e-4, gamma: float = 0.99,
-               hidden=(128, 128), seed: int | None = 0):
-    """The ``PPOConfig`` of shared-policy PPO (RLlib's new API stack): ``num_env_runners``
-    remote env runners (Ray actors, 1 CPU each), each with ``num_envs_per_env_runner`` env
-    copies; one learner on the driver. ``train_batch_size`` (env steps per iteration)
-    defaults to ``max(1, num_env_runners) * num_envs_per_env_runner *
-    rollout_fragment_length``."""
+               mode: str = "shared", seed: int | None = 0, **settings):
+    """The ``PPOConfig`` (RLlib's new API stack) of ``mode`` (``MODES``; see the module
+    docstring): ``num_env_runners`` remote env runners (Ray actors, 1 CPU each), each with
+    ``num_envs_per_env_runner`` env copies (central: systems of one vector env); one
+    learner on the driver. ``settings`` override ``DEFAULTS[mode]``:
+    ``num_envs_per_env_runner``, ``rollout_fragment_length``, ``train_batch_size`` (env
+    steps per iteration; default ``max(1, num_env_runners) * num_envs_per_env_runner *
+    rollout_fragment_length``), ``minibatch_size``, ``num_epochs``, ``lr``, ``gamma``,
+    ``hidden``, ``normalize_obs`` (RLlib's ``MeanStdFilter``), ``log_std_init`` (None: the
+    network's own log std output; a number: a free log std started there, set by
+    ``init_policy`` after the build), ``grad_clip`` and ``vf_clip_param`` (None: off),
+    ``use_kl_loss`` (RLlib's adaptive KL penalty), ``pi_output_gain`` (None: RLlib's
+    initialisation of the policy's output layer; a number: orthogonal of that gain, set by
+    ``init_policy``) and ``orthogonal_init`` (the encoder's layers orthogonal of gain
+    sqrt 2, zero biases)."""
     _ray()
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
@@ -71,31 +154,110 @@ def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
     from ray.tune.registry import register_env
 
-    register_env(ENV_NAME, env_creator)
-    if train_batch_size is None:
-        train_batch_size = max(1, num_env_runners) * num_envs_per_env_runner * rollout_fragment_length
-    cfg = (
-        PPOConfig()
-        .environment(ENV_NAME, env_config=dict(env_config or {"n": 3}))
-        .framework("torch")
-        .env_runners(num_env_runners=num_env_runners,
-                     num_envs_per_env_runner=num_envs_per_env_runner,
-                     rollout_fragment_length=rollout_fragment_length,
-                     num_cpus_per_env_runner=1)
-        .learners(num_learners=0)
-        .multi_agent(policies={MODULE}, policy_mapping_fn=_shared)
-        .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
-            MODULE: RLModuleSpec(model_config=DefaultModelConfig(
-                fcnet_hiddens=list(hidden), fcnet_activation="tanh",
-                vf_share_layers=False))}))
-        .training(train_batch_size_per_learner=int(train_batch_size),
-                  minibatch_size=int(minibatch_size), num_epochs=int(num_epochs), lr=lr,
-                  gamma=gamma, lambda_=0.95, clip_param=0.2, vf_clip_param=100.0,
-                  grad_clip=0.5)
-        .reporting(metrics_num_episodes_for_smoothing=20)
-        .debugging(seed=seed)
-    )
+    _check_mode(mode)
+    unknown = sorted(set(settings) - set(DEFAULTS[mode]))
+    if unknown:
+        raise ValueError(f"ppo_config: unknown settings {unknown}; known: {sorted(DEFAULTS[mode])}")
+    st = {**DEFAULTS[mode], **settings}
+    if st["train_batch_size"] is None:
+        st["train_batch_size"] = (max(1, num_env_runners) * st["num_envs_per_env_runner"]
+                                  * st["rollout_fragment_length"])
+    init = (dict(fcnet_kernel_initializer="orthogonal_",
+                 fcnet_kernel_initializer_kwargs={"gain": 2.0 ** 0.5},
+                 fcnet_bias_initializer="zeros_") if st["orthogonal_init"] else {})
+    model = DefaultModelConfig(fcnet_hiddens=list(st["hidden"]), fcnet_activation="tanh",
+                               vf_share_layers=False,
+                               free_log_std=st["log_std_init"] is not None, **init)
+    runners = dict(num_env_runners=num_env_runners,
+                   num_envs_per_env_runner=st["num_envs_per_env_runner"],
+                   rollout_fragment_length=st["rollout_fragment_length"],
+                   num_cpus_per_env_runner=1)
+    cfg = PPOConfig().framework("torch").learners(num_learners=0)
+    if mode == "shared":
+        register_env(ENV_NAME, env_creator)
+        cfg = (cfg.environment(ENV_NAME, env_config=dict(env_config or {"n": 3}))
+               .multi_agent(policies={MODULE}, policy_mapping_fn=_shared)
+               .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
+                   MODULE: RLModuleSpec(model_config=model)})))
+        if st["normalize_obs"]:
+            runners["env_to_module_connector"] = _shared_obs_filter
+    else:
+        register_env(CENTRAL_ENV_NAME, central_env_creator)
+        cfg = (cfg.environment(CENTRAL_ENV_NAME, env_config=dict(env_config or {"n": 3}))
+               .rl_module(rl_module_spec=RLModuleSpec(model_config=model)))
+        runners["gym_env_vectorize_mode"] = "vector_entry_point"
+        if st["normalize_obs"]:
+            runners["env_to_module_connector"] = _central_obs_filter
+    big = 1e12                                          # RLlib's "off" for the clips
+    cfg = (cfg.env_runners(**runners)
+           .training(train_batch_size_per_learner=int(st["train_batch_size"]),
+                     minibatch_size=int(st["minibatch_size"]), num_epochs=int(st["num_epochs"]),
+                     lr=st["lr"], gamma=st["gamma"], lambda_=0.95, clip_param=0.2,
+                     vf_clip_param=big if st["vf_clip_param"] is None else st["vf_clip_param"],
+                     grad_clip=st["grad_clip"], entropy_coeff=0.0,
+                     use_kl_loss=bool(st["use_kl_loss"]))
+           .reporting(metrics_num_episodes_for_smoothing=100 if mode == "central" else 20)
+           .debugging(seed=seed))
+    cfg._slung_init = (mode, st["log_std_init"], st["pi_output_gain"])
     return cfg
+
+
+def init_policy(algo, module: str, log_std: float | None = None,
+                output_gain: float | None = None) -> None:
+    """Start ``module``'s policy on the learner at a free log std of ``log_std`` (RLlib
+    starts one at 0, i.e. std 1) and / or an orthogonal output layer of gain
+    ``output_gain`` with zero bias (SB3's policy-head initialisation), then send the
+    weights to the env runners."""
+    import torch
+
+    mod = algo.learner_group._learner.module[module]
+    with torch.no_grad():
+        if log_std is not None:
+            found = [p for name, p in mod.pi.named_parameters() if name.endswith("log_std")]
+            if not found:
+                raise ValueError(f"module {module!r} has no free log std "
+                                 "(build it with log_std_init)")
+            for p in found:
+                p.fill_(float(log_std))
+        if output_gain is not None:
+            last = [m for m in mod.pi.modules() if isinstance(m, torch.nn.Linear)][-1]
+            torch.nn.init.orthogonal_(last.weight, gain=float(output_gain))
+            torch.nn.init.zeros_(last.bias)
+    algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group)
+
+
+def build(cfg):
+    """``cfg.build_algo()``, then the policy initialisation ``ppo_config`` asked for."""
+    algo = cfg.build_algo()
+    mode, log_std, gain = getattr(cfg, "_slung_init", ("shared", None, None))
+    if log_std is not None or gain is not None:
+        init_policy(algo, module_id(mode), log_std, gain)
+    return algo
+
+
+def obs_filter(algo):
+    """``(mean, std, clip)`` of the observation filter (``MeanStdFilter``) of the first
+    remote env runner (RLlib merges the runners' statistics every iteration), or None
+    without one. Arrays per observation entry; one set for every agent of a module."""
+    from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
+
+    def grab(runner):
+        import numpy as np
+
+        for c in runner._env_to_module.connectors:
+            if isinstance(c, MeanStdFilter):
+                if c._filters is None:
+                    return None
+                f = next(iter(c._filters.values()))
+                return (np.array(f.running_stats.mean, dtype=np.float64),
+                        np.array(f.running_stats.std, dtype=np.float64), f.clip)
+        return None
+
+    group = algo.env_runner_group
+    if group.num_remote_env_runners() > 0:
+        return group.foreach_env_runner(grab, local_env_runner=False,
+                                        remote_worker_ids=[1])[0]
+    return grab(group.local_env_runner)
 
 
 def connect(address: str = "auto"):
@@ -133,14 +295,15 @@ def iteration_row(result: dict, wall: float) -> dict:
 
 def train(*, address: str = "auto", num_env_runners: int = 2, iterations: int = 10,
           minutes: float = 0.0, env_config: dict | None = None, out: str | None = None,
-          evaluate_episodes: int = 0, **ppo_kwargs) -> dict:
-    """Train shared-policy PPO for ``iterations`` (or until ``minutes`` of wall time);
+          evaluate_episodes: int = 0, mode: str = "shared", **ppo_kwargs) -> dict:
+    """Train PPO in ``mode`` for ``iterations`` (or until ``minutes`` of wall time);
     returns ``{"iterations": [...], "runner_pids": [...], ...}`` (written to
     ``out/rllib.json`` when ``out`` is given). ``evaluate_episodes`` > 0 runs the
-    evaluation protocol on the trained module (``RLlibPolicy``) at the end."""
+    evaluation protocol on the trained module (``RLlibPolicy``, with the run's observation
+    filter) at the end."""
     ray = connect(address)
-    cfg = ppo_config(num_env_runners, env_config, **ppo_kwargs)
-    algo = cfg.build_algo()
+    cfg = ppo_config(num_env_runners, env_config, mode=mode, **ppo_kwargs)
+    algo = build(cfg)
     rows = []
     t0 = time.perf_counter()
     try:
@@ -151,7 +314,9 @@ def train(*, address: str = "auto", num_env_runners: int = 2, iterations: int = 
             print(json.dumps(rows[-1]), flush=True)
             if minutes and time.perf_counter() - t0 > 60 * minutes:
                 break
-        result = {"address": address, "num_env_runners": num_env_runners,
+        result = {"address": address, "mode": mode, "num_env_runners": num_env_runners,
+                  "settings": {**DEFAULTS[mode], **ppo_kwargs,
+                               "hidden": list(ppo_kwargs.get("hidden", DEFAULTS[mode]["hidden"]))},
                   "cluster_resources": {k: v for k, v in ray.cluster_resources().items()
                                         if not k.startswith("node:")},
                   "nodes": len(ray.nodes()), "driver_pid": os.getpid(), "runner_pids": pids,
@@ -161,7 +326,8 @@ def train(*, address: str = "auto", num_env_runners: int = 2, iterations: int = 
             from ..config import EnvConfig
             from ..evaluation import evaluate
 
-            pol = RLlibPolicy(algo.get_module(MODULE))
+            pol = RLlibPolicy(algo.get_module(module_id(mode)), mode=mode,
+                              obs_filter=obs_filter(algo))
             result["evaluation"] = evaluate(pol, EnvConfig.make(None, **result["env_config"]),
                                             episodes=int(evaluate_episodes))
         if out:
@@ -175,13 +341,16 @@ def train(*, address: str = "auto", num_env_runners: int = 2, iterations: int = 
 
 
 class RLlibPolicy:
-    """An RLlib RLModule (the shared one) as an ``agents.Policy``-like actor on a task:
-    deterministic (the Gaussian's mean), every quad on its own observation."""
+    """An RLlib RLModule as an ``agents.Policy``-like actor on a task: deterministic (the
+    Gaussian's mean). ``mode`` "shared": every quad on its own observation; "central": one
+    action of ``4 n`` on the global state. ``obs_filter``: ``(mean, std, clip)`` of the
+    run's ``MeanStdFilter`` (``obs_filter(algo)``), applied as RLlib does, or None."""
 
-    name = "rllib_shared"
-
-    def __init__(self, module):
+    def __init__(self, module, mode: str = "shared", obs_filter=None):
         self.module = module
+        self.mode = _check_mode(mode)
+        self.obs_filter = obs_filter
+        self.name = f"rllib_{mode}"
 
     def reset(self, task) -> None:
         pass
@@ -191,12 +360,19 @@ class RLlibPolicy:
         import torch
         from ray.rllib.core.columns import Columns
 
-        obs = torch.as_tensor(task.obs.reshape(task.B * task.n, -1))
+        x = (task.obs.reshape(task.B * task.n, -1) if self.mode == "shared"
+             else task.global_state.reshape(task.B, -1))
+        if self.obs_filter is not None:
+            mean, std, clip = self.obs_filter
+            x = (x - mean) / (std + 1e-8)               # RLlib's SMALL_NUMBER
+            if clip:
+                x = np.clip(x, -clip, clip)
+        obs = torch.as_tensor(np.asarray(x, dtype=np.float32))
         with torch.no_grad():
             out = self.module.forward_inference({Columns.OBS: obs})
         logits = out[Columns.ACTION_DIST_INPUTS].numpy()
-        k = logits.shape[-1] // 2
-        return np.clip(logits[:, :k], -1.0, 1.0).astype(np.float64).reshape(task.B, task.n, k)
+        k = logits.shape[-1] // 2                       # [mean, log std] per action
+        return np.clip(logits[:, :k], -1.0, 1.0).astype(np.float64).reshape(task.B, task.n, -1)
 
 
 def add_arguments(ap: argparse.ArgumentParser) -> None:
@@ -207,26 +383,31 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                         "HOST:PORT, or local (a private instance)")
     g.add_argument("--num-env-runners", type=int, default=2,
                    help="remote env runners (Ray actors, 1 CPU each)")
-    g.add_argument("--envs-per-runner", type=int, default=1)
-    g.add_argument("--rollout-fragment-length", type=int, default=500)
+    g.add_argument("--envs-per-runner", type=int, default=None,
+                   help="env copies per runner (central: systems of its vector env); "
+                        "default per mode (shared 1, central 64)")
+    g.add_argument("--rollout-fragment-length", type=int, default=None,
+                   help="env steps per copy per iteration; default per mode (500, 128)")
     g.add_argument("--iterations", type=int, default=0, help="PPO iterations (0: until --max-minutes)")
     g.add_argument("--rllib-eval-episodes", type=int, default=100,
                    help="evaluation-protocol episodes at the end (0: none)")
 
 
 def main_from_args(a) -> int:
+    mode = getattr(a, "mode", None) or "shared"
     env_config = {"n": a.n_quads or 3}
     if getattr(a, "task", None):
         env_config["task"] = a.task
     if getattr(a, "episode_seconds", None):
         env_config["episode_seconds"] = a.episode_seconds
     minutes = a.max_minutes if a.max_minutes and not a.iterations else 0.0
-    out = a.out or os.path.join("runs", f"rllib_n{env_config['n']}")
+    out = a.out or os.path.join("runs", f"rllib_{mode}_n{env_config['n']}")
+    over = {k: v for k, v in (("num_envs_per_env_runner", a.envs_per_runner),
+                              ("rollout_fragment_length", a.rollout_fragment_length))
+            if v is not None}
     res = train(address=a.address, num_env_runners=a.num_env_runners, iterations=a.iterations,
-                minutes=minutes, env_config=env_config, out=out,
-                evaluate_episodes=a.rllib_eval_episodes,
-                num_envs_per_env_runner=a.envs_per_runner,
-                rollout_fragment_length=a.rollout_fragment_length, seed=a.seed)
+                minutes=minutes, env_config=env_config, out=out, mode=mode,
+                evaluate_episodes=a.rllib_eval_episodes, seed=a.seed, **over)
     if "evaluation" in res:
         print(f"evaluation: success {res['evaluation']['success_rate']:.0%}, "
               f"return {res['evaluation']['mean_return']:.1f}")
@@ -237,6 +418,7 @@ def main_from_args(a) -> int:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m slung_env.integrations.rllib",
                                  description=__doc__.splitlines()[0])
+    ap.add_argument("--mode", choices=MODES, default="shared")
     ap.add_argument("--n-quads", type=int, default=3)
     ap.add_argument("--task", default=None)
     ap.add_argument("--episode-seconds", type=float, default=None)
@@ -251,5 +433,7 @@ if __name__ == "__main__":
     raise SystemExit(main())
 
 
-__all__ = ["ENV_NAME", "MODULE", "RLlibPolicy", "connect", "env_creator", "ppo_config",
-           "remote_runner_pids", "train"]
+__all__ = ["CENTRAL_ENV_NAME", "CENTRAL_MODULE", "DEFAULTS", "ENV_NAME", "MODES", "MODULE",
+           "RLlibPolicy", "build", "central_env_creator", "connect", "env_creator",
+           "init_policy", "module_id", "obs_filter", "ppo_config", "remote_runner_pids",
+           "train"]

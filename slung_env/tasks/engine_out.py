@@ -63,10 +63,12 @@ policy cannot change).
 and ``SB3SharedVecEnv`` / ``SB3CentralVecEnv`` in the terminal info of each ended episode;
 the vector envs ``SlungVecEnv`` / ``SlungGymVectorEnv`` carry the same as per-system arrays
 ``lp_feasible``, ``lp_required_thrust``, ``lp_margin``, ``lp_margin_fraction``,
-``failure_quad``, ``failure_time``): the static verdict of this episode's failure
-(``slung_env.design.engine_out.failure_verdict`` at the config's masses, layout and
-``thrust_limit``): ``feasible``, ``required_thrust`` (N), ``margin`` (N),
-``margin_fraction``, plus ``mode`` and ``failed`` (quad k), and ``failure_time`` (s).
+``lp_tension_margin``, ``lp_degenerate``, ``failure_quad``, ``failure_time``): the static
+verdict of this episode's failure (``slung_env.design.engine_out.failure_verdict`` at the
+config's masses, layout and ``thrust_limit``): ``feasible``, ``required_thrust`` (N),
+``margin`` (N), ``margin_fraction``, ``tension_margin`` (N: the largest minimum working-link
+tension of a static hover) and ``degenerate`` (feasible only with a link at zero tension),
+plus ``mode`` and ``failed`` (quad k), and ``failure_time`` (s).
 
 Success (``evaluation.evaluate``): no termination before the time limit, and over the last
 ``settle_window`` seconds the payload stays within ``settle_tol`` of the target (no tilt
@@ -320,11 +322,13 @@ class EngineOutTask(HoverTask):
     def episode_info_arrays(self, rows=None) -> dict:
         """The LP verdicts of every system as (B,) arrays (the vector envs' ``info``): keys
         ``lp_feasible``, ``lp_required_thrust``, ``lp_margin``, ``lp_margin_fraction``,
-        ``failure_quad``, ``failure_time``; with ``rows``, only those rows are filled."""
+        ``lp_tension_margin``, ``lp_degenerate``, ``failure_quad``, ``failure_time``; with
+        ``rows``, only those rows are filled."""
         B = self.B
         rows = np.arange(B) if rows is None else np.asarray(rows, dtype=np.int64)
         out = {"lp_feasible": np.zeros(B, dtype=bool), "lp_required_thrust": np.zeros(B),
                "lp_margin": np.zeros(B), "lp_margin_fraction": np.zeros(B),
+               "lp_tension_margin": np.zeros(B), "lp_degenerate": np.zeros(B, dtype=bool),
                "failure_quad": np.zeros(B, dtype=np.int64), "failure_time": np.zeros(B)}
         for b in rows:
             v = self.verdict(int(b))
@@ -332,6 +336,8 @@ class EngineOutTask(HoverTask):
             out["lp_required_thrust"][b] = v.required_thrust
             out["lp_margin"][b] = v.margin
             out["lp_margin_fraction"][b] = v.margin_fraction
+            out["lp_tension_margin"][b] = v.tension_margin
+            out["lp_degenerate"][b] = v.degenerate
         out["failure_quad"][rows] = self.failure_quad[rows]
         out["failure_time"][rows] = self.failure_step[rows] / self.config.control_hz
         return out
