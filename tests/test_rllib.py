@@ -160,3 +160,37 @@ def test_bad_mode_and_settings_are_refused():
         ppo_config(1, mode="mappo")
     with pytest.raises(ValueError, match=r"unknown settings \['lr_schedule'\]"):
         ppo_config(1, mode="central", lr_schedule="linear")
+
+
+def test_shared_mode_filter_is_per_agent_and_evaluates(ray_head):
+    """The shared mode with ``normalize_obs``: RLlib's multi-agent filter keeps one set of
+    statistics per quad; ``obs_filter`` returns them by agent and ``RLlibPolicy`` applies
+    quad i's to quad i's observation."""
+    from slung_env import EnvConfig
+    from slung_env import fields as F
+    from slung_env.evaluation import evaluate
+    from slung_env.integrations.rllib import MODULE, RLlibPolicy, build, obs_filter, ppo_config
+
+    env_config = {"n": 3, "episode_seconds": 1.0}
+    cfg = ppo_config(2, env_config, mode="shared", rollout_fragment_length=50,
+                     minibatch_size=100, normalize_obs=True, log_std_init=-1.0,
+                     pi_output_gain=0.01)
+    algo = build(cfg)
+    try:
+        algo.train()
+        f = obs_filter(algo)
+        assert sorted(f) == ["quad_0", "quad_1", "quad_2"]
+        dim = F.obs_dim(3)
+        assert all(m.shape == s.shape == (dim,) and np.all(np.isfinite(m)) and np.all(s >= 0)
+                   for m, s, _ in f.values())
+        # each quad has its own statistics: its own attachment point rho_i (constant, so
+        # its std is 0 and its mean is rho_i in the payload frame)
+        o, k = F.OBS_FIELDS["rho"]
+        rho = slice(o, o + k)
+        assert not np.allclose(f["quad_0"][0][rho], f["quad_1"][0][rho])
+        assert np.allclose(f["quad_0"][1][rho], 0.0)
+        m = evaluate(RLlibPolicy(algo.get_module(MODULE), mode="shared", obs_filter=f),
+                     EnvConfig(**env_config), episodes=3)
+        assert m["episodes"] == 3 and np.isfinite(m["mean_return"])
+    finally:
+        algo.stop()

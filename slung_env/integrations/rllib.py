@@ -236,9 +236,10 @@ def build(cfg):
 
 
 def obs_filter(algo):
-    """``(mean, std, clip)`` of the observation filter (``MeanStdFilter``) of the first
-    remote env runner (RLlib merges the runners' statistics every iteration), or None
-    without one. Arrays per observation entry; one set for every agent of a module."""
+    """The observation filter (``MeanStdFilter``) of the first remote env runner (RLlib
+    merges the runners' statistics every iteration), or None without one: ``(mean, std,
+    clip)`` (arrays per observation entry) for the central mode; for the shared mode, whose
+    filter keeps statistics per agent, ``{agent_id: (mean, std, clip)}``."""
     from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
 
     def grab(runner):
@@ -248,9 +249,10 @@ def obs_filter(algo):
             if isinstance(c, MeanStdFilter):
                 if c._filters is None:
                     return None
-                f = next(iter(c._filters.values()))
-                return (np.array(f.running_stats.mean, dtype=np.float64),
-                        np.array(f.running_stats.std, dtype=np.float64), f.clip)
+                stats = {aid: (np.array(f.running_stats.mean, dtype=np.float64),
+                               np.array(f.running_stats.std, dtype=np.float64), f.clip)
+                         for aid, f in c._filters.items()}
+                return stats if c._multi_agent else next(iter(stats.values()))
         return None
 
     group = algo.env_runner_group
@@ -343,8 +345,10 @@ def train(*, address: str = "auto", num_env_runners: int = 2, iterations: int = 
 class RLlibPolicy:
     """An RLlib RLModule as an ``agents.Policy``-like actor on a task: deterministic (the
     Gaussian's mean). ``mode`` "shared": every quad on its own observation; "central": one
-    action of ``4 n`` on the global state. ``obs_filter``: ``(mean, std, clip)`` of the
-    run's ``MeanStdFilter`` (``obs_filter(algo)``), applied as RLlib does, or None."""
+    action of ``4 n`` on the global state. ``obs_filter``: the run's ``MeanStdFilter``
+    statistics (``obs_filter(algo)``: ``(mean, std, clip)``, or per agent
+    ``{"quad_i": (mean, std, clip)}`` in the shared mode), applied as RLlib does, or
+    None."""
 
     def __init__(self, module, mode: str = "shared", obs_filter=None):
         self.module = module
@@ -360,13 +364,19 @@ class RLlibPolicy:
         import torch
         from ray.rllib.core.columns import Columns
 
-        x = (task.obs.reshape(task.B * task.n, -1) if self.mode == "shared"
-             else task.global_state.reshape(task.B, -1))
-        if self.obs_filter is not None:
-            mean, std, clip = self.obs_filter
+        x = task.obs if self.mode == "shared" else task.global_state   # (B, n, D) / (B, D)
+        f = self.obs_filter
+        if f is not None:
+            if isinstance(f, dict):                     # per agent: quad i is "quad_i"
+                parts = [f[f"quad_{i}"] for i in range(task.n)]
+                mean, std = np.stack([p[0] for p in parts]), np.stack([p[1] for p in parts])
+                clip = parts[0][2]
+            else:
+                mean, std, clip = f
             x = (x - mean) / (std + 1e-8)               # RLlib's SMALL_NUMBER
             if clip:
                 x = np.clip(x, -clip, clip)
+        x = x.reshape(task.B * task.n, -1) if self.mode == "shared" else x.reshape(task.B, -1)
         obs = torch.as_tensor(np.asarray(x, dtype=np.float32))
         with torch.no_grad():
             out = self.module.forward_inference({Columns.OBS: obs})
