@@ -97,6 +97,17 @@ class EngineOutResult:
                 "fails).")
 
 
+def _balance(rho_xy: np.ndarray, load: float, moment: np.ndarray):
+    """Equality rows ``(A_eq, b_eq)`` over the variables ``(T_1 .. T_nw, s)``: ``sum T_i =
+    load`` and ``sum T_i rho_i = moment``, the moment rows in units of the layout's size."""
+    nw = len(rho_xy)
+    scale = max(float(np.max(np.abs(rho_xy))), 1e-300)
+    A_eq = np.zeros((3, nw + 1))
+    A_eq[0, :nw] = 1.0
+    A_eq[1:, :nw] = rho_xy.T / scale
+    return A_eq, np.array([load, moment[0] / scale, moment[1] / scale])
+
+
 def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.ndarray,
                     cap=None):
     """LP: least ``s`` with ``T_i + w_i <= cap_i s``, ``T_i >= 0``, ``sum T_i = load`` and
@@ -106,15 +117,11 @@ def _min_max_thrust(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np.
     from scipy.optimize import linprog
 
     nw = len(wg)
-    scale = max(float(np.max(np.abs(rho_xy))), 1e-300)  # moment rows in units of the layout
     c = np.zeros(nw + 1)
     c[-1] = 1.0
     col = -np.ones((nw, 1)) if cap is None else -np.asarray(cap, dtype=np.float64)[:, None]
     A_ub = sparse.hstack([sparse.eye(nw), col], format="csr")
-    A_eq = np.zeros((3, nw + 1))
-    A_eq[0, :nw] = 1.0
-    A_eq[1:, :nw] = rho_xy.T / scale
-    b_eq = np.array([load, moment[0] / scale, moment[1] / scale])
+    A_eq, b_eq = _balance(rho_xy, load, moment)
     res = linprog(c, A_ub=A_ub, b_ub=-wg, A_eq=A_eq, b_eq=b_eq,
                   bounds=[(0.0, None)] * nw + [(None, None)], method="highs")
     if res.status == 2:  # infeasible: no tensions balance the load, whatever the thrust
@@ -141,14 +148,10 @@ def _max_min_tension(rho_xy: np.ndarray, wg: np.ndarray, load: float, moment: np
     hi = capv * float(thrust) - wg
     if np.any(hi < 0.0):                     # a quad cannot lift even itself
         return -math.inf
-    scale = max(float(np.max(np.abs(rho_xy))), 1e-300)
     c = np.zeros(nw + 1)
     c[-1] = -1.0
     A_ub = np.hstack([-np.eye(nw), np.ones((nw, 1))])              # t - T_i <= 0
-    A_eq = np.zeros((3, nw + 1))
-    A_eq[0, :nw] = 1.0
-    A_eq[1:, :nw] = rho_xy.T / scale
-    b_eq = np.array([load, moment[0] / scale, moment[1] / scale])
+    A_eq, b_eq = _balance(rho_xy, load, moment)
     res = linprog(c, A_ub=A_ub, b_ub=np.zeros(nw), A_eq=A_eq, b_eq=b_eq,
                   bounds=[(0.0, h) for h in hi] + [(None, None)], method="highs")
     if res.status == 2:

@@ -44,6 +44,7 @@ and ``ppo_config`` / ``train`` raise ``ImportError`` naming ``pip install -e ".[
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import os
 import time
@@ -108,16 +109,12 @@ def _shared(agent_id, *args, **kwargs) -> str:
     return MODULE
 
 
-def _central_obs_filter(env=None, spaces=None, device=None):
+def _obs_filter_connector(env=None, spaces=None, device=None, *, multi_agent: bool):
+    """RLlib's env-to-module connector factory: a ``MeanStdFilter`` (per agent when
+    ``multi_agent``)."""
     from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
 
-    return MeanStdFilter(multi_agent=False)
-
-
-def _shared_obs_filter(env=None, spaces=None, device=None):
-    from ray.rllib.connectors.env_to_module.mean_std_filter import MeanStdFilter
-
-    return MeanStdFilter(multi_agent=True)
+    return MeanStdFilter(multi_agent=multi_agent)
 
 
 def _check_mode(mode: str) -> str:
@@ -180,14 +177,16 @@ def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
                .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
                    MODULE: RLModuleSpec(model_config=model)})))
         if st["normalize_obs"]:
-            runners["env_to_module_connector"] = _shared_obs_filter
+            runners["env_to_module_connector"] = functools.partial(_obs_filter_connector,
+                                                                   multi_agent=True)
     else:
         register_env(CENTRAL_ENV_NAME, central_env_creator)
         cfg = (cfg.environment(CENTRAL_ENV_NAME, env_config=dict(env_config or {"n": 3}))
                .rl_module(rl_module_spec=RLModuleSpec(model_config=model)))
         runners["gym_env_vectorize_mode"] = "vector_entry_point"
         if st["normalize_obs"]:
-            runners["env_to_module_connector"] = _central_obs_filter
+            runners["env_to_module_connector"] = functools.partial(_obs_filter_connector,
+                                                                   multi_agent=False)
     big = 1e12                                          # RLlib's "off" for the clips
     cfg = (cfg.env_runners(**runners)
            .training(train_batch_size_per_learner=int(st["train_batch_size"]),
