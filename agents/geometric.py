@@ -653,6 +653,7 @@ class GeometricController(Policy):
             corr = np.clip(corr, -c["rate_cap"], c["rate_cap"])
         eW = Om - Omd_b + corr
         self._rate_cmd = Omd_b - corr          # the body-rate command (``ctbr`` mode)
+        self._Rd = Rd                          # the attitude setpoint (``ctatt`` mode)
         JOm = np.einsum("nij,bnj->bni", c["J"], Om)
         Mq = (np.einsum("nij,bnj->bni", c["J"], -k.kW * eW - np.cross(Om, Omd_b))
               + np.cross(Om, JOm))
@@ -725,7 +726,7 @@ class GeometricController(Policy):
         mode = task.config.action_mode
         if mode == "physical":
             return phys
-        if mode in ("ctbr", "rotor_thrusts") or (mode == "normalized"
+        if mode in ("ctbr", "ctatt", "rotor_thrusts") or (mode == "normalized"
                                                   and np.shape(task.hover_f)[0] > 1):
             return _other_mode_actions(self, task, phys, mode)
         return physical_to_normalized(phys, task.config)
@@ -769,16 +770,18 @@ def realistic_gains() -> GeometricGains:
 
 
 def _other_mode_actions(ctrl, task, phys: np.ndarray, mode: str) -> np.ndarray:
-    """The controller's command in ``ctbr`` / ``rotor_thrusts`` form.
+    """The controller's command in ``ctbr`` / ``ctatt`` / ``rotor_thrusts`` form.
 
     ``ctbr``: the thrust as in ``normalized`` and the geometric chain's own body-rate
     command ``Omega_c = R^T R_d Omega_d - (kR / kW) e_R`` (its cascade form), so the onboard
     rate loop (gains ``rate_gain``) replaces the chain's ``kW`` loop: that is where the
-    inner loop differs. ``rotor_thrusts``: the mixer's inverse of the saturated ``(f, M)``,
+    inner loop differs. ``ctatt``: the thrust as in ``normalized`` and the chain's attitude
+    setpoint ``R_d`` as a tilt and yaw (``CTATTActions.setpoint``), so the onboard
+    attitude and rate loops replace the chain's attitude loop and its rate feed-forward. ``rotor_thrusts``: the mixer's inverse of the saturated ``(f, M)``,
     each rotor clipped to its limits."""
     am = task.action_map
     out = np.zeros(phys.shape)
-    if mode in ("ctbr", "normalized"):     # normalized: the task's per-system hover shares
+    if mode in ("ctbr", "ctatt", "normalized"):   # normalized: per-system hover shares
         from slung_env.actions.base import map_ctbm
 
         An = np.empty_like(phys)
@@ -788,6 +791,11 @@ def _other_mode_actions(ctrl, task, phys: np.ndarray, mode: str) -> np.ndarray:
         if mode == "normalized":
             return An
         out[..., 0] = An[..., 0]
+        if mode == "ctatt":
+            Rd = getattr(ctrl, "_Rd", None)
+            if Rd is not None and Rd.shape == phys.shape[:-1] + (3, 3):
+                out[..., 1:] = am.setpoint(np.nan_to_num(Rd), task)
+            return out
         rc = getattr(ctrl, "_rate_cmd", None)
         if rc is not None and rc.shape == phys[..., 1:].shape:
             out[..., 1:] = np.clip(np.nan_to_num(rc) / am.max_rate, -1.0, 1.0)

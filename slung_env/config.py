@@ -377,7 +377,9 @@ class RealismConfig:
     the physics rate; 0 = off), ``action_latency`` (control steps).
 
     CTBR (``action_mode="ctbr"``): ``rate_gain`` (1/s per body axis) and ``max_body_rate``
-    (rad/s per axis, the command range). ``realism_force``: run the realism pipeline even
+    (rad/s per axis, the command range). CTATT (``action_mode="ctatt"``, over the CTBR
+    rate loop): ``attitude_gain`` (1/s per body axis) and ``max_tilt`` (rad, per tilt axis
+    of the command, in (0, 1.2]). ``realism_force``: run the realism pipeline even
     with every model off (a test of its identity with the plain task).
     """
 
@@ -416,6 +418,8 @@ class RealismConfig:
     action_latency: int = 0
     rate_gain: tuple = (40.0, 40.0, 20.0)
     max_body_rate: tuple = (6.0, 6.0, 3.0)
+    attitude_gain: tuple = (8.0, 8.0, 4.0)
+    max_tilt: float = 0.35
     realism_force: bool = False
 
     def __post_init__(self):
@@ -424,7 +428,8 @@ class RealismConfig:
         for name in ("wind_mean",):
             v = _vector(self, name)
             _require(len(v) == 3 and _finite(v), name, "3 finite numbers (m/s)", v)
-        for name in ("turbulence_sigma", "turbulence_length", "rate_gain", "max_body_rate"):
+        for name in ("turbulence_sigma", "turbulence_length", "rate_gain", "max_body_rate",
+                     "attitude_gain"):
             v = _vector(self, name)
             ok = len(v) == 3 and _finite(v) and min(v) >= 0
             if name != "turbulence_sigma":
@@ -434,6 +439,7 @@ class RealismConfig:
                 if f.type in ("float", float) and f.name not in ("air_density",)]
         _scalar(self, scal, "a finite number >= 0", lambda v: v >= 0)
         _scalar(self, ("air_density",), "a finite number > 0", lambda v: v > 0)
+        _scalar(self, ("max_tilt",), "a number in (0, 1.2] (rad)", lambda v: 0 < v <= 1.2)
         for name in ("payload_mass_range", "payload_inertia_range", "link_length_range",
                      "quad_mass_range", "thrust_coeff_range", "motor_tau_range"):
             _require(getattr(self, name) < 1.0, name, "in [0, 1) (relative half-width)",

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from slung_env.actions import action_map_names
 from slung_env.config import REALISM_PRESETS, EnvConfig, RealismConfig
 from slung_env.tasks import make_task
 
@@ -319,14 +320,87 @@ def test_ctbr_rate_loop_settles_within_its_documented_time():
     np.testing.assert_allclose(Om[:, 0], 0.2, rtol=1e-3)
 
 
-@pytest.mark.parametrize("mode", ["normalized", "physical", "ctbr", "rotor_thrusts"])
-def test_baselines_in_every_abstraction(mode):
-    """Constant thrust holds the exact hover in every mode; the geometric controller
-    stabilises a perturbed hover in every mode."""
+def test_ctatt_setpoint_round_trip():
+    """``setpoint_of`` inverts ``desired_attitude`` (R_d in SO(3)) inside the box, and the
+    tilt's sign convention: a[1] > 0 leans the thrust towards +x."""
+    from slung_env.actions.ctatt import desired_attitude, setpoint_of
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-1, 1, (500, 3))
+    Rd = desired_attitude(a[:, :2] * 0.35, a[:, 2] * math.pi)
+    np.testing.assert_allclose(Rd @ np.swapaxes(Rd, 1, 2), np.broadcast_to(np.eye(3), Rd.shape),
+                               atol=1e-14)
+    np.testing.assert_allclose(np.linalg.det(Rd), 1.0, atol=1e-14)
+    np.testing.assert_allclose(setpoint_of(Rd, 0.35), a, atol=1e-12)
+    thrust = -desired_attitude(np.array([[0.2, 0.0]]), np.array([1.0]))[0, :, 2]
+    assert thrust[0] > 0 and abs(thrust[1]) < 1e-15 and thrust[2] < 0   # up is -e3
+    np.testing.assert_allclose(desired_attitude(np.zeros((1, 2)), np.zeros(1))[0], np.eye(3))
+
+
+def test_ctatt_compiled_loop_matches_its_numpy_definition():
+    """``attitude_rates`` (compiled, what the task runs) equals ``rate_command`` (numpy,
+    from ``desired_attitude``) on random states and actions, box clipping and rate caps
+    included, with tilted links (hover attitudes not I)."""
+    from slung_env.actions.ctatt import attitude_rates, rate_command
+
+    t = make_task(num_envs=64, action_mode="ctatt", hover_link_tilt_deg=20.0)
+    assert not np.allclose(t.action_map.hover_attitudes(t), np.eye(3))
+    t.reset(seeds=range(64))
+    rng = np.random.default_rng(5)
+    for _ in range(3):
+        t.step(rng.uniform(-1, 1, (64, t.n, 4)))
+    A = rng.uniform(-1.5, 1.5, (64, t.n, 4))
+    c = t.config
+    Rh = t.action_map.hover_attitudes(t)
+    ref = rate_command(A, t.S, Rh, c.max_tilt, c.attitude_gain, c.max_body_rate)
+    out = np.empty_like(ref)
+    attitude_rates(A, t.S, Rh, c.max_tilt, np.asarray(c.attitude_gain),
+                   np.asarray(c.max_body_rate), out)
+    np.testing.assert_allclose(out, ref, rtol=0, atol=1e-13)
+    assert np.any(np.abs(ref) == np.asarray(c.max_body_rate))      # some caps are hit
+
+
+@pytest.mark.parametrize("axis, K, Ka", [(1, 40.0, 8.0), (3, 20.0, 4.0)])
+def test_ctatt_attitude_loop_settles_within_its_documented_time(axis, K, Ka):
+    """A tilt step (a[1] = 0.4) and a yaw step (a[3] = 0.02, small enough not to saturate
+    the yaw moment): the quad's attitude follows the overdamped cascade s^2 + K s + K K_att;
+    inside 2 % of the step after its settling time (0.40 s roll, 0.79 s yaw, plus three
+    control periods for the attitude loop's sample and hold), not before 70 % of it. The
+    quad's rotation does not feel the payload, so the loop is exact here."""
+    t = make_task(num_envs=1, action_mode="ctatt")
+    t.reset(seeds=[0], perturb=False)
+    from slung_env import fields as F
+
+    a = np.zeros((1, t.n, 4))
+    a[..., axis] = 0.4 if axis == 1 else 0.02
+    target = 0.4 * t.config.max_tilt if axis == 1 else 0.02 * math.pi
+    d = math.sqrt(K * K - 4 * K * Ka)
+    p1, p2 = (K - d) / 2, (K + d) / 2
+    ts = np.linspace(0, 3, 30001)
+    y = 1 - (p2 * np.exp(-p1 * ts) - p1 * np.exp(-p2 * ts)) / (p2 - p1)
+    settle = ts[np.nonzero(np.abs(1 - y) > 0.02)[0][-1] + 1]
+    dt = t.config.control_dt
+    for j in range(1, 151):
+        t.step(a)
+        R = F.quad_field(t.S, "R", t.n)[0, 0].reshape(3, 3)
+        ang = (math.atan2(-R[0, 2], R[2, 2]) if axis == 1     # thrust -R e3 towards +x
+               else math.atan2(R[1, 0], R[0, 0]))
+        err = abs(ang - target) / target
+        if j * dt >= settle + 3 * dt:
+            assert err <= 0.02, (j, err)
+        if j * dt <= 0.7 * settle:
+            assert err > 0.02, (j, err)
+
+
+@pytest.mark.parametrize("mode", action_map_names())
+@pytest.mark.parametrize("tilt", [0.0, 20.0])
+def test_baselines_in_every_abstraction(mode, tilt):
+    """Constant thrust holds the exact hover in every mode, with vertical and with tilted
+    links; the geometric controller stabilises a perturbed hover in every mode."""
     from agents.constant_thrust import ConstantThrustPolicy
     from agents.geometric import GeometricController
 
-    t = make_task(num_envs=2, action_mode=mode)
+    t = make_task(num_envs=2, action_mode=mode, hover_link_tilt_deg=tilt)
     t.reset(seeds=[1, 2], perturb=False)
     S0 = t.S.copy()
     for _ in range(100):
@@ -393,7 +467,8 @@ def test_compiled_kernels_match_the_numpy_definitions():
     assert np.all(np.abs(W1[:, 0:3]) > 0) and np.any(W1[:, 6:9] != 0)
 
 
-@pytest.mark.parametrize("mode, B", [("normalized", 10), ("ctbr", 11), ("physical", 11)])
+@pytest.mark.parametrize("mode, B", [("normalized", 10), ("ctbr", 11), ("physical", 11),
+                                     ("ctatt", 10)])
 def test_fused_physics_matches_the_numpy_reference(mode, B):
     """``Realism.physics_job`` (one compiled pass: blocks of 8 with a padded last block,
     or a 2-system row tail) against ``advance_reference`` (numpy + ``dynamics.advance``)

@@ -86,7 +86,8 @@ def _train_parser() -> argparse.ArgumentParser:
                    help="realism preset for training and evaluation, e.g. realistic "
                         "(slung_env.config.REALISM_PRESETS; docs/realism.md)")
     g.add_argument("--action-mode", default=None,
-                   help="action abstraction: normalized (default), physical, ctbr, rotor_thrusts")
+                   help="action abstraction: normalized (default), physical, ctbr, ctatt, "
+                        "rotor_thrusts")
     g.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="any EnvConfig field, e.g. --set w_position=4 (repeatable; JSON values)")
     g = ap.add_argument_group("PPO (defaults: agents/training/hyperparams.json)")

@@ -11,6 +11,9 @@ name            action of one quad                                            mo
 ``physical``    ``(f, M1, M2, M3)`` in N and N m, clipped to the limits      physical
 ``ctbr``        ``Box(-1, 1, (4,))``: thrust as ``normalized``, body-rate     ctbr
                 commands tracked by an onboard rate loop (physics rate)
+``ctatt``       ``Box(-1, 1, (4,))``: thrust as ``normalized``, thrust-axis    ctatt
+                tilt (world x, y) and yaw setpoints tracked by an onboard
+                attitude loop over the ``ctbr`` rate loop
 ``rotor_thrusts`` ``Box(-1, 1, (4,))``: four rotor thrusts through an X-frame rotor_thrusts
                 mixer (moment limits from the geometry)
 =============== ============================================================= ==========
@@ -28,6 +31,7 @@ _REGISTRY = {
     "normalized": "slung_env.actions.normalized:NormalizedActions",
     "physical": "slung_env.actions.physical:PhysicalActions",
     "ctbr": "slung_env.actions.ctbr:CTBRActions",
+    "ctatt": "slung_env.actions.ctatt:CTATTActions",
     "rotor_thrusts": "slung_env.actions.rotor_thrusts:RotorThrustActions",
 }
 
