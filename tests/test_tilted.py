@@ -467,6 +467,32 @@ def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
     assert all(a.random() == b.random() for a, b in zip(task.rngs, nxt))
 
 
+@pytest.mark.parametrize("n", [6, 8])
+def test_batched_start_search_takes_the_least_clearing_shrink(n):
+    """``_keep_quads_apart`` tries ``START_TRIES_PER_PASS`` shrinks per batched pass; each
+    start is still, bitwise, the one-at-a-time definition: the least k in 1..60 whose
+    0.9^k-scaled tilts clear (k = 61: untilted). n = 8 needs more than one pass (most of its
+    starts need k > 8)."""
+    from slung_env.tasks import make_task
+    from slung_env.tasks.hover import perturbation_draws, quad_clearance
+
+    task = make_task(_cfg(n), 40)
+    idx = np.arange(40)
+    d = perturbation_draws([np.random.default_rng(s) for s in idx], n)
+    task.reset(seeds=range(40))
+    need, ks = task.start_clearance, []
+    for b in idx:
+        for k in range(0, 62):
+            scale = 1.0 if k == 0 else (0.9 ** k if k <= 60 else 0.0)
+            ref = task._perturbed_start(idx[[b]], d[[b]], scale)
+            if quad_clearance(ref, task.P)[0] >= need:
+                break
+        ks.append(k)
+        np.testing.assert_array_equal(task.S[b], ref[0])
+    assert max(ks) > task.START_TRIES_PER_PASS or n == 6
+    assert sum(k > 0 for k in ks) > 10
+
+
 def test_default_hover_starts_are_the_raw_draws():
     # n = 3: the starts stay >= 0.45 m apart, so the clearance rule never touches them
     from slung_env.tasks import make_task

@@ -90,6 +90,7 @@ Termination (all quads together), checked after every step, first reason reporte
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -314,8 +315,13 @@ def terminate_rows(lo, hi, args):
 def _tilts(max_deg: float, d_angle: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
     """Rotations (E, 3, 3) about horizontal axes at azimuth ``2 pi d_axis`` by angles
     ``max_deg d_angle`` (d in [0, 1): one uniform draw each)."""
-    ang = math.radians(max_deg) * d_angle
-    phi = 2.0 * math.pi * d_axis
+    return _rodrigues(math.radians(max_deg) * d_angle, 2.0 * math.pi * d_axis)
+
+
+def _rodrigues(ang: np.ndarray, phi: np.ndarray) -> np.ndarray:
+    """Rotations (E, 3, 3) by angles ``ang`` (rad) about the horizontal unit axes
+    ``(cos phi, sin phi, 0)``; elementwise, so one call over stacked rows gives each row
+    exactly what a call of its own would."""
     Kx = np.zeros((ang.shape[0], 3, 3))       # hat of the unit axis (cos phi, sin phi, 0)
     c, s = np.cos(phi), np.sin(phi)
     Kx[:, 0, 2], Kx[:, 1, 2], Kx[:, 2, 0], Kx[:, 2, 1] = s, -c, -s, c
@@ -350,24 +356,32 @@ def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
 
 def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, tilt_scale: float = 1.0) -> np.ndarray:
     """``sample_perturbed`` from its draws ``d`` (E, draws_per_reset(n)), in place on S;
-    ``tilt_scale`` multiplies the link and payload tilt ranges (the only draws that move
-    quads relative to each other; ``HoverTask._keep_quads_apart``)."""
+    ``tilt_scale`` (a number, or one per row) multiplies the link and payload tilt ranges
+    (the only draws that move quads relative to each other; ``HoverTask._keep_quads_apart``)."""
     c = ranges
     E = S.shape[0]
     n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
-    payload_tilt, link_tilt = c.payload_tilt_deg * tilt_scale, c.link_tilt_deg * tilt_scale
+    sc = np.broadcast_to(np.asarray(tilt_scale, dtype=np.float64), (E,))
     u = lambda scale, k: scale * (2.0 * d[:, k:k + 3] - 1.0)  # noqa: E731  (U[-scale, scale])
     S[:, K.X0:K.X0 + 3] += u(c.payload_offset, 0)
     S[:, K.V0:K.V0 + 3] = u(c.payload_velocity, 3)
-    S[:, K.R0_:K.R0_ + 9] = _tilts(payload_tilt, d[:, 6], d[:, 7]).reshape(E, 9)
+    # every tilt of the reset in one call: the payload's, then per quad its link's and its own
+    j = 11 + 10 * np.arange(n)
+    ang = np.concatenate([np.radians(c.payload_tilt_deg * sc) * d[:, 6],
+                          (np.radians(c.link_tilt_deg * sc)[:, None] * d[:, j]).T.ravel(),
+                          (math.radians(c.quad_tilt_deg) * d[:, j + 5]).T.ravel()])
+    phi = 2.0 * math.pi * np.concatenate([d[:, 7], d[:, j + 1].T.ravel(), d[:, j + 6].T.ravel()])
+    rot = _rodrigues(ang, phi)
+    links, quads = rot[E:E + n * E].reshape(n, E, 3, 3), rot[E + n * E:].reshape(n, E, 3, 3)
+    S[:, K.R0_:K.R0_ + 9] = rot[:E].reshape(E, 9)
     S[:, K.OM0:K.OM0 + 3] = u(c.payload_rate, 8)
     for i in range(n):
         o, j = K.PAYLOAD + K.QUAD * i, 11 + 10 * i
-        q = _tilts(link_tilt, d[:, j], d[:, j + 1])[:, :, 2]
+        q = links[i][:, :, 2]
         w = u(c.link_rate, j + 2)
         S[:, o + K.Q:o + K.Q + 3] = q
         S[:, o + K.W:o + K.W + 3] = w - np.sum(w * q, axis=1, keepdims=True) * q
-        S[:, o + K.R_:o + K.R_ + 9] = _tilts(c.quad_tilt_deg, d[:, j + 5], d[:, j + 6]).reshape(E, 9)
+        S[:, o + K.R_:o + K.R_ + 9] = quads[i].reshape(E, 9)
         S[:, o + K.OM:o + K.OM + 3] = u(c.quad_rate, j + 7)
     return S
 
@@ -397,6 +411,12 @@ def _least_rotation(v: np.ndarray) -> np.ndarray:
     return np.eye(3) + Kx + (Kx @ Kx) / (1.0 + v[2])
 
 
+@functools.lru_cache(maxsize=None)
+def _pairs(n: int) -> tuple:
+    """The index pairs i < j of n quads (``np.triu_indices(n, 1)``, built once per n)."""
+    return np.triu_indices(n, 1)
+
+
 def quad_clearance(S: np.ndarray, P: np.ndarray) -> np.ndarray:
     """Closest distance (m) between two quads of each packed state S (E, D) (``P`` the
     packed parameters, 1 or E rows); inf for n = 1."""
@@ -405,7 +425,7 @@ def quad_clearance(S: np.ndarray, P: np.ndarray) -> np.ndarray:
     K.quad_pos_vel_batch(S, P, X, np.empty_like(X))
     if n < 2:
         return np.full(S.shape[0], np.inf)
-    i, j = np.triu_indices(n, 1)
+    i, j = _pairs(n)
     return np.min(np.linalg.norm(X[:, i] - X[:, j], axis=-1), axis=1)
 
 
@@ -439,6 +459,8 @@ class HoverTask(Task):
     START_MARGIN = 0.05
     #: Factor by which such a start's perturbation is shrunk per try (``_keep_quads_apart``).
     START_SHRINK = 0.9
+    #: Tries of ``_keep_quads_apart`` computed together (one batched call per pass).
+    START_TRIES_PER_PASS = 8
     #: False: no clearance rule (only starts that are already terminal are redrawn, as
     #: before issue 16); for comparisons (``benchmarks/eval_tilted.py``).
     KEEP_QUADS_APART = True
@@ -471,12 +493,22 @@ class HoverTask(Task):
         need = self.start_clearance
         P = self.P if self.P.shape[0] == 1 else self.P[idx]
         bad = np.flatnonzero(quad_clearance(S, P) < need)
-        for k in range(1, 62):
+        scales = [self.START_SHRINK ** k for k in range(1, 61)] + [0.0]
+        for k0 in range(0, len(scales), self.START_TRIES_PER_PASS):
             if not bad.size:
                 break
-            scale = self.START_SHRINK ** k if k <= 60 else 0.0
-            S[bad] = self._perturbed_start(idx[bad], d[bad], scale)
-            bad = bad[quad_clearance(S[bad], P if P.shape[0] == 1 else P[bad]) < need]
+            ks = np.asarray(scales[k0:k0 + self.START_TRIES_PER_PASS])
+            m, K_ = bad.size, ks.size
+            rows = np.repeat(bad, K_)                   # (m K): row r's tries k0 + 1, ...
+            cand = self._perturbed_start(idx[rows], d[rows], np.tile(ks, m))
+            ok = (quad_clearance(cand, P if P.shape[0] == 1 else P[rows]) >= need).reshape(m, K_)
+            first = np.argmax(ok, axis=1)               # the least clearing try of the pass
+            done = ok[np.arange(m), first]
+            last = k0 + K_ >= len(scales)               # after the last try: keep it
+            take = done | last
+            pick = np.where(done, first, K_ - 1)[take]
+            S[bad[take]] = cand.reshape(m, K_, -1)[np.flatnonzero(take), pick]
+            bad = bad[~take]
         return S
 
     @property
