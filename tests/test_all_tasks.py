@@ -19,6 +19,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, see
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from agents import GeometricController
+from slung_env.actions import action_map_names
 from slung_env import EnvConfig, task_names
 from slung_env.evaluation import evaluate
 from slung_env.gym_env import ENV_ID
@@ -27,7 +28,7 @@ from slung_env.tasks import make_task, register_task, task_class
 from slung_env.tasks.base import Task
 from slung_env.vector import SB3SharedVecEnv, SlungGymVectorEnv, SlungVecEnv
 
-from .test_gym_env import checked
+from .test_gym_env import ALLOWED, checked
 from .test_parallel_env import run_checked
 
 TASKS = task_names()
@@ -65,6 +66,17 @@ def test_gymnasium_and_sb3_check_env(task):
     assert e.unwrapped.task.name == task
     checked(check_env, e.unwrapped)
     checked(sb3_check_env, gymnasium.make(ENV_ID, task=task, n=2).unwrapped)
+
+
+@pytest.mark.parametrize("mode", action_map_names())
+def test_every_action_abstraction_passes_the_api_checkers(mode):
+    """The PettingZoo parallel and seed tests and Gymnasium's check_env in every registered
+    ``action_mode`` (the abstractions with onboard loops run the realism pipeline)."""
+    run_checked(parallel_api_test, parallel_env(n=3, action_mode=mode), num_cycles=100)
+    run_checked(parallel_seed_test, lambda: parallel_env(n=3, action_mode=mode), num_cycles=20)
+    # ``physical`` is in N and N m by design: the checker's advice for [-1, 1] boxes is moot
+    allowed = ALLOWED + (("symmetric and normalized space",) if mode == "physical" else ())
+    checked(check_env, gymnasium.make(ENV_ID, n=2, action_mode=mode).unwrapped, allowed=allowed)
 
 
 @pytest.mark.parametrize("task", TASKS)
