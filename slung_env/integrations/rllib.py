@@ -7,7 +7,10 @@ Two modes (``MODES``):
   ``parallel_env(**env_config)`` (one system of n quads per env copy) and every quad maps
   to ONE RLlib module (``"shared"``: parameter sharing, decentralised observations, the
   team reward per quad). RLlib steps each env copy in Python, about 1k system steps/s per
-  runner.
+  runner. Its defaults (``DEFAULTS["shared"]``) are the central recipe below (SB3's
+  initialisation, log std -1, ``MeanStdFilter`` per quad, gamma 0.995, no KL penalty, no
+  clipping) with 4 env copies per runner, fragments of 250 steps and minibatches of 1500
+  quad steps (docs/marl.md: 75 % hover in 20 minutes on 2 cores).
 * ``central``: one policy on the global state (``4 n`` actions). Each env runner builds the
   batched ``slung_env.vector.SlungGymVectorEnv`` of ``num_envs_per_env_runner`` systems
   through RLlib's ``VECTOR_ENTRY_POINT`` mode (NEXT_STEP autoreset, RLlib's convention):
@@ -61,11 +64,11 @@ _EXTRA = "rllib"
 
 #: ``ppo_config``'s settings per mode (any of them can be overridden by keyword).
 DEFAULTS = {
-    "shared": dict(num_envs_per_env_runner=1, rollout_fragment_length=500,
-                   train_batch_size=None, minibatch_size=1000, num_epochs=5, lr=3e-4,
-                   gamma=0.99, hidden=(128, 128), normalize_obs=False, log_std_init=None,
-                   grad_clip=0.5, vf_clip_param=100.0, use_kl_loss=True, pi_output_gain=None,
-                   orthogonal_init=False),
+    "shared": dict(num_envs_per_env_runner=4, rollout_fragment_length=250,
+                   train_batch_size=None, minibatch_size=1500, num_epochs=5, lr=3e-4,
+                   gamma=0.995, hidden=(128, 128), normalize_obs=True, log_std_init=-1.0,
+                   grad_clip=None, vf_clip_param=None, use_kl_loss=False, pi_output_gain=0.01,
+                   orthogonal_init=True),
     "central": dict(num_envs_per_env_runner=64, rollout_fragment_length=128,
                     train_batch_size=None, minibatch_size=4096, num_epochs=5, lr=1e-3,
                     gamma=0.995, hidden=(128, 128), normalize_obs=True, log_std_init=-1.0,
