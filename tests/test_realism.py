@@ -354,7 +354,7 @@ def test_ctatt_compiled_loop_matches_its_numpy_definition():
     Rh = t.action_map.hover_attitudes(t)
     ref = rate_command(A, t.S, Rh, c.max_tilt, c.attitude_gain, c.max_body_rate)
     out = np.empty_like(ref)
-    attitude_rates(A, t.S, Rh, c.max_tilt, np.asarray(c.attitude_gain),
+    attitude_rates(A, t.S, Rh.reshape(-1, 9), c.max_tilt, np.asarray(c.attitude_gain),
                    np.asarray(c.max_body_rate), out)
     np.testing.assert_allclose(out, ref, rtol=0, atol=1e-13)
     assert np.any(np.abs(ref) == np.asarray(c.max_body_rate))      # some caps are hit

@@ -59,9 +59,10 @@ class CTATTActions(CTBRActions):
         if not super().apply(actions, task):    # thrust, last_action; rate_cmd replaced
             return False
         self.rate_cmd = np.empty(actions.shape[:-1] + (3,))
+        Rh = self.hover_attitudes(task)
         attitude_rates(np.ascontiguousarray(actions, dtype=np.float64), task.S,
-                       self.hover_attitudes(task), self.max_tilt, self.att_gain,
-                       self.max_rate, self.rate_cmd)
+                       Rh.reshape(-1, 9), self.max_tilt, self.att_gain, self.max_rate,
+                       self.rate_cmd)
         return True
 
     def hover_attitudes(self, task) -> np.ndarray:
@@ -82,7 +83,7 @@ class CTATTActions(CTBRActions):
 def attitude_rates(A, S, Rh, max_tilt, gain, max_rate, out):
     """The attitude loop: body-rate commands ``out`` (B, n, 3) (rad/s) for the finite
     actions A (B, n, 4) (clipped to the box here), packed states S (B, D) and hover
-    attitudes Rh (n, 3, 3); the compiled form of ``rate_command``."""
+    attitudes Rh (n, 9) (row-major); the compiled form of ``rate_command``."""
     B, n = A.shape[0], A.shape[1]
     for b in range(B):
         for i in range(n):
@@ -96,27 +97,13 @@ def attitude_rates(A, S, Rh, max_tilt, gain, max_rate, out):
             nb = math.sqrt(K.dot(b2, b2))
             b2 = (b2[0] / nb, b2[1] / nb, b2[2] / nb)
             b1 = K.cross(b2, b3)
-            # R_d = D R_h: its column c is sum_k R_h[k, c] (column k of D)
-            d0 = _combo(Rh[i, 0, 0], Rh[i, 1, 0], Rh[i, 2, 0], b1, b2, b3)
-            d1 = _combo(Rh[i, 0, 1], Rh[i, 1, 1], Rh[i, 2, 1], b1, b2, b3)
-            d2 = _combo(Rh[i, 0, 2], Rh[i, 1, 2], Rh[i, 2, 2], b1, b2, b3)
-            o = K.PAYLOAD + K.QUAD * i + K.R_
-            # E = R_d^T R: E[r, c] = (column r of R_d) . (column c of R), R row-major in S
-            c0 = (S[b, o], S[b, o + 3], S[b, o + 6])
-            c1 = (S[b, o + 1], S[b, o + 4], S[b, o + 7])
-            c2 = (S[b, o + 2], S[b, o + 5], S[b, o + 8])
-            eR = (0.5 * (K.dot(d2, c1) - K.dot(d1, c2)), 0.5 * (K.dot(d0, c2) - K.dot(d2, c0)),
-                  0.5 * (K.dot(d1, c0) - K.dot(d0, c1)))
+            D = (b1[0], b2[0], b3[0], b1[1], b2[1], b3[1], b1[2], b2[2], b3[2])
+            Rd = K.mm(D, K.m9(Rh[i], 0))                       # R_d = D R_h
+            E = K.mtm(Rd, K.m9(S[b], K.PAYLOAD + K.QUAD * i + K.R_))   # R_d^T R
+            eR = (0.5 * (E[7] - E[5]), 0.5 * (E[2] - E[6]), 0.5 * (E[3] - E[1]))
             for k in range(3):
                 w = -gain[k] * eR[k]
                 out[b, i, k] = min(max(w, -max_rate[k]), max_rate[k])
-
-
-@njit(**_JIT)
-def _combo(x, y, z, u, v, w):
-    """x u + y v + z w for 3-tuples u, v, w."""
-    return (x * u[0] + y * v[0] + z * w[0], x * u[1] + y * v[1] + z * w[1],
-            x * u[2] + y * v[2] + z * w[2])
 
 
 def rate_command(actions, S, Rh, max_tilt, gain, max_rate) -> np.ndarray:
