@@ -777,7 +777,8 @@ def _other_mode_actions(ctrl, task, phys: np.ndarray, mode: str) -> np.ndarray:
     rate loop (gains ``rate_gain``) replaces the chain's ``kW`` loop: that is where the
     inner loop differs. ``ctatt``: the thrust as in ``normalized`` and the chain's attitude
     setpoint ``R_d`` as a tilt and yaw (``CTATTActions.setpoint``), so the onboard
-    attitude and rate loops replace the chain's attitude loop and its rate feed-forward. ``rotor_thrusts``: the mixer's inverse of the saturated ``(f, M)``,
+    attitude and rate loops replace the chain's attitude loop and its rate feed-forward.
+    ``rotor_thrusts``: the mixer's inverse of the saturated ``(f, M)``,
     each rotor clipped to its limits."""
     am = task.action_map
     out = np.zeros(phys.shape)

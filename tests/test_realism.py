@@ -50,6 +50,10 @@ def test_off_by_default_and_preset_roundtrip():
         EnvConfig.make(preset="bogus")
     with pytest.raises(ValueError, match="payload_mass_range"):
         EnvConfig.make(payload_mass_range=1.5)
+    with pytest.raises(ValueError, match=r"max_tilt must be a number in \(0, 1.2\]"):
+        EnvConfig.make(action_mode="ctatt", max_tilt=1.6)
+    with pytest.raises(ValueError, match="attitude_gain"):
+        EnvConfig.make(attitude_gain=(8.0, 0.0, 4.0))
 
 
 # ----------------------------------------------------------------------------- identity

@@ -312,15 +312,10 @@ def terminate_rows(lo, hi, args):
 
 
 # ----------------------------------------------------------------------------- reset sampling
-def _tilts(max_deg: float, d_angle: np.ndarray, d_axis: np.ndarray) -> np.ndarray:
-    """Rotations (E, 3, 3) about horizontal axes at azimuth ``2 pi d_axis`` by angles
-    ``max_deg d_angle`` (d in [0, 1): one uniform draw each)."""
-    return _rodrigues(math.radians(max_deg) * d_angle, 2.0 * math.pi * d_axis)
-
-
 def _rodrigues(ang: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """Rotations (E, 3, 3) by angles ``ang`` (rad) about the horizontal unit axes
-    ``(cos phi, sin phi, 0)``; elementwise, so one call over stacked rows gives each row
+    ``(cos phi, sin phi, 0)`` (a reset's tilts: angle ``max_deg d`` and azimuth ``2 pi d'``
+    from uniform draws d, d'); elementwise, so one call over stacked rows gives each row
     exactly what a call of its own would."""
     Kx = np.zeros((ang.shape[0], 3, 3))       # hat of the unit axis (cos phi, sin phi, 0)
     c, s = np.cos(phi), np.sin(phi)
