@@ -342,10 +342,10 @@ def test_ctatt_setpoint_round_trip():
 
 
 def test_ctatt_compiled_loop_matches_its_numpy_definition():
-    """``attitude_rates`` (compiled, what the task runs) equals ``rate_command`` (numpy,
+    """``attitude_rates`` (compiled, what the task runs) equals ``reference_rates`` (numpy,
     from ``desired_attitude``) on random states and actions, box clipping and rate caps
     included, with tilted links (hover attitudes not I)."""
-    from slung_env.actions.ctatt import attitude_rates, rate_command
+    from slung_env.actions.ctatt import attitude_rates, reference_rates
 
     t = make_task(num_envs=64, action_mode="ctatt", hover_link_tilt_deg=20.0)
     assert not np.allclose(t.action_map.hover_attitudes(t), np.eye(3))
@@ -356,7 +356,7 @@ def test_ctatt_compiled_loop_matches_its_numpy_definition():
     A = rng.uniform(-1.5, 1.5, (64, t.n, 4))
     c = t.config
     Rh = t.action_map.hover_attitudes(t)
-    ref = rate_command(A, t.S, Rh, c.max_tilt, c.attitude_gain, c.max_body_rate)
+    ref = reference_rates(A, t.S, Rh, c.max_tilt, c.attitude_gain, c.max_body_rate)
     out = np.empty_like(ref)
     attitude_rates(A, t.S, Rh.reshape(-1, 9), c.max_tilt, np.asarray(c.attitude_gain),
                    np.asarray(c.max_body_rate), out)

@@ -55,15 +55,14 @@ class CTATTActions(CTBRActions):
         self.att_gain = np.asarray(rc.attitude_gain, dtype=np.float64)
         self.max_tilt = float(rc.max_tilt)
 
-    def apply(self, actions, task) -> bool:
-        if not super().apply(actions, task):    # thrust, last_action; rate_cmd replaced
-            return False
-        self.rate_cmd = np.empty(actions.shape[:-1] + (3,))
-        Rh = self.hover_attitudes(task)
-        attitude_rates(np.ascontiguousarray(actions, dtype=np.float64), task.S,
-                       Rh.reshape(-1, 9), self.max_tilt, self.att_gain, self.max_rate,
-                       self.rate_cmd)
-        return True
+    def rate_command(self, a, task) -> np.ndarray:
+        """The attitude loop's body-rate command (B, n, 3) (rad/s) for the clipped actions
+        ``a``, from the current attitudes (``attitude_rates``)."""
+        out = np.empty(a.shape[:-1] + (3,))
+        attitude_rates(np.ascontiguousarray(a, dtype=np.float64), task.S,
+                       self.hover_attitudes(task).reshape(-1, 9), self.max_tilt,
+                       self.att_gain, self.max_rate, out)
+        return out
 
     def hover_attitudes(self, task) -> np.ndarray:
         """The quads' hover attitudes ``R_h`` (n, 3, 3) of ``task``'s equilibrium."""
@@ -83,7 +82,7 @@ class CTATTActions(CTBRActions):
 def attitude_rates(A, S, Rh, max_tilt, gain, max_rate, out):
     """The attitude loop: body-rate commands ``out`` (B, n, 3) (rad/s) for the finite
     actions A (B, n, 4) (clipped to the box here), packed states S (B, D) and hover
-    attitudes Rh (n, 9) (row-major); the compiled form of ``rate_command``."""
+    attitudes Rh (n, 9) (row-major); the compiled form of ``reference_rates``."""
     B, n = A.shape[0], A.shape[1]
     for b in range(B):
         for i in range(n):
@@ -106,7 +105,7 @@ def attitude_rates(A, S, Rh, max_tilt, gain, max_rate, out):
                 out[b, i, k] = min(max(w, -max_rate[k]), max_rate[k])
 
 
-def rate_command(actions, S, Rh, max_tilt, gain, max_rate) -> np.ndarray:
+def reference_rates(actions, S, Rh, max_tilt, gain, max_rate) -> np.ndarray:
     """The numpy definition of the attitude loop (``attitude_rates`` is tested against it):
     ``clip(-K_att e_R, -max_body_rate, max_body_rate)`` (B, n, 3) with ``R_d = D R_h``, D
     from ``desired_attitude``."""

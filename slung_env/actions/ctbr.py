@@ -53,8 +53,13 @@ class CTBRActions(ActionMap):
                       task.moment_cap, task.inputs, task.last_action)
         task.last_action[..., 1:] = a[..., 1:]
         task.inputs[..., 1:] = 0.0                      # filled by the rate loop
-        self.rate_cmd = a[..., 1:] * self.max_rate
+        self.rate_cmd = self.rate_command(a, task)
         return ok
+
+    def rate_command(self, a, task) -> np.ndarray:
+        """The body-rate command (B, n, 3) (rad/s) of the clipped actions ``a``, held over
+        the control period: here ``a[1:4] * max_body_rate`` (``ctatt`` overrides it)."""
+        return a[..., 1:] * self.max_rate
 
     def rate_loop(self, S, rate_cmd, task) -> np.ndarray:
         """Moments (B, n, 3) of the rate loop for packed states S (B, D)."""
