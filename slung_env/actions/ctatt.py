@@ -30,8 +30,9 @@ held over the control period and tracked by ``ctbr``'s rate loop at the physics 
 default gains (attitude (8, 8, 4) 1/s over rate (40, 40, 20) 1/s) each small-angle axis is
 the overdamped second-order loop ``s^2 + K s + K K_att`` (damping 1.12); its 2 % settling
 time is 0.40 s (roll, pitch) and 0.79 s (yaw), plus the sample and hold, for steps small
-enough not to saturate the moments (``tests/test_realism.py``). With action latency the rate command,
-not the setpoint, is delayed. ``last_action`` is the clipped normalized action.
+enough not to saturate the moments (``tests/test_realism.py``). With action latency the
+rate command, not the setpoint, is delayed. ``last_action`` is the clipped normalized
+action.
 """
 
 from __future__ import annotations
