@@ -788,7 +788,7 @@ def _other_mode_actions(ctrl, task, phys: np.ndarray, mode: str) -> np.ndarray:
         An = np.empty_like(phys)
         U = np.empty_like(phys)
         map_ctbm(np.ascontiguousarray(phys), True, task.hover_f, task.f_max, task.M_max,
-                 None, None, U, An, am.thrust_span)
+                 None, None, U, An)
         if mode == "normalized":
             return An
         out[..., 0] = An[..., 0]

@@ -174,7 +174,6 @@ class ActuationConfig:
     yaw_coefficient: float = 0.0135
     max_moment: Optional[tuple] = None
     action_mode: str = "normalized"
-    thrust_authority: float = 1.0
 
     def __post_init__(self):
         _scalar(self, ("thrust_ratio", "arm_length"), "a finite number > 0", lambda v: v > 0)
@@ -194,10 +193,6 @@ class ActuationConfig:
 
         _require(self.action_mode in action_map_names(), "action_mode",
                  f"one of {action_map_names()}", self.action_mode)
-        _scalar(self, ("thrust_authority",), "a number in (0, 1]", lambda v: 0 < v <= 1)
-        _require(self.thrust_authority == 1.0 or self.action_mode in ("normalized", "ctbr", "ctatt"),
-                 "thrust_authority", "1 unless action_mode is 'normalized', 'ctbr' or 'ctatt' "
-                 "(the modes with a normalized collective thrust)", self.thrust_authority)
 
 
 @dataclass(frozen=True)
@@ -294,15 +289,11 @@ class RewardConfig:
     w_precision_tilt: float = 0.0
     precision_sigma: float = 0.1
     precision_tilt_deg: float = 5.0
-    w_reach: float = 0.0
-    reach_sigma: float = 1.0
-    w_alive: float = 0.0
 
     def __post_init__(self):
         _scalar(self, [f.name for f in dataclasses.fields(self) if f.name.startswith("w_")],
                 "a finite number >= 0", lambda v: v >= 0)
-        _scalar(self, ["precision_sigma", "reach_sigma"], "a finite number > 0 (m)",
-                lambda v: v > 0)
+        _scalar(self, ["precision_sigma"], "a finite number > 0 (m)", lambda v: v > 0)
         _scalar(self, ["precision_tilt_deg"], "an angle in (0, 90] (degrees)",
                 lambda v: 0 < v <= 90)
 

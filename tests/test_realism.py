@@ -418,60 +418,6 @@ def test_baselines_in_every_abstraction(mode, tilt):
     assert np.all(np.linalg.norm(t.S[:, 0:3], axis=1) < 0.1)
 
 
-@pytest.mark.parametrize("mode", ["normalized", "ctbr", "ctatt"])
-def test_thrust_authority_narrows_the_normalized_thrust(mode):
-    """``thrust_authority`` s: a[0] = -1 -> (1 - s) f_hover, 0 -> f_hover, +1 -> f_hover +
-    s (f_max - f_hover), linear in between; the inverse map (``physical_to_normalized``, what
-    the controllers send) round-trips inside that reach and clips outside it; the
-    baselines hold and stabilise the hover with it."""
-    from agents.constant_thrust import ConstantThrustPolicy
-    from agents.geometric import GeometricController
-    from slung_env.actions import normalized_to_physical, physical_to_normalized
-
-    s = 0.5
-    t = make_task(num_envs=2, action_mode=mode, thrust_authority=s)
-    fh, fmax = t.hover_f[0, 0], t.f_max[0, 0]
-    a = np.zeros((2, t.n, 4))
-    for a0, f in ((-1.0, (1 - s) * fh), (-0.5, (1 - s / 2) * fh), (0.0, fh),
-                  (0.5, fh + s / 2 * (fmax - fh)), (1.0, fh + s * (fmax - fh)), (3.0, fh + s * (fmax - fh))):
-        a[..., 0] = a0
-        t.reset(seeds=[1, 2], perturb=False)
-        t.apply_actions(a)
-        np.testing.assert_allclose(t.inputs[..., 0], f, rtol=1e-12)
-    cfg = t.config
-    u = np.zeros((t.n, 4))
-    u[:, 0] = [0.7 * fh, fh, 1.2 * fh]
-    if mode == "normalized":
-        np.testing.assert_allclose(normalized_to_physical(physical_to_normalized(u, cfg), cfg),
-                                   u, rtol=1e-12, atol=1e-15)
-    u[:, 0] = [0.1 * fh, fh, fmax]                 # outside the reach: saturated at +-1
-    np.testing.assert_allclose(physical_to_normalized(u, cfg)[:, 0], [-1.0, 0.0, 1.0], atol=1e-12)
-    t.reset(seeds=[1, 2], perturb=False)
-    S0 = t.S.copy()
-    for _ in range(100):
-        t.step(ConstantThrustPolicy().act_task(t))
-    np.testing.assert_allclose(t.S, S0, atol=1e-9)
-    t.reset(seeds=[1, 2])
-    g = GeometricController(cfg)
-    for _ in range(500):
-        term, _ = t.step(g.act_task(t))
-        assert not term.any()
-    assert np.all(np.linalg.norm(t.S[:, 0:3], axis=1) < 0.1)
-
-
-@pytest.mark.parametrize("bad", [0.0, -0.5, 1.5, float("nan")])
-def test_thrust_authority_out_of_range_is_refused(bad):
-    with pytest.raises(ValueError, match="thrust_authority"):
-        EnvConfig.make(thrust_authority=bad)
-
-
-def test_thrust_authority_is_refused_without_a_normalized_thrust():
-    for mode in ("physical", "rotor_thrusts"):
-        with pytest.raises(ValueError, match="thrust_authority"):
-            EnvConfig.make(action_mode=mode, thrust_authority=0.5)
-    assert EnvConfig.make(action_mode="physical", thrust_authority=1.0).actuation.thrust_authority == 1.0
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("mode", ["normalized", "ctbr"])
 def test_geometric_with_the_realistic_preset(mode):

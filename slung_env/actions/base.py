@@ -34,8 +34,6 @@ class ActionMap:
 
     def __init__(self, config):
         self.config = config
-        #: the normalized thrust's reach (``thrust_authority``; ``map_ctbm``)
-        self.thrust_span = float(config.actuation.thrust_authority)
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
         """Lower and upper bounds (action_dim,) float32 of one quad's action."""
@@ -70,14 +68,12 @@ def all_finite(A) -> bool:
 
 
 @njit(**_JIT)
-def map_ctbm(A, physical, FH, FMAX, MMAX, FCAP, MCAP, U, An, span):
+def map_ctbm(A, physical, FH, FMAX, MMAX, FCAP, MCAP, U, An):
     """Thrust-and-moment actions A (B, n, 4) -> inputs U and normalized commands An.
 
-    ``physical`` False: a[0] in [-1, 1] -> f piecewise linear through the hover share at 0,
-    reaching ``span`` of the way to 0 N at -1 and to the capability at +1 (``span`` =
-    ``thrust_authority`` in (0, 1]; 1: -1 -> 0 N, +1 -> capability), a[1:4] -> M = a *
-    M_max. True: (f, M) clipped to [0, f_max] x [-M_max, M_max], An its normalized form
-    (clipped to [-1, 1] where ``span`` < 1 leaves the thrust outside the map's reach). FH, FMAX (1 or B, n), MMAX
+    ``physical`` False: a[0] in [-1, 1] -> f piecewise linear (-1 -> 0, 0 -> hover share,
+    +1 -> capability), a[1:4] -> M = a * M_max. True: (f, M) clipped to
+    [0, f_max] x [-M_max, M_max], An its normalized form. FH, FMAX (1 or B, n), MMAX
     (1 or B, n, 3); FCAP (B, n) / MCAP (B, n, 3) or None: per-quad caps (saturate U).
     Returns False (and writes nothing) if any action is not finite."""
     if not all_finite(A):
@@ -90,8 +86,7 @@ def map_ctbm(A, physical, FH, FMAX, MMAX, FCAP, MCAP, U, An, span):
             if physical:
                 f = min(max(A[b, i, 0], 0.0), fmax)
                 U[b, i, 0] = f
-                an = (f / fh - 1.0) / span if f <= fh else (f - fh) / (fmax - fh) / span
-                An[b, i, 0] = min(max(an, -1.0), 1.0)
+                An[b, i, 0] = f / fh - 1.0 if f <= fh else (f - fh) / (fmax - fh)
                 for k in range(3):
                     mk = mmb[i, k]
                     m = min(max(A[b, i, 1 + k], -mk), mk)
@@ -100,7 +95,6 @@ def map_ctbm(A, physical, FH, FMAX, MMAX, FCAP, MCAP, U, An, span):
             else:
                 a = min(max(A[b, i, 0], -1.0), 1.0)
                 An[b, i, 0] = a
-                a = span * a                        # exact for span = 1
                 U[b, i, 0] = (a + 1.0) * fh if a <= 0.0 else fh + a * (fmax - fh)
                 for k in range(3):
                     a = min(max(A[b, i, 1 + k], -1.0), 1.0)
@@ -126,8 +120,7 @@ def convert(action, config, mode: str):
     A = np.ascontiguousarray(a.reshape(-1, n, 4))
     U, An = np.empty_like(A), np.empty_like(A)
     FH, FMAX, MMAX = nominal_limits(config)
-    if not map_ctbm(A, mode == "physical", FH, FMAX, MMAX, None, None, U, An,
-                    float(config.actuation.thrust_authority)):
+    if not map_ctbm(A, mode == "physical", FH, FMAX, MMAX, None, None, U, An):
         raise ValueError("action must be finite")
     return U.reshape(a.shape), An.reshape(a.shape)
 

@@ -50,7 +50,7 @@ class CTBRActions(ActionMap):
         ctbm = np.zeros(a.shape)
         ctbm[..., 0] = a[..., 0]
         ok = map_ctbm(ctbm, False, task.hover_f, task.f_max, task.M_max, task.thrust_cap,
-                      task.moment_cap, task.inputs, task.last_action, self.thrust_span)
+                      task.moment_cap, task.inputs, task.last_action)
         task.last_action[..., 1:] = a[..., 1:]
         task.inputs[..., 1:] = 0.0                      # filled by the rate loop
         self.rate_cmd = self.rate_command(a, task)

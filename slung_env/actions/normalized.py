@@ -21,4 +21,4 @@ class NormalizedActions(ActionMap):
 
     def apply(self, actions, task) -> bool:
         return map_ctbm(actions, False, task.hover_f, task.f_max, task.M_max, task.thrust_cap,
-                        task.moment_cap, task.inputs, task.last_action, self.thrust_span)
+                        task.moment_cap, task.inputs, task.last_action)

@@ -20,4 +20,4 @@ class PhysicalActions(ActionMap):
 
     def apply(self, actions, task) -> bool:
         return map_ctbm(actions, True, task.hover_f, task.f_max, task.M_max, task.thrust_cap,
-                        task.moment_cap, task.inputs, task.last_action, self.thrust_span)
+                        task.moment_cap, task.inputs, task.last_action)

@@ -205,7 +205,7 @@ def reward_rows(lo, hi, args):
 #: Indices (in ``REWARD_TERMS`` and in ``RewardConfig.weights()``) of the heading cost,
 #: the precision bonus and (weights only) the bonus widths in position and tilt.
 HEADING, PRECISION = 10, 11
-PRECISION_TILT, SIGMA, SIGMA_TILT, REACH, SIGMA_REACH, ALIVE = 12, 13, 14, 15, 16, 17  # weights only
+PRECISION_TILT, SIGMA, SIGMA_TILT = 12, 13, 14         # weights only
 
 
 @njit(**_JIT)
@@ -255,11 +255,7 @@ def team_reward(c, w, ex, r22):
     if w[PRECISION_TILT] > 0.0:                 # off by default: no work on the hot path
         tilt = 1.0 - math.cos(math.radians(w[SIGMA_TILT]))
         c[PRECISION] += w[PRECISION_TILT] * math.exp(-(1.0 - r22) / tilt)
-    if w[REACH] > 0.0:
-        sr = w[SIGMA_REACH]
-        c[PRECISION] += w[REACH] * math.exp(-K.dot(ex, ex) / (sr * sr))
-    return (w[ALIVE] + math.exp(-cost) + c[PRECISION]) / (
-        w[ALIVE] + 1.0 + w[PRECISION] + w[PRECISION_TILT] + w[REACH])
+    return (math.exp(-cost) + c[PRECISION]) / (1.0 + w[PRECISION] + w[PRECISION_TILT])
 
 
 def _healthy(H, b, i):
@@ -530,8 +526,7 @@ class HoverTask(Task):
         compute, for checks)."""
         cost = sum(v for k, v in terms.items() if k != "precision")
         w = self.config.reward
-        return (w.w_alive + math.exp(-cost) + terms["precision"]) / (
-            w.w_alive + 1.0 + w.w_precision + w.w_precision_tilt + w.w_reach)
+        return (math.exp(-cost) + terms["precision"]) / (1.0 + w.w_precision + w.w_precision_tilt)
 
     def compute_reward(self, v):
         return ((reward_rows, (v.S, v.inputs, v.target, self._weights, v.hover_f, v.M_max,
