@@ -63,7 +63,8 @@ def score(model, vn, mode: str, n: int, episodes: int, sets: dict) -> dict:
                     name=type(model).__name__.lower())
     m = evaluate(pol, EnvConfig(n=n, **sets), episodes=episodes, seed=EVAL_SEED)
     return {k: m[k] for k in ("success_rate", "mean_return", "mean_survival_time",
-                              "mean_final_position_error", "mean_final_yaw_deg")}
+                              "mean_final_position_error", "mean_final_yaw_deg",
+                              "terminations")}
 
 
 def run(algo: str, kind: str, seed: int, steps: int, every: int, systems: int, n: int,
@@ -92,6 +93,9 @@ def run(algo: str, kind: str, seed: int, steps: int, every: int, systems: int, n
                 row = {"timesteps": int(self.num_timesteps),
                        "wall_s": round(t - self.t0 - self.eval_s, 1),
                        **score(self.model, vn, mode, n, episodes, sets)}
+                log_std = getattr(self.model.policy, "log_std", None)   # PPO's Gaussian
+                if log_std is not None:
+                    row["policy_std"] = round(float(log_std.exp().mean()), 4)
                 self.eval_s += time.perf_counter() - t
                 curve.append(row)
                 print(f"  {algo} {kind} seed {seed}: {row['timesteps']:>9d} steps "

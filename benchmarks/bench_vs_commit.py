@@ -5,7 +5,8 @@ agreement of their kernels.
 The earlier commit (default ``HEAD~1``; ``--base e15cb4c`` is the kernel before the SIMD
 blocks of issue 15) is checked out into a temporary ``git worktree``; both trees are
 measured by the same probe in alternating subprocess rounds (so load on the shared machine
-hits both alike), and the best round of each is compared as a ratio. Per n (``--n 3 6``)
+hits both alike; which tree goes first swaps every round, so use an even ``--rounds``), and
+the best round of each is compared as a ratio. Per n (``--n 3 6``)
 and numba thread count (``--threads 1 2``; the workqueue layer, the package default):
 
 * ``kernel.step_serial`` / ``dynamics.advance`` (parallel from 256 systems) at B systems:
@@ -202,7 +203,7 @@ def main(argv=None) -> int:
     print("machine:", json.dumps(machine_info(("numpy", "numba"))))
     print(f"settings: B = {a.B}, n in {a.n}, numba threads {a.threads}, default config (100 Hz, "
           f"2 RK4 substeps), numba workqueue layer, {a.steps} timed env steps (kernel: {max(2, a.steps // 4)} calls) x 3 "
-          f"per round, {a.rounds} alternating rounds, best reported")
+          f"per round, {a.rounds} alternating rounds (first tree swapped each round), best reported")
     tables = {}
     agree = {}
     with tempfile.TemporaryDirectory() as tmp:
@@ -214,8 +215,12 @@ def main(argv=None) -> int:
                 run(wt, 64, n, 5, False, a.threads)               # compile both trees' caches first
                 run(ROOT, 64, n, 5, True, a.threads)
                 best_old, best_new = {}, {}
+                order = ((wt, best_old, False), (ROOT, best_new, True))
                 for r in range(a.rounds):
-                    for tree, best, extra in ((wt, best_old, False), (ROOT, best_new, True)):
+                    # who goes first swaps every round: the first probe of a round ran
+                    # measurably faster on the shared VM (a null run, both trees the same
+                    # code, read 0.79-0.93 for the second one)
+                    for tree, best, extra in (order if r % 2 == 0 else order[::-1]):
                         for k, v in run(tree, a.B, n, a.steps, extra, a.threads).items():
                             better = min if k.endswith("[us]") else max
                             best[k] = better(best.get(k, v), v)

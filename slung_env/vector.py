@@ -55,7 +55,7 @@ from .buffers import Recycler
 from .config import EnvConfig
 from .spaces import action_box, central_action_box, observation_box, state_box
 from .tasks import make_task
-from .tasks.base import NON_FINITE, OK, Task
+from .tasks.base import NON_FINITE, OK, Task, copy_rows, emit_info_rows
 
 #: Info keys (per system), as in the PettingZoo env's per-agent infos.
 INFO_KEYS = ("reason", "tensions", "thrusts", "moments", "quad_positions", "payload_position",
@@ -71,6 +71,18 @@ def build_task(config, num_envs: int, config_kwargs: dict, task: str | None = No
     if task is not None:
         config_kwargs = {**config_kwargs, "task": task}
     return make_task(config, num_envs, **config_kwargs)
+
+
+#: The info arrays a step's compiled pass writes (``_Batched._outputs``), besides the
+#: observations and the reward.
+_EMITTED = ("tensions", "thrusts", "moments", "quad_positions", "payload_position",
+            "reward_terms")
+
+
+def _flat_rows(a: np.ndarray, B: int | None = None) -> np.ndarray:
+    """``a`` as a (B, m) view (B its first axis unless given); raises where that needs a copy
+    (the compiled pass must write into ``a`` itself)."""
+    return np.reshape(a, (a.shape[0] if B is None else B, -1), copy=False)
 
 
 def _reason_table(task: Task) -> np.ndarray:
@@ -132,25 +144,23 @@ def _reasons(task: Task, truncated: np.ndarray | None = None) -> np.ndarray:
     return table[code]
 
 
-def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None,
-          rec: Recycler | None = None) -> dict:
+def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> dict:
     """Per-system info arrays (copies), the PettingZoo env's per-agent infos stacked. With
     ``rows``, only those rows are filled (the others are zero / ""), which costs O(rows).
     Where the state blew up (``non_finite``) the payload position is the last finite one,
-    as in the PettingZoo env. ``rec``: the ``Recycler`` the copies come from (the
-    ``rows`` form uses ``np.zeros``: fresh zero pages cost only where rows are written)."""
-    copy = np.copy if rec is None else rec.copy
+    as in the PettingZoo env. (A step's own arrays come from its compiled pass instead:
+    ``_Batched._outputs``.)"""
     B = task.B
     if rows is None:
-        x0 = copy(task.S[:, _X0])
+        x0 = np.copy(task.S[:, _X0])
         blown = task.code == NON_FINITE
         if blown.any():
             x0[blown] = (task.global_state[blown, _GPOS].astype(np.float64)
                          + task.target[blown])
-        return {"reason": reasons, "tensions": copy(task.tensions),
-                "thrusts": copy(task.inputs[:, :, 0]), "moments": copy(task.inputs[:, :, 1:]),
-                "quad_positions": copy(task.quad_pos), "payload_position": x0,
-                "reward_terms": copy(task.reward_terms), **_task_info(task, None)}
+        return {"reason": reasons, "tensions": np.copy(task.tensions),
+                "thrusts": np.copy(task.inputs[:, :, 0]), "moments": np.copy(task.inputs[:, :, 1:]),
+                "quad_positions": np.copy(task.quad_pos), "payload_position": x0,
+                "reward_terms": np.copy(task.reward_terms), **_task_info(task, None)}
     part = _info(_Rows(task, rows), reasons[rows])
     out = {}
     for k, v in part.items():
@@ -205,9 +215,9 @@ class _Batched:
     def _step(self, actions):
         if self._needs_reset:
             raise RuntimeError("call reset() before step()")
-        task, rec = self.task, self._rec
-        terminated, truncated = task.step(actions)
-        reward = rec.copy(task.reward)
+        task = self.task
+        out, emit = self._outputs()
+        terminated, truncated = task.step(actions, emit=emit)
         ended_mask = terminated | truncated
         ended = np.flatnonzero(ended_mask)
         final = None
@@ -221,8 +231,35 @@ class _Batched:
             final = (final_obs, final_state, _info(task, _reasons(task, truncated), ended),
                      ended_mask)
             task.reset(ended)
-        return (rec.copy(self._obs()), reward, terminated, truncated,
-                _info(task, _reasons(task), rec=rec), final)
+            # the reset systems' rows describe their new episodes' starts (not the reward)
+            now = _info(_Rows(task, ended), _reasons(task)[ended])
+            out["obs"][ended] = self._obs()[ended]
+            for k in _EMITTED:
+                out[k][ended] = now[k]
+        obs, reward = out.pop("obs"), out.pop("reward")
+        info = {"reason": _reasons(task), **out, **_task_info(task, None)}
+        return obs, reward, terminated, truncated, info, final
+
+    def _outputs(self) -> tuple[dict, tuple]:
+        """The arrays this step hands out (from the recycler; ``obs``, ``reward`` and the
+        info arrays of ``_EMITTED``) and the job that fills them at the end of the task's
+        compiled pass (``emit_info_rows``), while each chunk's rows are in cache."""
+        task, rec = self.task, self._rec
+        O, U = self._obs(), task.inputs
+        B, n = U.shape[:2]
+        out = {"obs": rec.empty(O.shape, O.dtype), "reward": rec.empty((B,), task.reward.dtype),
+               "tensions": rec.empty(task.tensions.shape, task.tensions.dtype),
+               "thrusts": rec.empty((B, n), U.dtype), "moments": rec.empty((B, n, 3), U.dtype),
+               "quad_positions": rec.empty(task.quad_pos.shape, task.quad_pos.dtype),
+               "payload_position": rec.empty((B, 3), task.S.dtype),
+               "reward_terms": rec.empty(task.reward_terms.shape, task.reward_terms.dtype)}
+        rows = _flat_rows
+        job = (emit_info_rows, (rows(O), rows(out["obs"]), task.reward, out["reward"],
+                                task.tensions, out["tensions"], U, out["thrusts"], out["moments"],
+                                rows(task.quad_pos), rows(out["quad_positions"]), task.S,
+                                _X0.start, out["payload_position"], task.reward_terms,
+                                out["reward_terms"]))
+        return out, (job,)
 
 
 # --------------------------------------------------------------------------- SlungVecEnv
@@ -257,7 +294,7 @@ class SlungVecEnv(_Batched):
         self.single_observation_space = observation_box(self.task)
         self.state_space = state_box(self.task)
         self._needs_reset = True
-        self._rec = Recycler()          # the step's result arrays (slung_env.buffers)
+        self._rec = Recycler(8)         # the step's result arrays (slung_env.buffers)
 
     def _obs(self):
         return self.task.obs
@@ -350,7 +387,7 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self._needs_reset = True
         self._pending = np.zeros(self.num_envs, dtype=bool)   # NEXT_STEP: reset at next step
-        self._rec = Recycler()          # the step's result arrays (slung_env.buffers)
+        self._rec = Recycler(8)         # the step's result arrays (slung_env.buffers)
 
     def _obs(self):
         return self.task.global_state
@@ -491,7 +528,9 @@ class _SB3Adapter(VecEnv):
             raise RuntimeError("step_async() must be called before step_wait()")
         actions, self._actions = self._actions, None
         task = self.task
-        terminated, truncated = task.step(actions.reshape(self.num_systems, self.n, -1))
+        out, emit = self._emit()
+        terminated, truncated = task.step(actions.reshape(self.num_systems, self.n, -1),
+                                          emit=emit)
         k = self.per_system
         ended_mask = terminated | truncated
         rewards = np.repeat(task.reward, k).astype(np.float32) if k > 1 \
@@ -512,11 +551,28 @@ class _SB3Adapter(VecEnv):
                                 "reason": reasons[b], **extra}
                     j += 1
             task.reset(ended)
-        return self._obs_out(), rewards, dones, infos
+            if out is not None:                 # the reset systems' new starts
+                src = self._obs_rows()
+                out.reshape(src.shape)[ended] = src[ended]
+        return (self._obs_out() if out is None else out), rewards, dones, infos
 
     def _obs_out(self) -> np.ndarray:
         """A copy of the observations (from ``_rec``) for the caller."""
         return self._rec.copy(self._obs())
+
+    def _obs_rows(self) -> np.ndarray | None:
+        """The task buffer the observations are, one row per system ((B, ...)), or None
+        where they are built otherwise (``_obs_out``)."""
+        return None
+
+    def _emit(self) -> tuple:
+        """(the observations this step hands out, the job that copies them at the end of the
+        task's compiled pass, ``copy_rows``), or (None, ()) without ``_obs_rows``."""
+        src = self._obs_rows()
+        if src is None:
+            return None, ()
+        out = self._rec.empty((self.num_envs, *self.observation_space.shape), src.dtype)
+        return out, ((copy_rows, (_flat_rows(src), _flat_rows(out, src.shape[0]))),)
 
     def _step_infos(self) -> list[dict]:
         """A new list of ``num_envs`` empty info dicts for one step.
@@ -598,6 +654,9 @@ class SB3SharedVecEnv(_SB3Adapter):
     def _obs(self):
         return self.task.obs.reshape(self.num_envs, -1)
 
+    def _obs_rows(self):
+        return self.task.obs
+
 
 class SB3MAPPOVecEnv(SB3SharedVecEnv):
     """``SB3SharedVecEnv`` for centralised training with decentralised execution (MAPPO):
@@ -618,6 +677,9 @@ class SB3MAPPOVecEnv(SB3SharedVecEnv):
 
     def _obs(self):
         return mappo_observations(self.task)
+
+    def _obs_rows(self):
+        return None
 
     def _obs_out(self):
         t = self.task
@@ -646,6 +708,9 @@ class SB3CentralVecEnv(_SB3Adapter):
         return state_box(self.task), central_action_box(self.task)
 
     def _obs(self):
+        return self.task.global_state
+
+    def _obs_rows(self):
         return self.task.global_state
 
 

@@ -70,3 +70,44 @@ def test_mappo_observations_into_a_buffer():
     o1 = env.step_wait()[0]
     np.testing.assert_array_equal(o1, mappo_observations(env.task))
 
+
+
+def test_emitted_results_are_the_task_buffers_across_chunks():
+    """The arrays a step hands out are filled inside the task's compiled pass
+    (``emit_info_rows`` / ``copy_rows``, chunk by chunk, on every thread): with B over
+    several chunks and the threaded path, every row equals the task's own buffers, the
+    auto-reset rows included (they show the new episode's start)."""
+    from slung_env.dynamics import PARALLEL_MIN_BATCH
+    from slung_env.tasks.base import CHUNK_ROWS
+    from slung_env.vector import SB3CentralVecEnv, SB3SharedVecEnv
+
+    B = max(3 * CHUNK_ROWS + 5, PARALLEL_MIN_BATCH)
+    env = SlungVecEnv(B, EnvConfig(n=3))
+    env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    resets = 0
+    for _ in range(80):
+        obs, r, term, trunc, info = env.step(rng.uniform(-1.0, 1.0, (B, 3, 4)))
+        t = env.task
+        resets += int((term | trunc).sum())
+        np.testing.assert_array_equal(obs, t.obs)
+        np.testing.assert_array_equal(info["tensions"], t.tensions)
+        np.testing.assert_array_equal(info["thrusts"], t.inputs[:, :, 0])
+        np.testing.assert_array_equal(info["moments"], t.inputs[:, :, 1:])
+        np.testing.assert_array_equal(info["quad_positions"], t.quad_pos)
+        np.testing.assert_array_equal(info["payload_position"], t.S[:, 0:3])
+        np.testing.assert_array_equal(info["reward_terms"], t.reward_terms)
+        live = ~(term | trunc)
+        np.testing.assert_array_equal(r[live], t.reward[live])
+    assert resets > 0                                    # the reset rows were exercised
+    for cls, rows in ((SB3SharedVecEnv, lambda t: t.obs.reshape(B * 3, -1)),
+                      (SB3CentralVecEnv, lambda t: t.global_state)):
+        sb = cls(B, EnvConfig(n=3))
+        sb.seed(0)
+        sb.reset()
+        k = sb.num_envs // B
+        for _ in range(40):
+            sb.step_async(rng.uniform(-0.6, 0.6, (sb.num_envs, *sb.action_space.shape)))
+            o, _, dones, _ = sb.step_wait()
+            np.testing.assert_array_equal(o, rows(sb.task))
+        assert k in (1, 3)

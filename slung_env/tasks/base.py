@@ -247,6 +247,46 @@ def measure_rows(lo, hi, args):
         K.quad_pos_vel_row(s, p, X[b], V[b])
 
 
+# ----------------------------------------------------------------------------- emitting results
+@njit(**_JIT)
+def _copy2(lo, hi, src, dst):
+    """``dst[b, j] = src[b, j]`` for rows [lo, hi) of two (B, m) arrays (scalar loops: a
+    per-row slice assignment costs more than the copy at these row sizes)."""
+    for b in range(lo, hi):
+        for j in range(src.shape[1]):
+            dst[b, j] = src[b, j]
+
+
+@njit(**_JIT)
+def copy_rows(lo, hi, args):
+    """Rows [lo, hi) of ``src`` copied into ``dst``: ``args = (src, dst)``, two (B, m)
+    arrays (an adapter's observations, ``obs`` or ``global_state``, flattened per row)."""
+    src, dst = args
+    _copy2(lo, hi, src, dst)
+
+
+@njit(**_JIT)
+def emit_info_rows(lo, hi, args):
+    """Rows [lo, hi) of the vector envs' step results, copied into their output arrays
+    (every 2-D pair (B, m), flattened per row): observations ``O -> Oo`` (``obs`` or
+    ``global_state``), reward ``R -> Ro``, tensions ``T -> To``, thrusts and moments
+    ``U (B, n, 4) -> Fo (B, n), Mo (B, n, 3)``, quad positions ``X -> Xo``, the payload
+    position ``S[:, x0:x0+3] -> Po`` and the reward terms ``C -> Co``."""
+    O, Oo, R, Ro, T, To, U, Fo, Mo, X, Xo, S, x0, Po, C, Co = args
+    _copy2(lo, hi, O, Oo)
+    _copy2(lo, hi, T, To)
+    _copy2(lo, hi, X, Xo)
+    _copy2(lo, hi, C, Co)
+    for b in range(lo, hi):
+        Ro[b] = R[b]
+        for i in range(U.shape[1]):
+            Fo[b, i] = U[b, i, 0]
+            for k in range(3):
+                Mo[b, i, k] = U[b, i, 1 + k]
+        for k in range(3):
+            Po[b, k] = S[b, x0 + k]
+
+
 # ----------------------------------------------------------------------------- position integral
 _O_POS = F.OBS_FIELDS["position_error"][0]
 
@@ -614,28 +654,32 @@ class Task:
         if not self.action_map.apply(a, self):
             raise ValueError("actions must be finite (no NaN or inf)")
 
-    def step(self, actions) -> tuple[np.ndarray, np.ndarray]:
+    def step(self, actions, emit: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
         """Apply actions (B, n, k), advance every system one control period, observe.
 
         Returns ``(terminated, truncated)`` boolean arrays; the other results are in the
         buffers. Systems are not reset here (the adapters decide). The physics (with the
         realism models where they are on), the measurement and the task's jobs run in one
         compiled pass over each chunk of systems (``_physics_job`` as the first job).
+        ``emit``: more jobs ``(kernel, args)`` for the end of that pass, e.g. an adapter's
+        copies of the results into the arrays it hands out (``copy_rows``,
+        ``emit_info_rows``), made while each chunk's rows are still in cache.
         """
         self.apply_actions(actions)
         self.before_physics()
         physics = self._physics_job()
         self.t += 1
-        self.update(None, physics=physics)
+        self.update(None, physics=physics, emit=emit)
         terminated = self.code != OK
         truncated = (self.t >= self._max_steps) & ~terminated
         return terminated, truncated
 
-    def update(self, rows=None, physics=None) -> None:
+    def update(self, rows=None, physics=None, emit: tuple = ()) -> None:
         """Measure, observe, reward and terminate every system (rows None) or the index
         array ``rows`` (gathered, evaluated, scattered back). ``physics``: a job from
         ``_physics_job`` that first advances every system one control period and measures
-        it, in the same pass (rows None only)."""
+        it, in the same pass (rows None only). ``emit``: jobs run last in the pass (rows
+        None only; ``step``)."""
         v = self if rows is None else _Rows(self, rows)
         ov, extra, E = (v, (), v.wrench) if self.realism is None else \
             self.realism.observe_view(v, rows)
@@ -646,8 +690,10 @@ class Task:
         else:
             measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
                                       v.tensions, v.quad_pos, v.quad_vel))
+        if emit and rows is not None:
+            raise ValueError("update(emit=...) runs over every system (rows=None)")
         run_jobs((measure, *extra, *self.observe(ov), *self._integral_job(v, physics),
-                  *self.compute_reward(v), *self.terminate(v)), v.B)
+                  *self.compute_reward(v), *self.terminate(v), *emit), v.B)
         self.after_update(v)
         if rows is not None:
             for k in self._OUTPUTS:
