@@ -253,11 +253,11 @@ class _Batched:
                "quad_positions": rec.empty(task.quad_pos.shape, task.quad_pos.dtype),
                "payload_position": rec.empty((B, 3), task.S.dtype),
                "reward_terms": rec.empty(task.reward_terms.shape, task.reward_terms.dtype)}
-        rows = _flat_rows
-        job = (emit_info_rows, (rows(O), rows(out["obs"]), task.reward, out["reward"],
-                                task.tensions, out["tensions"], U, out["thrusts"], out["moments"],
-                                rows(task.quad_pos), rows(out["quad_positions"]), task.S,
-                                _X0.start, out["payload_position"], task.reward_terms,
+        job = (emit_info_rows, (_flat_rows(O), _flat_rows(out["obs"]), task.reward,
+                                out["reward"], task.tensions, out["tensions"], U, out["thrusts"],
+                                out["moments"], _flat_rows(task.quad_pos),
+                                _flat_rows(out["quad_positions"]), task.S, _X0.start,
+                                out["payload_position"], task.reward_terms,
                                 out["reward_terms"]))
         return out, (job,)
 
@@ -552,8 +552,8 @@ class _SB3Adapter(VecEnv):
                     j += 1
             task.reset(ended)
             if out is not None:                 # the reset systems' new starts
-                src = self._obs_rows()
-                out.reshape(src.shape)[ended] = src[ended]
+                src = _flat_rows(self._obs_rows())
+                _flat_rows(out, src.shape[0])[ended] = src[ended]
         return (self._obs_out() if out is None else out), rewards, dones, infos
 
     def _obs_out(self) -> np.ndarray:
