@@ -226,6 +226,15 @@ def packed_params(params: SystemParams) -> np.ndarray:
 
 
 
+def _one_system(params: SystemParams) -> tuple:
+    """``(packed_params, state shape, f shape, M shape)`` of one unbatched system (the
+    checks of ``step``'s one-system path; cached on the frozen params object)."""
+    n = params.n
+    one = (packed_params(params), (_L.physics_state_dim(n),), (n,), (n, 3))
+    object.__setattr__(params, "_one_system", one)
+    return one
+
+
 # --------------------------------------------------------------------------- public API
 def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: int = 1,
             wrench: np.ndarray | None = None, attached: np.ndarray | None = None) -> None:
@@ -267,22 +276,22 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
     moments ``M`` (N m) held constant; re-projected onto SO(3) and S^2. Returns a new state.
     """
     dt = float(dt)
-    if not (math.isfinite(dt) and dt > 0.0):
+    if not 0.0 < dt < math.inf:                 # also refuses NaN
         raise ValueError(f"dt must be a finite number > 0 (s), got {dt!r}")
     if substeps != 1 and (int(substeps) != substeps or substeps < 1):
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
+    one = params.__dict__.get("_one_system") or _one_system(params)
     data = state.data if isinstance(state, SlungState) else None
-    if data is not None and data.ndim == 1 and data.shape[0] == 18 + 18 * params.n:
+    if data is not None and data.shape == one[1]:
         # one system: one compiled call on the 1-D arrays (no reshapes, no packing here)
-        n = params.n
         f = np.asarray(f, dtype=np.float64)
         M = np.asarray(M, dtype=np.float64)
-        if f.shape != (n,):
-            raise ValueError(f"f must have shape {(n,)}, got {f.shape}")
-        if M.shape != (n, 3):
-            raise ValueError(f"M must have shape {(n, 3)}, got {M.shape}")
+        if f.shape != one[2]:
+            raise ValueError(f"f must have shape {one[2]}, got {f.shape}")
+        if M.shape != one[3]:
+            raise ValueError(f"M must have shape {one[3]}, got {M.shape}")
         out = SlungState.__new__(SlungState)
-        out.data = kernel.step_copy1(data, f, M, packed_params(params), dt, int(substeps))
+        out.data = kernel.step_copy1(data, f, M, one[0], dt, int(substeps))
         return out
     S = _rows(state, params)
     f, M = _checked_inputs(params, state, f, M)

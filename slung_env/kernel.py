@@ -671,6 +671,17 @@ def block_scratch(S, U, P, E, A):
 
 
 @njit(**_JIT)
+def step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, work1, h1, u1):
+    """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
+    scratch ``work1`` (3, D), ``h1``, ``u1`` (n, 3)."""
+    for b in range(lo, hi):
+        p, e, att = row(P, b), row(E, b), row(A, b)
+        for _ in range(substeps):
+            rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
+        measure(S[b], U[b], p, e, att, M, S, b, 1)
+
+
+@njit(**_JIT)
 def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
     """``substeps`` RK4 steps of rows [lo, hi) (block-aligned ``lo``), then ``measure``
     (``M`` None: no measurement); ``scr`` from ``block_scratch``."""
@@ -681,11 +692,7 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
         if cnt <= ROW_TAIL:
-            for b in range(b0, b0 + cnt):
-                p, e, att = row(P, b), row(E, b), row(A, b)
-                for _ in range(substeps):
-                    rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
-                measure(S[b], U[b], p, e, att, M, S, b, 1)
+            step_rows(S, U, P, dt, substeps, E, A, b0, b0 + cnt, M, work1, h1, u1)
             continue
         gather(S, sb, b0, cnt, True)
         for ln in range(LANES):
@@ -708,7 +715,12 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
 
 @njit(**_JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
-    step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
+    if hi - lo <= ROW_TAIL:     # a row or two (B = 1): no block scratch to allocate
+        n = n_quads(P[0])
+        step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, np.empty((3, S.shape[1])),
+                  np.empty((n, 3)), np.empty((n, 3)))
+    else:
+        step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
 
 
 @njit(**_JIT)
