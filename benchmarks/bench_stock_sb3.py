@@ -38,7 +38,9 @@ sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from machine import machine_info  # noqa: E402
 
 
-def make_env(kind: str, systems: int, seed: int, n: int, sets: dict):
+def make_env(kind: str, systems: int, seed: int, n: int, sets: dict, box: float = 1.0):
+    """The training VecEnv; ``box`` > 1 (gym only) widens the action box to ``[-box, box]``
+    (gymnasium's ``RescaleAction`` maps it linearly back onto the env's ``[-1, 1]``)."""
     from stable_baselines3.common.env_util import make_vec_env
 
     import slung_env  # noqa: F401  (registers SlungPayload-v0)
@@ -47,20 +49,31 @@ def make_env(kind: str, systems: int, seed: int, n: int, sets: dict):
     from slung_env.vector import SB3SharedVecEnv
 
     if kind == "gym":
-        return (make_vec_env(ENV_ID, n_envs=systems, seed=seed, env_kwargs={"n": n, **sets}),
-                "central")
+        wrap = None
+        if box != 1.0:
+            import gymnasium as gym
+
+            def wrap(e):
+                return gym.wrappers.RescaleAction(e, -box, box)
+        return (make_vec_env(ENV_ID, n_envs=systems, seed=seed, env_kwargs={"n": n, **sets},
+                             wrapper_class=wrap), "central")
     env = SB3SharedVecEnv(systems, EnvConfig(n=n, **sets))
     env.seed(seed)
     return env, "shared"
 
 
-def score(model, vn, mode: str, n: int, episodes: int, sets: dict) -> dict:
+def score(model, vn, mode: str, n: int, episodes: int, sets: dict, box: float = 1.0) -> dict:
     from agents.ppo import ObsNormalizer, PPOPolicy
     from slung_env import EnvConfig
     from slung_env.evaluation import EVAL_SEED, evaluate
 
-    pol = PPOPolicy(model.policy, ObsNormalizer.from_vecnormalize(vn), mode,
-                    name=type(model).__name__.lower())
+    class BoxPolicy(PPOPolicy):          # the action box of training, mapped back
+        def act_task(self, task):
+            return super().act_task(task) / box
+
+    pol = (PPOPolicy if box == 1.0 else BoxPolicy)(
+        model.policy, ObsNormalizer.from_vecnormalize(vn), mode,
+        name=type(model).__name__.lower())
     m = evaluate(pol, EnvConfig(n=n, **sets), episodes=episodes, seed=EVAL_SEED)
     return {k: m[k] for k in ("success_rate", "mean_return", "mean_survival_time",
                               "mean_final_position_error", "mean_final_yaw_deg",
@@ -68,14 +81,14 @@ def score(model, vn, mode: str, n: int, episodes: int, sets: dict) -> dict:
 
 
 def run(algo: str, kind: str, seed: int, steps: int, every: int, systems: int, n: int,
-        episodes: int, threads: int, sets: dict) -> dict:
+        episodes: int, threads: int, sets: dict, box: float = 1.0) -> dict:
     import torch
     from stable_baselines3 import PPO, SAC
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     torch.set_num_threads(threads)
-    env, mode = make_env(kind, systems, seed, n, sets)
+    env, mode = make_env(kind, systems, seed, n, sets, box)
     if kind == "shared":
         env = VecMonitor(env)
     vn = VecNormalize(env)
@@ -92,7 +105,7 @@ def run(algo: str, kind: str, seed: int, steps: int, every: int, systems: int, n
                 t = time.perf_counter()
                 row = {"timesteps": int(self.num_timesteps),
                        "wall_s": round(t - self.t0 - self.eval_s, 1),
-                       **score(self.model, vn, mode, n, episodes, sets)}
+                       **score(self.model, vn, mode, n, episodes, sets, box)}
                 log_std = getattr(self.model.policy, "log_std", None)   # PPO's Gaussian
                 if log_std is not None:
                     row["policy_std"] = round(float(log_std.exp().mean()), 4)
@@ -117,8 +130,9 @@ def plot(results: list, path: str) -> None:
     fig, axes = plt.subplots(1, 2, figsize=(10, 3.6))
     for r in results:
         c = r["curve"]
+        box = r.get("settings", {}).get("action_box", 1.0)
         label = f"{r['algo'].upper()} {r['env']} seed {r['seed']}" + "".join(
-            f" {k}={v}" for k, v in r.get("set", {}).items())
+            f" {k}={v}" for k, v in r.get("set", {}).items()) + (f" box {box}" if box != 1 else "")
         for ax, key in zip(axes, ("timesteps", "wall_s")):
             ax.plot([p[key] for p in c], [100 * p["success_rate"] for p in c], "o-", label=label)
     axes[0].set_xlabel("SB3 timesteps")
@@ -148,11 +162,19 @@ def main(argv=None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="an EnvConfig field for training and evaluation (JSON value; "
                          "repeatable); the issue's check uses none")
+    ap.add_argument("--action-box", type=float, default=1.0, metavar="K",
+                    help="gym only: train on the action box [-K, K], mapped linearly onto "
+                         "the env's [-1, 1] (a smaller initial exploration std for stock "
+                         "PPO; the issue's check uses 1)")
     ap.add_argument("--json", default=None, help="append the results to this JSON file")
     ap.add_argument("--plot", default=None, help="figure of every run in the JSON file")
     a = ap.parse_args(argv)
     if a.steps < 1 or a.eval_every < 1 or a.systems < 1:
         ap.error("--steps, --eval-every and --systems must be >= 1")
+    if not (np.isfinite(a.action_box) and a.action_box >= 1.0):
+        ap.error(f"--action-box must be a finite number >= 1, got {a.action_box}")
+    if a.action_box != 1.0 and a.env != "gym":
+        ap.error("--action-box applies to --env gym only")
     sets = {}
     for item in a.set:
         if "=" not in item:
@@ -170,7 +192,7 @@ def main(argv=None) -> int:
     info = machine_info(("numpy", "numba", "torch", "stable_baselines3", "gymnasium"))
     print(json.dumps(info))
     results = [run(a.algo, a.env, s, a.steps, a.eval_every, a.systems, a.n, a.episodes,
-                   a.torch_threads, sets) for s in a.seeds]
+                   a.torch_threads, sets, a.action_box) for s in a.seeds]
     final = [r["curve"][-1]["success_rate"] for r in results if r["curve"]]
     if final:
         print(f"{a.algo} {a.env}: success at {results[0]['curve'][-1]['timesteps']} steps per "
@@ -181,14 +203,13 @@ def main(argv=None) -> int:
             with open(a.json) as fh:
                 old = json.load(fh).get("runs", [])
         def key(r):
-            return r["algo"], r["env"], r["seed"], json.dumps(r.get("set", {}), sort_keys=True)
+            return (r["algo"], r["env"], r["seed"], json.dumps(r.get("set", {}), sort_keys=True),
+                    r.get("settings", {}).get("action_box", 1.0))
 
-        for r in results:
-            r["set"] = sets
-        keep = [r for r in old if key(r) not in {key(x) for x in results}]
         settings = {k: v for k, v in vars(a).items() if k not in ("json", "plot")}
         for r in results:
-            r["settings"], r["machine"] = settings, info
+            r["set"], r["settings"], r["machine"] = sets, settings, info
+        keep = [r for r in old if key(r) not in {key(x) for x in results}]
         with open(a.json, "w") as fh:
             json.dump({"runs": keep + results}, fh, indent=1)
         if a.plot:
