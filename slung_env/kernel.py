@@ -667,7 +667,14 @@ def block_scratch(S, U, P, E, A):
     D = S.shape[1]
     return (np.empty((D, LANES)), np.empty((n, 4, LANES)), np.empty((P.shape[1], LANES)),
             new_block(E), new_block(A), np.empty((3, D, LANES)), np.empty((n, 3, LANES)),
-            np.empty((n, 3, LANES)), np.empty((3, D)), np.empty((n, 3)), np.empty((n, 3)))
+            np.empty((n, 3, LANES))) + row_scratch(S, P)
+
+
+@njit(**_JIT)
+def row_scratch(S, P):
+    """The scratch arrays of ``step_rows``: ``work1`` (3, D), ``h1``, ``u1`` (n, 3)."""
+    n = n_quads(P[0])
+    return np.empty((3, S.shape[1])), np.empty((n, 3)), np.empty((n, 3))
 
 
 @njit(**_JIT)
@@ -716,9 +723,7 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
 @njit(**_JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
     if hi - lo <= ROW_TAIL:     # a row or two (B = 1): no block scratch to allocate
-        n = n_quads(P[0])
-        step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, np.empty((3, S.shape[1])),
-                  np.empty((n, 3)), np.empty((n, 3)))
+        step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, *row_scratch(S, P))
     else:
         step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
 
