@@ -77,10 +77,12 @@ The chain (evaluated for all B systems and n quads at once with numpy)
    ``Omega_c = R^T R_d Omega_d - (kR / kW) e_R``, whose feedback part is capped per body
    axis at ``rate_cap_margin * (moment_limit / J_kk) * kW / kR``: below the cap it is
    exactly the PD above; the cap keeps the rate low enough that the saturated moment can
-   still brake along the PD's sliding line (without it, kR = 400 with these moment limits
-   runs into a growing saturated oscillation). ``Omega_d`` is a backward difference of
+   still brake along the PD's sliding line (without it, kR = 400, the gain from 40 Hz
+   on, runs into a growing saturated oscillation with these moment limits).
+   ``Omega_d`` is a backward difference of
    ``R_d`` over one control period (zero on the first step after a reset); ``dOmega_d`` is
-   neglected. Time-scale separation: attitude ~20 rad/s, links 5 rad/s, payload 1.4 rad/s.
+   neglected. Time-scale separation: attitude 12.5-20 rad/s, links 3.5-5 rad/s, payload
+   1.4 rad/s (the first two sized from the control rate, ``GeometricGains.for_rate``).
 
 Saturation (physical): ``f_i`` is clipped to ``[0, thrust_limit]``; the roll/pitch moment
 pair is scaled down together (direction kept) so both are within ``moment_limits[:2]``,
@@ -124,7 +126,7 @@ before, bit for bit.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable, Optional
 
 import numpy as np
@@ -138,6 +140,16 @@ E3 = np.array([0.0, 0.0, 1.0])
 
 
 # ----------------------------------------------------------------------------- gains
+#: The gains ``GeometricGains.for_rate`` sizes from the control rate where they are None.
+RATE_SIZED_GAINS = ("kq", "kw", "kR", "kW")
+#: Control rates (Hz) the link and attitude loops were tuned at, and their natural
+#: frequencies there (rad/s, zeta 0.9); ``for_rate`` interpolates linearly in between and
+#: keeps the last beyond (docs/geometric.md, ``benchmarks/geometric_rates.py``).
+RATE_ANCHORS_HZ = (0.0, 25.0, 40.0)
+LINK_OMEGA_AT_ANCHORS = (0.0, 3.5, 5.0)
+ATTITUDE_OMEGA_AT_ANCHORS = (0.0, 12.5, 20.0)
+
+
 @dataclass(frozen=True)
 class GeometricGains:
     """Gains of the hierarchical geometric controller (tuned for the paper's example).
@@ -146,8 +158,14 @@ class GeometricGains:
 
     * payload position ``kx`` (1/s^2), ``kv`` (1/s): omega_n ~ 1.4 rad/s, zeta ~ 0.9;
     * payload attitude ``kR0`` (1/s^2), ``kW0`` (1/s);
-    * link direction ``kq`` (1/s^2), ``kw`` (1/s): omega_n = 5 rad/s;
-    * quad attitude ``kR`` (1/s^2), ``kW`` (1/s): omega_n = 20 rad/s.
+    * link direction ``kq`` (1/s^2), ``kw`` (1/s) and quad attitude ``kR`` (1/s^2),
+      ``kW`` (1/s): ``None`` (the default) sizes them from the control rate
+      (``for_rate``): zeta = 0.9 and omega_n 3.5 rad/s (links) and 12.5 rad/s (attitude)
+      at the default 25 Hz (kq 12.25, kw 6.3, kR 156.25, kW 22.5), 5 and 20 rad/s from
+      40 Hz on (kq 25, kw 9, kR 400, kW 36, the 100 Hz defaults of old), linear in the
+      rate in between and below: the zero-order hold of each action for a control period
+      limits the bandwidth (the 40 Hz gains lose the hover at 25 Hz; docs/geometric.md).
+      A number given here is used as it is, at any rate.
 
     Saturations: ``max_horizontal_accel`` (m/s^2) on the commanded payload acceleration,
     ``max_up_accel`` / ``max_down_accel`` (m/s^2; up = -e3), ``min_lift_ratio`` (fraction of
@@ -167,10 +185,10 @@ class GeometricGains:
     kv: float = 2.6
     kR0: float = 4.0
     kW0: float = 3.5
-    kq: float = 25.0
-    kw: float = 9.0
-    kR: float = 400.0
-    kW: float = 36.0
+    kq: Optional[float] = None
+    kw: Optional[float] = None
+    kR: Optional[float] = None
+    kW: Optional[float] = None
     max_horizontal_accel: float = 3.0
     max_up_accel: float = 4.0
     max_down_accel: float = 4.0
@@ -190,11 +208,26 @@ class GeometricGains:
 
     def __post_init__(self):
         for name, v in self.__dict__.items():
+            if v is None and name in RATE_SIZED_GAINS:
+                continue
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"GeometricGains.{name} must be a finite number >= 0, got {v!r}")
         if self.max_down_accel >= 9.81:
             raise ValueError("GeometricGains.max_down_accel must be below g (the links must "
                              f"keep carrying the payload), got {self.max_down_accel!r}")
+
+    def for_rate(self, control_hz: float) -> "GeometricGains":
+        """These gains with every ``None`` of ``kq, kw, kR, kW`` sized for ``control_hz``
+        (actions per second; see the class docstring): the link and attitude loops'
+        natural frequencies interpolated between the tuned rates (``RATE_ANCHORS_HZ``)."""
+        if not (np.isfinite(control_hz) and control_hz > 0):
+            raise ValueError(f"control_hz must be a finite number > 0, got {control_hz!r}")
+        hz = float(control_hz)
+        w_link = float(np.interp(hz, RATE_ANCHORS_HZ, LINK_OMEGA_AT_ANCHORS))
+        w_att = float(np.interp(hz, RATE_ANCHORS_HZ, ATTITUDE_OMEGA_AT_ANCHORS))
+        sized = {"kq": w_link ** 2, "kw": 2 * 0.9 * w_link,
+                 "kR": w_att ** 2, "kW": 2 * 0.9 * w_att}
+        return replace(self, **{k: v for k, v in sized.items() if getattr(self, k) is None})
 
 
 # ----------------------------------------------------------------------------- SO(3) helpers
@@ -497,9 +530,12 @@ class GeometricController(Policy):
     def __init__(self, config, gains: Optional[GeometricGains] = None, setpoint=None,
                  trajectory: Optional[Callable] = None):
         self.config = config
-        self.gains = GeometricGains() if gains is None else gains
-        if not isinstance(self.gains, GeometricGains):
-            raise TypeError(f"gains must be a GeometricGains, got {type(self.gains).__name__}")
+        given = GeometricGains() if gains is None else gains
+        if not isinstance(given, GeometricGains):
+            raise TypeError(f"gains must be a GeometricGains, got {type(given).__name__}")
+        self._given = given
+        #: the gains in use, sized for the control rate (``GeometricGains.for_rate``)
+        self.gains = given.for_rate(config.control_hz)
         self.trajectory = trajectory
         self.setpoint = None
         if setpoint is not None:
@@ -539,6 +575,7 @@ class GeometricController(Policy):
         c = self._cache.get(key)
         if c is None or c["params"] is not task.params or c["config"] is not task.config:
             p = task.params
+            self.gains = self._given.for_rate(task.config.control_hz)
             c = {"params": p, "config": task.config, "rho": np.array(p.rho),
                  "m": np.array(p.m), "l": np.array(p.l), "J": np.array(p.J),
                  "J0": np.array(p.J0), "J0inv": np.linalg.inv(p.J0), "m0": float(p.m0),
@@ -565,8 +602,8 @@ class GeometricController(Policy):
             return self._physical_inputs(task)
 
     def _physical_inputs(self, task) -> np.ndarray:
-        k = self.gains
         c = self._constants(task)
+        k = self.gains
         cfg = task.config
         st = SlungState.from_array(_state_seen(task))
         B, n = task.B, c["rho"].shape[0]

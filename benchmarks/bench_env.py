@@ -2,7 +2,9 @@
 
     python benchmarks/bench_env.py [--n 3] [--calls 500] [--rounds 60] [--profile]
 
-Protocol: the default config (n quads, 100 Hz control, 2 RK4 substeps), started at the
+Protocol: the default config at the speed protocol's timing (``benchmarks/protocol.py``:
+n quads, 100 Hz control, 2 RK4 substeps of 5 ms; ``--default-timing``: the env's own 25 Hz
+and 8 substeps), started at the
 exact hover and stepped with the hover action, so every step does the full work and no
 episode ends inside a timed loop (the step counter is rewound; a separate loop with real
 episode ends and resets is reported too).
@@ -39,6 +41,9 @@ from slung_env.parallel_env import SlungParallelEnv  # noqa: E402
 from slung_env.dynamics import advance  # noqa: E402
 from slung_env.tasks.base import measure_rows, run_rows  # noqa: E402
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from protocol import add_timing_argument, timing  # noqa: E402  (benchmarks/protocol.py)
+
 
 def timed_rounds(parts: dict, calls: int, rounds: int) -> dict:
     """{name: (best, median)} µs per call of each ``fn`` in ``parts``, interleaved."""
@@ -61,12 +66,13 @@ def main(argv=None) -> int:
     ap.add_argument("--calls", type=int, default=500, help="calls per timed loop")
     ap.add_argument("--rounds", type=int, default=60, help="interleaved rounds (best kept)")
     ap.add_argument("--profile", action="store_true")
+    add_timing_argument(ap)
     args = ap.parse_args(argv)
 
     import numba
 
-    env = SlungParallelEnv(n=args.n)
-    genv = SlungGymEnv(n=args.n)
+    env = SlungParallelEnv(n=args.n, **timing(args))
+    genv = SlungGymEnv(n=args.n, **timing(args))
     cfg, task, gtask = env.config, env.task, genv.task
     load = f", load average {os.getloadavg()[0]:.2f}" if hasattr(os, "getloadavg") else ""
     print("bench_env: ParallelEnv / Gymnasium env step throughput and breakdown")

@@ -4,7 +4,7 @@ against the plain hover, in one run (issue 12).
     python benchmarks/bench_realism.py [--B 4096] [--steps 100] [--rounds 5] [--json FILE]
 
 Protocol: ``Task.step`` of B systems (the batched core every adapter calls), n = 3, the
-default timing (100 Hz, 2 substeps), driven by the constant-thrust action (the zero
+speed protocol's timing (``benchmarks/protocol.py``: 100 Hz, 2 substeps of 5 ms), driven by the constant-thrust action (the zero
 action); systems that end are reset in the same loop (a partial reset, as a vector env
 does), so both variants do their reset work. Each variant and action mode is timed in
 turn, ``--rounds`` times interleaved (load from other processes hits all alike), after a
@@ -27,6 +27,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 import numpy as np  # noqa: E402
 
 from machine import machine_info  # noqa: E402  (benchmarks/machine.py: the script's own folder)
+from protocol import SPEED_TIMING  # noqa: E402  (benchmarks/protocol.py)
 from slung_env.tasks import make_task  # noqa: E402
 
 
@@ -51,9 +52,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     variants = {}
     for mode in args.modes.split(","):
-        variants[f"plain/{mode}"] = make_task(num_envs=args.B, action_mode=mode)
+        variants[f"plain/{mode}"] = make_task(num_envs=args.B, action_mode=mode, **SPEED_TIMING)
         variants[f"realistic/{mode}"] = make_task(num_envs=args.B, action_mode=mode,
-                                                  preset="realistic")
+                                                  preset="realistic", **SPEED_TIMING)
     for task in variants.values():
         task.reset(seeds=range(task.B))
         loop(task, 5)                                   # warm-up (compiles)

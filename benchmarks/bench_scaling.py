@@ -3,8 +3,8 @@
     python benchmarks/bench_scaling.py [--ns 2-16] [--rounds 7] [--fig docs/scaling.png]
                                        [--out docs/bench_scaling_latest.txt]
 
-Protocol, per n: the default config (paper payload, default quads, 100 Hz control, 2 RK4
-substeps of 5 ms), with the links tilted by the extended sizing's least tilt for 0.375 m
+Protocol, per n: the default config at the speed protocol's timing (``benchmarks/protocol.py``:
+paper payload, default quads, 100 Hz control, 2 RK4 substeps of 5 ms), with the links tilted by the extended sizing's least tilt for 0.375 m
 quad spacing where the vertical layout is tighter (``layouts.fit_tilt``; the tilt does not
 change the work per step), started at the exact hover and stepped with the hover action
 (the step counter is rewound, so no episode ends inside a timed loop). Parts:
@@ -42,6 +42,7 @@ from slung_env.params import PAPER_DIMS  # noqa: E402
 from slung_env.parallel_env import SlungParallelEnv  # noqa: E402
 
 from machine import machine_info  # noqa: E402
+from protocol import SPEED_TIMING  # noqa: E402
 
 BATCH = 512
 
@@ -69,7 +70,7 @@ def _timed(parts: dict, rounds: int) -> dict:
 def setup(n: int) -> tuple[float, dict]:
     """The tilt (deg) and the timed parts of n quads: name -> (fn, calls, divisor)."""
     tilt = math.degrees(fit_tilt(n, PAPER_DIMS, 0.375, max_tilt=math.radians(80)))
-    cfg = EnvConfig(n=n, hover_link_tilt_deg=tilt)
+    cfg = EnvConfig(n=n, hover_link_tilt_deg=tilt, **SPEED_TIMING)
     p = cfg.system_params
     h = hover_state(p, link_tilt=cfg.system.link_tilt)
     S1 = h.data[None].copy()

@@ -5,8 +5,8 @@
     python benchmarks/bench_vector.py --supersuit-check     # what the SuperSuit route does
 
 Every row steps B systems of n quads with seeded random actions, uniform in the action box
-(a fresh batch each step), default physics settings (``EnvConfig()``: 100 Hz control, 2 RK4
-substeps, 10 s episodes), and includes reward, observations, infos and the auto-reset of
+(a fresh batch each step), at the speed protocol's timing (``benchmarks/protocol.py``: 100 Hz
+control, 2 RK4 substeps of 5 ms; ``--default-timing``: the env's 25 Hz and 8), 10 s episodes,, and includes reward, observations, infos and the auto-reset of
 the systems that end (random actions end ~0.85 % of the systems per step once past the first
 ~150 steps, which the warm-up skips). Each row reports the best and the median of a few
 timed runs: the machine may be shared. Rows:
@@ -41,6 +41,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from machine import machine_info, threading_layer  # noqa: E402  (benchmarks/machine.py)
+from protocol import add_timing_argument, timing  # noqa: E402  (benchmarks/protocol.py)
 
 from slung_env import EnvConfig, HoverTask
 from slung_env.vector import (
@@ -196,7 +197,7 @@ OLD = ("supersuit", "DummyVecEnv(SlungGymEnv)")
 
 
 def run(args) -> dict:
-    cfg = EnvConfig(n=args.n)
+    cfg = EnvConfig(n=args.n, **timing(args))
     settings = {"n": cfg.n, "control_hz": cfg.control_hz, "substeps": cfg.substeps,
                 "physics_dt": cfg.physics_dt, "episode_seconds": cfg.episode_seconds,
                 "action_mode": cfg.action_mode,
@@ -299,8 +300,8 @@ fresh, copy = parallel_env(), cloudpickle.loads(cloudpickle.dumps(parallel_env()
 print("--- concat_vec_envs_v1 steps cloudpickled copies of the env; a copy's reset(seed=7) "
       "equals the env's:", np.array_equal(fresh.reset(seed=7)[0]["quad_0"], copy.reset(seed=7)[0]["quad_0"]))
 def time_limit_check(v, label):
-    print(f"--- {label}: a 5-step time limit (episode_seconds=0.05), zero actions, vs a twin ParallelEnv")
-    tw = parallel_env(episode_seconds=0.05)
+    print(f"--- {label}: a 5-step time limit (episode_seconds=0.2), zero actions, vs a twin ParallelEnv")
+    tw = parallel_env(episode_seconds=0.2)
     v.venv.reset(seed=7); tw.reset(seed=7)     # seeding only works one level down
     for t in range(5):
         obs, rew, dones, infos = v.step(np.zeros((3, 4), np.float32))
@@ -315,10 +316,10 @@ def time_limit_check(v, label):
     print("supersuit: infos[0]['tensions'] == twin's last-step tensions:",
           np.array_equal(infos[0]["tensions"], tinfo["quad_0"]["tensions"]))
 
-time_limit_check(make(1, episode_seconds=0.05), "concat_vec_envs_v1")
+time_limit_check(make(1, episode_seconds=0.2), "concat_vec_envs_v1")
 from supersuit.vector.concat_vec_env import ConcatVecEnv
 from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
-m = ss.pettingzoo_env_to_vec_env_v1(parallel_env(episode_seconds=0.05))
+m = ss.pettingzoo_env_to_vec_env_v1(parallel_env(episode_seconds=0.2))
 time_limit_check(SB3VecEnvWrapper(ConcatVecEnv([lambda: m], m.observation_space, m.action_space)),
                  "the same wiring around the env itself (no cloudpickle copy)")
 '''
@@ -349,6 +350,7 @@ def main(argv=None):
                     help="numba threading layer (default: numba's choice)")
     ap.add_argument("--threads", type=int, default=None, help="numba threads (default: all)")
     ap.add_argument("--json", type=Path, default=None, help="also write the results here")
+    add_timing_argument(ap)
     ap.add_argument("--supersuit-check", action="store_true",
                     help="only run the SuperSuit route check and print what happens")
     args = ap.parse_args(argv)

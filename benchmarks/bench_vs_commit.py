@@ -67,13 +67,13 @@ rng = np.random.default_rng(0)
 acts = [rng.uniform(-0.2, 0.2, (B, n, 4)) for _ in range(8)]
 out = {}
 p = SystemParams.paper_example(n)
-v = SlungVecEnv(B, n=n)
+v = SlungVecEnv(B, n=n, control_hz=100.0, substeps=2)   # protocol.SPEED_TIMING
 v.reset(seed=0)
 S = v.task.S.copy()
 U = np.zeros((B, n, 4)); U[..., 0] = dyn.hover_thrusts(p)
 P = dyn.packed_params(p)
 task = v.task
-sb3 = SB3SharedVecEnv(B, n=n)
+sb3 = SB3SharedVecEnv(B, n=n, control_hz=100.0, substeps=2)
 sb3.reset()
 k = [0]
 def vec_step():
@@ -201,8 +201,8 @@ def main(argv=None) -> int:
     dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
                                 capture_output=True, text=True).stdout.strip())
     print("machine:", json.dumps(machine_info(("numpy", "numba"))))
-    print(f"settings: B = {a.B}, n in {a.n}, numba threads {a.threads}, default config (100 Hz, "
-          f"2 RK4 substeps), numba workqueue layer, {a.steps} timed env steps (kernel: {max(2, a.steps // 4)} calls) x 3 "
+    print(f"settings: B = {a.B}, n in {a.n}, numba threads {a.threads}, default config at the speed "
+          f"protocol's timing (100 Hz, 2 RK4 substeps of 5 ms, in both trees), numba workqueue layer, {a.steps} timed env steps (kernel: {max(2, a.steps // 4)} calls) x 3 "
           f"per round, {a.rounds} alternating rounds (first tree swapped each round), best reported")
     tables = {}
     agree = {}

@@ -41,6 +41,8 @@ MODES = ("dead_weight", "release")
 LEVELS = ("below", "near", "above")
 FACTORS = {"below": 0.85, "near": 1.05, "above": 1.3}
 SEED = 20_000
+#: Episode lengths (s) of the longer dead_weight runs (``longer``).
+LONGER_SECONDS = (10.0, 14.0)
 
 
 def threshold(n: int, mode: str) -> tuple[float, float]:
@@ -89,6 +91,25 @@ def undamped(episodes: int) -> list:
                                  reset=EnvConfig().reset.scaled(0.25))
             m = evaluate(GeometricController(cfg), cfg, episodes=episodes, seed=SEED + 1000 * n)
             rows.append((n, f, f * s, m["success_rate"], m["terminations"]))
+    return rows
+
+
+def longer(episodes: int) -> list:
+    """dead_weight (damped, the default) for n = 5..8 at the map's thrusts, in episodes of
+    10 and 14 s instead of 6 (the same failure window): does the 6 s survival last?"""
+    rows = []
+    for n in (5, 6, 7, 8):
+        for level, thrust in thrusts(n, "dead_weight").items():
+            if n == 5 and level == "above":
+                continue
+            for secs in LONGER_SECONDS:
+                cfg = EnvConfig.make(task="engine_out", n=n, failure_mode="dead_weight",
+                                     max_thrust=thrust, episode_seconds=secs,
+                                     failure_window=(1.0, 2.5),
+                                     reset=EnvConfig().reset.scaled(0.25))
+                m = evaluate(GeometricController(cfg), cfg, episodes=episodes,
+                             seed=SEED + 1000 * n)
+                rows.append((n, level, thrust, secs, m["success_rate"], m["terminations"]))
     return rows
 
 
@@ -183,11 +204,12 @@ def main(argv=None) -> int:
     elapsed = time.time() - t0
     print(f"{len(rows)} cells x {args.episodes} episodes in {elapsed:.0f} s")
     und = undamped(args.episodes)
+    lon = longer(args.episodes)
     elapsed = time.time() - t0
     os.makedirs(args.out, exist_ok=True)
     figure(rows, os.path.join(args.out, "engine_out_map.png"))
     with open(os.path.join(args.out, "engine_out.md"), "w") as fh:
-        fh.write(report(rows, und, args.episodes, elapsed))
+        fh.write(report(rows, und, lon, args.episodes, elapsed))
     return 0
 
 
@@ -218,12 +240,19 @@ def explain(r: dict) -> str | None:
         return (f"n = {r['n']} {r['mode']} {r['level']}: feasible with a margin under 10% "
                 f"({100 * r['margin_fraction']:+.1f}%): no claim; survived "
                 f"{100 * r['survived']:.0f}%.")
+    if c == "fail" and r["mode"] == "dead_weight":
+        return (f"n = {r['n']} {r['mode']} {r['level']}: **LP infeasible, survived "
+                f"{100 * r['survived']:.0f}%** ({r['terminations']}): the dead quad still "
+                "stands on its link when the 6 s episode ends (a damped inverted pendulum "
+                "that takes seconds to fall), so the hanging dead weight the LP has no hover "
+                "for is not reached yet; in the longer episodes below the cell survives in no "
+                "episode.")
     return (f"n = {r['n']} {r['mode']} {r['level']}: LP {verdict_class(r)}, survived "
             f"{100 * r['survived']:.0f}% ({r['terminations']}): a transient the statics do not "
             "see.")
 
 
-def report(rows, und, episodes, elapsed) -> str:
+def report(rows, und, lon, episodes, elapsed) -> str:
     surv = [r for r in rows if verdict_class(r) == "survive"]
     fail = [r for r in rows if verdict_class(r) == "fail"]
     ok_s = sum(r["survived"] >= 0.95 for r in surv)
@@ -236,8 +265,10 @@ def report(rows, und, episodes, elapsed) -> str:
         "*(Written by `benchmarks/engine_out_map.py`: `PYTHONPATH=. python "
         f"benchmarks/engine_out_map.py --episodes {episodes}`, {elapsed:.0f} s on one core.)*",
         "",
-        "Each cell: n quads at the paper's masses and layout (`EnvConfig(n=n)`), one failure "
-        "mode, one thrust capability (per quad), "
+        "Each cell: n quads at the paper's masses and layout (`EnvConfig(n=n)`, the env's "
+        f"default {EnvConfig().control_hz:g} Hz control with {EnvConfig().substeps} substeps of "
+        f"{1000 * EnvConfig().physics_dt:g} ms), one failure mode, one thrust capability "
+        "(per quad), "
         f"{episodes} seeded episodes of the `engine_out` task with the failure-aware "
         "`GeometricController`: a random quad fails at a random time in (1, 2.5) s of a 6 s "
         "episode, from small start perturbations (0.25 x hover's reset ranges: the cell "
@@ -292,7 +323,37 @@ def report(rows, und, episodes, elapsed) -> str:
         "These cells are statically feasible with a 23% and a 50% margin and are all lost "
         "(survivors' links go slack, or quads collide with the looping one's neighbours): the "
         "transient, not the static load, decides. A real failed quad on a cable would drop "
-        "and hang, which the damped default models.",
+        "and hang, which the damped default is meant to model; the next table shows it does "
+        "not do so fast enough.",
+        "",
+        "## Longer episodes: the damped dead weight falls later, and then the hover is lost",
+        "",
+        "The map's 6 s episode leaves 3.5-5 s after the failure. In that time the damped dead "
+        "quad (`dead_link_damping = 15` 1/s) has not finished falling from the top of its "
+        "link, which the rigid link holds up in compression while the survivors carry the "
+        "rest. The same dead_weight cells in longer episodes (same seeds and failure window):",
+        "",
+        "| n | level | thrust (N) | " + " | ".join(f"survived, {s:.0f} s" for s in
+                                                   LONGER_SECONDS) + " |",
+        "|---|---|---|" + "---|" * len(LONGER_SECONDS),
+    ]
+    by_cell = {}
+    for n, level, thrust, secs, sr, term in lon:
+        by_cell.setdefault((n, level, thrust), {})[secs] = (sr, term)
+    for (n, level, thrust), per in by_cell.items():
+        cells = [f"{100 * per[s][0]:.0f}% (" + ", ".join(f"{k} {v}" for k, v in
+                                                          per[s][1].items()) + ")"
+                 for s in LONGER_SECONDS]
+        lines.append(f"| {n} | {level} | {thrust:.2f} | " + " | ".join(cells) + " |")
+    lines += [
+        "",
+        "**What this means for the map.** The dead_weight rows above measure the first "
+        "seconds after the failure, not the static hover the LP certifies: once the dead "
+        "quad falls (here 5-10 s after the failure), the swing through the formation ends "
+        "most episodes of the cells the LP calls feasible too (`link_slack`, "
+        "`quad_collision`). The `release` rows do not have this transient. A dead weight "
+        "that ends hanging still (a cable, or a controller that lowers it deliberately) is "
+        "what the LP's verdict needs; neither is modelled yet.",
         "",
     ]
     return "\n".join(lines)

@@ -2,7 +2,8 @@
 
 Prints the env-steps/s of an unprofiled pass and then the profile's top entries by
 cumulative time (the reset's share is ``tasks/base.py(reset)`` over ``vector.py(step)``).
-Actions uniform in [-0.2, 0.2], as in ``bench_vs_commit.py``.
+Actions uniform in [-0.2, 0.2], at the speed protocol's timing (100 Hz, 2 substeps), as in
+``bench_vs_commit.py``.
 
     python benchmarks/profile_vecenv.py --n 6 --B 4096 --steps 100
 """
@@ -21,6 +22,7 @@ import numpy as np
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from machine import machine_info  # noqa: E402
+from protocol import SPEED_TIMING  # noqa: E402
 
 
 def main() -> None:
@@ -35,7 +37,7 @@ def main() -> None:
     print(json.dumps(machine_info()))
     rng = np.random.default_rng(0)
     acts = [rng.uniform(-0.2, 0.2, (args.B, args.n, 4)) for _ in range(8)]
-    v = SlungVecEnv(args.B, n=args.n)
+    v = SlungVecEnv(args.B, n=args.n, **SPEED_TIMING)
     v.reset(seed=0)
     for k in range(20):
         v.step(acts[k % 8])

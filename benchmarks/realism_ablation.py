@@ -9,7 +9,8 @@ switched on one family at a time, and with the full preset minus one family:
 ``--run``: a ``train.py`` run directory or an exported policy (``config.json``, ``model.zip``,
 ``vecnormalize.pkl``), evaluated on its own task and options (its own realism is replaced
 by each variant's); ``--geometric``: the geometric controller (``agents.registry``, which
-picks ``realistic_gains()`` where a model is on). The families are ``FAMILIES`` below
+picks ``realistic_gains()`` where a model is on), at the preset's own timing
+(``PRESET_TIMING``: 100 Hz, 2 substeps, where its one-step latencies are 10 ms). The families are ``FAMILIES`` below
 (every field of ``RealismConfig`` that the preset sets belongs to exactly one).
 Deterministic: the same command gives the same numbers.
 """
@@ -26,7 +27,7 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
-from slung_env.config import REALISM_PRESETS, EnvConfig, RealismConfig  # noqa: E402
+from slung_env.config import PRESET_TIMING, REALISM_PRESETS, EnvConfig, RealismConfig  # noqa: E402
 from slung_env.evaluation import EVAL_SEED, evaluate  # noqa: E402
 
 #: The preset's models by family (``RealismConfig`` field names).
@@ -80,7 +81,7 @@ def main(argv=None) -> int:
     else:
         from agents.registry import make_baseline
 
-        base = EnvConfig()
+        base = EnvConfig(**PRESET_TIMING["realistic"])
         make = lambda cfg: make_baseline("geometric", cfg)  # noqa: E731
     rows = []
     for label, cfg in variants(base).items():

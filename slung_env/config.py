@@ -146,8 +146,8 @@ class TimingConfig:
     dt = 1 / (control_hz substeps)), ``episode_seconds`` (time limit -> truncated; a whole
     number of control periods)."""
 
-    control_hz: float = 100.0
-    substeps: int = 2
+    control_hz: float = 25.0
+    substeps: int = 8
     episode_seconds: float = 10.0
 
     def __post_init__(self):
@@ -347,6 +347,13 @@ REALISM_PRESETS = {
         obs_latency=1, action_latency=1),
 }
 
+#: The timing a preset was characterised at, which a config built with ``preset=...`` starts
+#: from (``control_hz`` / ``substeps`` given beside it still rule; ``replace(preset=...)``
+#: keeps the config's own timing, the one its policy was trained at). ``realistic``: its
+#: latencies are one control step each, 10 ms at 100 Hz as on the hardware it models; at
+#: the default 25 Hz they would be 40 ms each.
+PRESET_TIMING = {"realistic": {"control_hz": 100.0, "substeps": 2}}
+
 
 @dataclass(frozen=True)
 class RealismConfig:
@@ -516,8 +523,12 @@ class EnvConfig:
                  reset=None, termination=None, reward=None, options=None, realism=None,
                  **fields):
         cls = _task_class(task)
+        preset_timing = {}
         if "preset" in fields:              # the realism group starts from the preset
-            realism = RealismConfig.from_preset(fields.pop("preset"))
+            name = fields.pop("preset")
+            realism = RealismConfig.from_preset(name)
+            if timing is None:              # ... and the timing from its PRESET_TIMING
+                preset_timing = PRESET_TIMING.get(name, {})
         groups = {"system": system, "timing": timing, "actuation": actuation, "reset": reset,
                   "termination": termination, "reward": reward, "options": options,
                   "realism": realism}
@@ -529,6 +540,8 @@ class EnvConfig:
             _require(isinstance(value, types[name]), name,
                      f"a {types[name].__name__} (task {task!r})", value)
             groups[name] = value
+        if preset_timing:
+            groups["timing"] = dataclasses.replace(groups["timing"], **preset_timing)
         if fields:
             groups = _apply_flat(groups, fields, types, task)
         object.__setattr__(self, "task", task)
@@ -767,6 +780,6 @@ def _hover_thrusts(system: SystemConfig) -> np.ndarray:
     return cached
 
 
-__all__ = ["ActuationConfig", "EnvConfig", "REALISM_PRESETS", "RealismConfig", "ResetConfig",
-           "RewardConfig",
-           "SystemConfig", "TaskOptions", "TerminationConfig", "TimingConfig"]
+__all__ = ["ActuationConfig", "EnvConfig", "PRESET_TIMING", "REALISM_PRESETS", "RealismConfig",
+           "ResetConfig", "RewardConfig", "SystemConfig", "TaskOptions", "TerminationConfig",
+           "TimingConfig"]

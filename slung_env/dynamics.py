@@ -47,7 +47,7 @@ from . import kernel
 from . import fields as _L
 from .params import SystemParams
 
-#: Default integrator step (s): the env's default physics step (100 Hz control, 2 substeps).
+#: Default integrator step (s): the env's default physics step (25 Hz control, 8 substeps).
 DEFAULT_DT = 0.005
 #: Batches at least this large run on all cores (``numba.prange``); smaller run serially.
 PARALLEL_MIN_BATCH = int(os.environ.get("SLUNG_PARALLEL_MIN_BATCH", "256"))

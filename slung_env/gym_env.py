@@ -13,7 +13,7 @@ import numpy as np
 
 from .config import EnvConfig
 from .spaces import central_action_box, state_box
-from .parallel_env import (TaskRendering, TaskRow, append_task_doc,
+from .parallel_env import (TaskRendering, TaskRow, _fps, append_task_doc,
                            check_reset_options)
 
 from .registration import ENV_ID, register_envs  # noqa: F401  (re-exported)
@@ -82,7 +82,7 @@ class SlungGymEnv(TaskRendering, gymnasium.Env):
     The exact tables are the task's (``slung_env.tasks.hover`` for the default), quoted below.
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": _fps(EnvConfig())}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | dict | None = None,
                  task: str | None = None, **config_kwargs):

@@ -248,7 +248,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
     """
 
     metadata = {"name": "slung_payload_v0", "render_modes": ["human", "rgb_array"],
-                "render_fps": 100, "is_parallelizable": True}
+                "render_fps": _fps(EnvConfig()), "is_parallelizable": True}
 
     def __init__(self, render_mode: str | None = None, config: EnvConfig | dict | None = None,
                  task: str | None = None, **config_kwargs):

@@ -17,6 +17,7 @@ from slung_env.evaluation import evaluate
 from slung_env.params import SystemParams
 from slung_env.parallel_env import parallel_env
 from slung_env.tasks import make_task
+from .timing import seconds
 
 
 def _task(**kw):
@@ -46,7 +47,8 @@ def test_failure_draws_are_seeded_and_in_the_window():
     b.reset(seeds=range(8))
     np.testing.assert_array_equal(a.failure_quad, b.failure_quad)
     np.testing.assert_array_equal(a.failure_step, b.failure_step)
-    assert np.all((a.failure_step >= 100) & (a.failure_step <= 200))
+    hz = a.config.control_hz
+    assert np.all((a.failure_step >= 1.0 * hz) & (a.failure_step <= 2.0 * hz))
     assert len(set(a.failure_quad.tolist())) > 1
 
 
@@ -135,7 +137,7 @@ def test_dead_quad_does_not_trigger_tilt_or_slack():
     ctrl.reset(t)
     fs = int(t.failure_step[0])
     low = np.inf
-    for _ in range(fs + 150):
+    for _ in range(fs + int(1.5 * t.config.control_hz)):      # 1.5 s after the failure
         t.step(ctrl.act_task(t))
         assert t.code[0] == 0, t.reason(0)
         low = min(low, t.tensions[0, 0])
@@ -249,7 +251,7 @@ def test_training_gate_checks_the_hover_without_the_failure():
     equilibrium_gate(cfg, verbose=False)
     t = make_task(cfg, 1)
     t.reset(seeds=[0])
-    assert 50 <= t.failure_step[0] <= 100
+    assert 0.5 * cfg.control_hz <= t.failure_step[0] <= 1.0 * cfg.control_hz
     t.disable_disturbances()
     t.reset(seeds=[0])
     assert t.failure_step[0] == -1
@@ -309,12 +311,13 @@ def test_sb3_vec_env_carries_the_lp_verdict_of_the_ended_episode():
     from slung_env.vector import SB3SharedVecEnv
 
     venv = SB3SharedVecEnv(2, EnvConfig(task="engine_out", n=6, max_thrust=20.0,
-                                        failure_mode="release", failure_window=(0.02, 0.03),
-                                        episode_seconds=0.05))
+                                        failure_mode="release",
+                                        failure_window=(seconds(2), seconds(3)),
+                                        episode_seconds=seconds(5)))
     venv.seed(3)
     venv.reset()
     want = [venv.task.episode_info(b)["lp"] for b in range(2)]
-    steps = venv.task.config.max_steps                # 5 at 100 Hz
+    steps = venv.task.config.max_steps                # 5
     for t in range(steps):
         venv.step_async(np.zeros((12, 4)))
         _, _, dones, infos = venv.step_wait()

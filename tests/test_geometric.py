@@ -175,6 +175,25 @@ def test_gains_validation_and_name():
     g = GeometricGains()
     with pytest.raises(Exception):
         g.kx = 3.0                                     # frozen
+    with pytest.raises(ValueError, match="control_hz must be a finite number > 0"):
+        g.for_rate(0.0)
+
+
+def test_gains_are_sized_from_the_control_rate():
+    """``None`` link and attitude gains follow the rate (zeta 0.9; 3.5 and 12.5 rad/s at
+    25 Hz, 5 and 20 rad/s from 40 Hz on, linear in between); a number given is kept at any
+    rate; the controller sizes them from its task's rate."""
+    hi = GeometricGains().for_rate(100.0)
+    assert (hi.kq, hi.kw, hi.kR, hi.kW) == (25.0, 9.0, 400.0, 36.0)    # bitwise: old runs
+    assert GeometricGains().for_rate(40.0) == hi
+    lo = GeometricGains().for_rate(25.0)
+    assert (lo.kq, lo.kw, lo.kR, lo.kW) == pytest.approx((12.25, 6.3, 156.25, 22.5))
+    mid = GeometricGains().for_rate(32.5)
+    assert (mid.kq, mid.kR) == pytest.approx((4.25 ** 2, 16.25 ** 2))
+    mine = GeometricGains(kR=200.0).for_rate(25.0)
+    assert mine.kR == 200.0 and mine.kW == pytest.approx(22.5)
+    assert GeometricController(EnvConfig()).gains == lo
+    assert GeometricController(EnvConfig(control_hz=100.0, substeps=2)).gains == hi
 
 
 @pytest.mark.parametrize("n", [2, 3, 4, 6])
@@ -315,8 +334,9 @@ def test_tracks_a_slowly_moving_trajectory():
         assert not terminated[0]
         err.append(np.linalg.norm(task.S[0, :3] - traj(task.t[0] / cfg.control_hz)[0]))
     err = np.array(err)
-    assert err[400:].max() < 0.03
-    assert err[-100:].max() < 0.005
+    hz = int(cfg.control_hz)
+    assert err[4 * hz:].max() < 0.03                  # after 4 s
+    assert err[-hz:].max() < 0.005                    # over the last second
 
 
 @pytest.mark.slow
@@ -342,7 +362,7 @@ def test_acts_through_the_pettingzoo_and_gymnasium_envs(mode):
     genv.reset(seed=EVAL_SEED)
     pol_g = GeometricController(cfg)
     pol_g.reset(genv.task)
-    for _ in range(300):
+    for _ in range(int(3 * cfg.control_hz)):
         _, _, term, trunc, _ = penv.step(pol.act_parallel(penv))
         assert not any(term.values()) and not any(trunc.values())
         _, _, gterm, gtrunc, _ = genv.step(pol_g.act_gym(genv))

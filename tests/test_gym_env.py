@@ -27,6 +27,8 @@ from slung_env.parallel_env import parallel_env
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.tasks.hover import HoverTask
 
+from .timing import seconds
+
 ROOT = Path(__file__).resolve().parents[1]
 #: Warnings the checkers may give: the spec's unbounded observation Box.
 ALLOWED = ("observation space minimum value is -infinity",
@@ -68,7 +70,7 @@ def test_registration():
     assert spec.entry_point == "slung_env.gym_env:SlungGymEnv"
     assert spec.vector_entry_point == "slung_env.vector:SlungGymVectorEnv"
     assert spec.max_episode_steps is None
-    e = gymnasium.make(ENV_ID, n=4, episode_seconds=0.05)
+    e = gymnasium.make(ENV_ID, n=4, episode_seconds=seconds(5))
     assert isinstance(e.unwrapped, SlungGymEnv) and e.unwrapped.config.n == 4
     names = []
     w = e
@@ -110,7 +112,7 @@ def test_spaces(n):
     np.testing.assert_allclose(p.action_space.low, np.tile(one, n), rtol=1e-6)
     np.testing.assert_allclose(p.action_space.high,
                                np.tile([cfg.thrust_limit, *cfg.moment_limits], n), rtol=1e-6)
-    assert e.metadata["render_fps"] == 100 and set(e.metadata["render_modes"]) == {
+    assert e.metadata["render_fps"] == 25 and set(e.metadata["render_modes"]) == {
         "human", "rgb_array"}
 
 
@@ -134,7 +136,7 @@ def test_action_errors_and_clipping():
 
 
 def test_step_before_reset_and_after_end():
-    e = SlungGymEnv(n=2, episode_seconds=0.02)
+    e = SlungGymEnv(n=2, episode_seconds=seconds(2))
     with pytest.raises(RuntimeError, match="reset"):
         e.step(np.zeros(8))
     e.reset(options={"perturb": False})
@@ -234,7 +236,7 @@ def test_physical_hover_through_make_wrappers():
             rewards.append(r)
             if term or trunc:
                 break
-        assert len(rewards) == 100 and info["reason"] == "time_limit"
+        assert len(rewards) == e.unwrapped.config.max_steps == 25 and info["reason"] == "time_limit"
         assert min(rewards) >= 1.0 - tol
 
 

@@ -28,6 +28,8 @@ from slung_env.fields import global_state_dim as state_dim
 from slung_env.fields import obs_dim
 from slung_env.tasks.hover import REASONS, HoverTask
 
+from .timing import seconds
+
 ROOT = Path(__file__).resolve().parents[1]
 UNKNOWN_OPTION = pytest.warns(UserWarning, match="unknown reset option")
 #: The only warnings PettingZoo's checkers may raise: the made-up reset option they pass,
@@ -92,8 +94,9 @@ def test_module_conventions():
     assert p.metadata["name"] == "slung_payload_v0"
     assert p.metadata["is_parallelizable"] is True
     assert set(p.metadata["render_modes"]) == {"human", "rgb_array"}
-    assert p.metadata["render_fps"] == 100
-    assert parallel_env(n=2, control_hz=50, episode_seconds=2.0).metadata["render_fps"] == 50
+    assert p.metadata["render_fps"] == 25 == SlungParallelEnv.metadata["render_fps"]
+    assert parallel_env(n=2, control_hz=50, substeps=4,
+                        episode_seconds=2.0).metadata["render_fps"] == 50
     r = raw_env(n=2)
     assert r.unwrapped.__class__ is SlungParallelEnv
     a = env(n=2)
@@ -208,7 +211,7 @@ def test_out_of_range_actions_are_clipped():
 
 
 def test_step_after_end_and_before_reset():
-    e = parallel_env(n=2, episode_seconds=0.03)
+    e = parallel_env(n=2, episode_seconds=seconds(3))
     with pytest.raises(RuntimeError, match="reset"):
         e.step({})
     e.reset(options={"perturb": False})
@@ -455,7 +458,7 @@ def test_termination_non_finite():
 
 
 def test_truncation_is_not_termination():
-    e = parallel_env(n=3, episode_seconds=0.05)
+    e = parallel_env(n=3, episode_seconds=seconds(5))
     e.reset(seed=0, options={"perturb": False})
     for k in range(5):
         obs, rew, term, trunc, infos = e.step(zero_actions(e))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from slung_env.actions import action_map_names
-from slung_env.config import REALISM_PRESETS, EnvConfig, RealismConfig
+from slung_env.config import PRESET_TIMING, REALISM_PRESETS, EnvConfig, RealismConfig
 from slung_env.tasks import make_task
 
 SEEDS = [101, 202, 303, 404]
@@ -48,6 +48,21 @@ def test_off_by_default_and_preset_roundtrip():
     assert c.replace(preset="none").realism == RealismConfig()
     with pytest.raises(ValueError, match="preset"):
         EnvConfig.make(preset="bogus")
+
+
+def test_a_preset_brings_the_timing_it_was_characterised_at():
+    """``realistic``'s one-step latencies are 10 ms at its 100 Hz (PRESET_TIMING): a
+    config built with the preset starts there; timing given beside it rules; replace()
+    keeps the config's own timing (the rate its policy was trained at)."""
+    assert PRESET_TIMING["realistic"] == {"control_hz": 100.0, "substeps": 2}
+    r = EnvConfig.make(preset="realistic")
+    assert (r.control_hz, r.substeps, r.physics_dt) == (100.0, 2, 0.005)
+    assert (EnvConfig().control_hz, EnvConfig().substeps) == (25.0, 8)
+    c = EnvConfig.make(preset="realistic", control_hz=50.0, substeps=4, episode_seconds=2.0)
+    assert (c.control_hz, c.substeps, c.episode_seconds) == (50.0, 4, 2.0)
+    d = EnvConfig(n=2).replace(preset="realistic")
+    assert d.realism.active and (d.control_hz, d.substeps) == (25.0, 8)
+    assert EnvConfig.from_dict(d.to_dict()) == d
     with pytest.raises(ValueError, match="payload_mass_range"):
         EnvConfig.make(payload_mass_range=1.5)
     with pytest.raises(ValueError, match=r"max_tilt must be a number in \(0, 1.2\]"):

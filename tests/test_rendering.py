@@ -99,9 +99,9 @@ def test_env_render_modes():
     f0 = p.render()
     assert f0.shape == (480, 480, 3) and f0.dtype == np.uint8
     np.testing.assert_array_equal(f0, render_frame(p.config, p.task.state(0)))
-    for _ in range(30):
+    for _ in range(8):                                 # 0.32 s of climbing and rolling
         p.step({a: np.array([1.0, 0.5, 0.0, 0.0]) for a in p.agents})
-    assert not np.array_equal(p.render(), f0)
+    assert p.agents and not np.array_equal(p.render(), f0)
     p.close()
     g = SlungGymEnv(render_mode="rgb_array", n=2)
     g.reset(seed=0)
@@ -115,7 +115,7 @@ def test_env_render_modes():
 
 
 def test_record_episode_gif(tmp_path):
-    e = parallel_env(n=3, control_hz=100.0)
+    e = parallel_env(n=3, control_hz=100.0, substeps=2)
     path = tmp_path / "ep.gif"
     ro = record_episode(e, ConstantThrustPolicy(), path, seconds=0.4, seed=0, width=96,
                         height=80, fps=25.0)

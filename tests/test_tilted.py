@@ -516,7 +516,7 @@ def test_constant_thrust_holds_the_tilted_hover_in_the_env():
         task.reset(perturb=False)
         S0 = task.S.copy()
         pol = ConstantThrustPolicy()
-        for _ in range(1000):                          # 10 s
+        for _ in range(cfg.max_steps):                 # 10 s
             task.step(pol.act_task(task))
         assert task.code[0] == 0 and np.max(np.abs(task.S - S0)) < 1e-10
 

@@ -12,10 +12,12 @@ from torchrl.envs.utils import check_env_specs  # noqa: E402
 from slung_env.integrations.torchrl_env import SlungTorchRLEnv  # noqa: E402
 from slung_env.parallel_env import parallel_env  # noqa: E402
 
+from .timing import seconds  # noqa: E402
+
 
 @pytest.mark.parametrize("n", [2, 3])
 def test_check_env_specs_passes(n):
-    check_env_specs(SlungTorchRLEnv(3, n=n, episode_seconds=0.1), seed=0)
+    check_env_specs(SlungTorchRLEnv(3, n=n, episode_seconds=seconds(10)), seed=0)
 
 
 def test_multi_agent_keys_shapes_and_team_reward():
@@ -47,7 +49,7 @@ def test_seeded_reset_matches_the_parallel_env():
 
 
 def test_done_systems_reset_alone_in_rollouts():
-    env = SlungTorchRLEnv(2, n=3, episode_seconds=0.05)          # 5 control steps
+    env = SlungTorchRLEnv(2, n=3, episode_seconds=seconds(5))          # 5 control steps
     env.set_seed(0)
     td = env.reset()
     zero = td.clone()

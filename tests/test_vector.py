@@ -18,8 +18,10 @@ from slung_env.vector import (
     SlungVecEnv,
 )
 
+from .timing import seconds
+
 N = 3
-SHORT = {"episode_seconds": 0.5}        # 50 control steps: time limits inside a test
+SHORT = {"episode_seconds": seconds(50)}   # 50 control steps: time limits inside a test
 
 
 def _fresh_obs(cfg, seed, resets=1, field="obs"):
@@ -52,9 +54,10 @@ def _cmp_agent_info(par: dict, vec: dict, b: int, i: int):
 # ----------------------------------------------------------------------------- ParallelEnv twin
 def _actions(rng, B, T):
     """Seeded float32 actions (T, B, n, 4): systems 0 and 1 are driven to end early (one
-    quad at full thrust, the others off: a slack link after ~19 steps; full roll and pitch
-    moments: a quad tilts over after ~43), system 2 acts at random over the whole box, the
-    others fly gently to the time limit."""
+    quad at full thrust, the others off: a slack link within a few steps; full roll and
+    pitch moments: a quad tilts over), system 2 acts at random over the whole box, system 3
+    holds one quad's roll moment out of the box (clipped), the others fly gently to the
+    time limit."""
     A = (0.05 * rng.uniform(-1, 1, (T, B, N, 4))).astype(np.float32)
     A[:, 0, 0, 0] = 1.0
     A[:, 0, 1:, 0] = -1.0
@@ -66,7 +69,7 @@ def _actions(rng, B, T):
 
 def test_matches_parallel_env_system_by_system():
     pe = pytest.importorskip("slung_env.parallel_env")
-    B, T, seed = 6, 130, 2024
+    B, T, seed = 6, 160, 2024
     vec = SlungVecEnv(B, **SHORT)
     pars = [pe.parallel_env(**SHORT) for _ in range(B)]
     agents = pars[0].possible_agents
@@ -327,7 +330,7 @@ def _ppo_run(make_env, seed, steps):
 @pytest.mark.parametrize("cls", [SB3SharedVecEnv, SB3CentralVecEnv])
 def test_ppo_smoke_is_deterministic(cls):
     B = 4 if cls is SB3SharedVecEnv else 12            # 12 sub-envs either way
-    cfg = {"episode_seconds": 0.25}                     # episodes end (time limits) inside
+    cfg = {"episode_seconds": seconds(25)}                     # episodes end (time limits) inside
     p1, m1, e1 = _ppo_run(lambda: cls(B, **cfg), 123, 2500)
     p2, m2, e2 = _ppo_run(lambda: cls(B, **cfg), 123, 2500)
     assert e1 > 0 and e1 == e2                           # VecMonitor saw episodes end
@@ -346,7 +349,7 @@ def test_gym_vector_env_api_autoreset_and_seeding():
     from gymnasium.vector import AutoresetMode, VectorEnv
 
     B = 5
-    env = SlungGymVectorEnv(B, episode_seconds=0.05)    # 5 control steps
+    env = SlungGymVectorEnv(B, episode_seconds=seconds(5))    # 5 control steps
     assert isinstance(env, VectorEnv) and env.num_envs == B
     assert env.metadata["autoreset_mode"] is AutoresetMode.SAME_STEP
     assert env.single_observation_space.shape == (state_dim(N),)
@@ -366,7 +369,7 @@ def test_gym_vector_env_api_autoreset_and_seeding():
         np.testing.assert_array_equal(o1[b], _fresh_obs(env.config, 3 + b, field="global_state"))
     # the single-agent gym env starts alike
     ge = pytest.importorskip("slung_env.gym_env")
-    g = ge.SlungGymEnv(episode_seconds=0.05)
+    g = ge.SlungGymEnv(episode_seconds=seconds(5))
     g.reset(seed=3 + 2)
     env.reset(seed=3)
     env.action_space.seed(0)
@@ -401,8 +404,8 @@ def test_gym_vector_env_next_step_and_wrappers():
     from gymnasium.wrappers.vector import NormalizeObservation, RecordEpisodeStatistics
 
     B = 3
-    same = SlungGymVectorEnv(B, episode_seconds=0.03)
-    nxt = SlungGymVectorEnv(B, episode_seconds=0.03, autoreset_mode="NextStep")
+    same = SlungGymVectorEnv(B, episode_seconds=seconds(3))
+    nxt = SlungGymVectorEnv(B, episode_seconds=seconds(3), autoreset_mode="NextStep")
     assert nxt.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
     so, _ = same.reset(seed=8)
     no, _ = nxt.reset(seed=8)
@@ -417,7 +420,7 @@ def test_gym_vector_env_next_step_and_wrappers():
     np.testing.assert_array_equal(no, so)
     assert (nr == 0).all() and not nt.any() and not ntr.any()
     # Gymnasium's wrappers: statistics on SAME_STEP, observation normalisation on NEXT_STEP
-    w = RecordEpisodeStatistics(SlungGymVectorEnv(B, episode_seconds=0.03))
+    w = RecordEpisodeStatistics(SlungGymVectorEnv(B, episode_seconds=seconds(3)))
     w.reset(seed=0)
     for _ in range(3):
         *_, info = w.step(z)
@@ -439,7 +442,7 @@ def test_make_vec_vector_entry_point():
     env = gym.make_vec(env_id, num_envs=4, vectorization_mode="vector_entry_point",
                        episode_seconds=2.0)
     assert isinstance(env.unwrapped, SlungGymVectorEnv) and env.num_envs == 4
-    assert env.unwrapped.config.max_steps == 200
+    assert env.unwrapped.config.max_steps == 50
     o, _ = env.reset(seed=1)
     assert o.shape == (4, state_dim(N))
     env.close()
