@@ -41,6 +41,8 @@ MODES = ("dead_weight", "release")
 LEVELS = ("below", "near", "above")
 FACTORS = {"below": 0.85, "near": 1.05, "above": 1.3}
 SEED = 20_000
+#: The cells' timing (``EnvConfig`` keywords; ``--control-hz``): {} is the env's default.
+TIMING: dict = {}
 #: Episode lengths (s) of the longer dead_weight runs (``longer``).
 LONGER_SECONDS = (10.0, 14.0)
 
@@ -65,7 +67,7 @@ def thrusts(n: int, mode: str) -> dict:
 def run_cell(n: int, mode: str, thrust: float, episodes: int) -> dict:
     cfg = EnvConfig.make(task="engine_out", n=n, failure_mode=mode, max_thrust=thrust,
                          episode_seconds=6.0, failure_window=(1.0, 2.5),
-                         reset=EnvConfig().reset.scaled(0.25))
+                         reset=EnvConfig().reset.scaled(0.25), **TIMING)
     p = cfg.system_params
     verdicts = [failure_verdict(p.rho, p.m0, p.m, thrust, k, mode, g=p.g) for k in range(n)]
     worst = min(verdicts, key=lambda v: v.margin)
@@ -88,7 +90,7 @@ def undamped(episodes: int) -> list:
             cfg = EnvConfig.make(task="engine_out", n=n, failure_mode="dead_weight",
                                  max_thrust=f * s, episode_seconds=6.0,
                                  failure_window=(1.0, 2.5), dead_link_damping=0.0,
-                                 reset=EnvConfig().reset.scaled(0.25))
+                                 reset=EnvConfig().reset.scaled(0.25), **TIMING)
             m = evaluate(GeometricController(cfg), cfg, episodes=episodes, seed=SEED + 1000 * n)
             rows.append((n, f, f * s, m["success_rate"], m["terminations"]))
     return rows
@@ -106,7 +108,7 @@ def longer(episodes: int) -> list:
                 cfg = EnvConfig.make(task="engine_out", n=n, failure_mode="dead_weight",
                                      max_thrust=thrust, episode_seconds=secs,
                                      failure_window=(1.0, 2.5),
-                                     reset=EnvConfig().reset.scaled(0.25))
+                                     reset=EnvConfig().reset.scaled(0.25), **TIMING)
                 m = evaluate(GeometricController(cfg), cfg, episodes=episodes,
                              seed=SEED + 1000 * n)
                 rows.append((n, level, thrust, secs, m["success_rate"], m["terminations"]))
@@ -187,7 +189,14 @@ def main(argv=None) -> int:
     ap.add_argument("--episodes", type=int, default=10)
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs"))
     ap.add_argument("--n", type=int, nargs="*", default=list(NS))
+    ap.add_argument("--control-hz", type=float, default=None,
+                    help="the cells' control rate (a divisor of 200 Hz: 5 ms physics steps); "
+                         "default: the env's")
     args = ap.parse_args(argv)
+    if args.control_hz is not None:
+        if not (args.control_hz > 0 and (200 / args.control_hz).is_integer()):
+            ap.error(f"--control-hz must divide 200 (5 ms physics steps), got {args.control_hz:g}")
+        TIMING.update(control_hz=args.control_hz, substeps=int(round(200 / args.control_hz)))
     t0 = time.time()
     rows = []
     for n in args.n:
@@ -213,7 +222,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def explain(r: dict) -> str | None:
+def explain(r: dict, lon: list = ()) -> str | None:
     """One line on a cell the acceptance does not simply pass (None: nothing to explain)."""
     c = verdict_class(r)
     if c == "survive" and r["survived"] >= 0.95:
@@ -241,18 +250,25 @@ def explain(r: dict) -> str | None:
                 f"({100 * r['margin_fraction']:+.1f}%): no claim; survived "
                 f"{100 * r['survived']:.0f}%.")
     if c == "fail" and r["mode"] == "dead_weight":
+        later = {secs: sr for n, level, _, secs, sr, _ in lon
+                 if (n, level) == (r["n"], r["level"])}
+        gone = [secs for secs, sr in sorted(later.items()) if sr == 0.0]
+        after = ("in " + ", ".join(f"{secs:.0f} s episodes {100 * sr:.0f}%"
+                                   for secs, sr in sorted(later.items()))
+                 + (f": none survives by {gone[0]:.0f} s" if gone else "") if later else
+                 "not run in longer episodes")
         return (f"n = {r['n']} {r['mode']} {r['level']}: **LP infeasible, survived "
                 f"{100 * r['survived']:.0f}%** ({r['terminations']}): the dead quad still "
                 "stands on its link when the 6 s episode ends (a damped inverted pendulum "
                 "that takes seconds to fall), so the hanging dead weight the LP has no hover "
-                "for is not reached yet; in the longer episodes below the cell survives in no "
-                "episode.")
+                f"for is not reached yet; {after} (below).")
     return (f"n = {r['n']} {r['mode']} {r['level']}: LP {verdict_class(r)}, survived "
             f"{100 * r['survived']:.0f}% ({r['terminations']}): a transient the statics do not "
             "see.")
 
 
 def report(rows, und, lon, episodes, elapsed) -> str:
+    timing = EnvConfig(**TIMING)
     surv = [r for r in rows if verdict_class(r) == "survive"]
     fail = [r for r in rows if verdict_class(r) == "fail"]
     ok_s = sum(r["survived"] >= 0.95 for r in surv)
@@ -263,11 +279,14 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "![survival per cell, beside the LP verdict](engine_out_map.png)",
         "",
         "*(Written by `benchmarks/engine_out_map.py`: `PYTHONPATH=. python "
-        f"benchmarks/engine_out_map.py --episodes {episodes}`, {elapsed:.0f} s on one core.)*",
+        f"benchmarks/engine_out_map.py --episodes {episodes}"
+        + (f" --control-hz {TIMING['control_hz']:g}" if TIMING else "")
+        + f"`, {elapsed:.0f} s on one core.)*",
         "",
-        "Each cell: n quads at the paper's masses and layout (`EnvConfig(n=n)`, the env's "
-        f"default {EnvConfig().control_hz:g} Hz control with {EnvConfig().substeps} substeps of "
-        f"{1000 * EnvConfig().physics_dt:g} ms), one failure mode, one thrust capability "
+        "Each cell: n quads at the paper's masses and layout (`EnvConfig(n=n)`, "
+        f"{'the env' + chr(39) + 's default ' if not TIMING else ''}{timing.control_hz:g} Hz "
+        f"control with {timing.substeps} substeps of {1000 * timing.physics_dt:g} ms), one "
+        "failure mode, one thrust capability "
         "(per quad), "
         f"{episodes} seeded episodes of the `engine_out` task with the failure-aware "
         "`GeometricController`: a random quad fails at a random time in (1, 2.5) s of a 6 s "
@@ -294,11 +313,15 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "",
         table(rows),
         "",
+        *([] if TIMING else [
+            "The same map with the controller at 100 Hz (2 substeps of the same 5 ms; "
+            "`--control-hz 100 --out docs/engine_out_100hz`): "
+            "[engine_out_100hz/engine_out.md](engine_out_100hz/engine_out.md).", ""]),
         "## The cells that need a word",
         "",
     ]
     for r in rows:
-        e = explain(r)
+        e = explain(r, lon)
         if e:
             lines += [f"- {e}"]
     lines += [

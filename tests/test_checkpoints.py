@@ -133,15 +133,16 @@ def test_eval_with_other_seeds_does_not_overwrite_the_record(tmp_path):
 
 def test_init_from_starts_a_new_run_from_a_trained_policy(tmp_path, capsys):
     """``--init-from DIR``: a fresh run (step counter at 0) under another config starts from
-    DIR's policy weights and normalisation statistics; a run with other networks is
-    refused by name, before any training."""
+    DIR's policy weights and normalisation statistics; a run with other networks, or at
+    another control rate than DIR's, is refused by name, before any training."""
     import pickle
 
     import torch
     from stable_baselines3 import PPO
 
     src = tmp_path / "src"
-    assert main(["--total-timesteps", str(2 * 768), "--out", str(src), *TINY]) == 0
+    at_100hz = ["--set", "control_hz=100", "--set", "substeps=2"]    # the preset's timing
+    assert main(["--total-timesteps", str(2 * 768), "--out", str(src), *at_100hz, *TINY]) == 0
     dst = tmp_path / "dst"
     # one rollout at learning rate 0: the weights stay the loaded ones, the statistics go on
     assert main(["--total-timesteps", "768", "--out", str(dst), "--init-from", str(src),
@@ -167,7 +168,7 @@ def test_init_from_starts_a_new_run_from_a_trained_policy(tmp_path, capsys):
     assert vf.ret_rms.count > va.ret_rms.count
     again = tmp_path / "again"
     assert main(["--total-timesteps", "768", "--out", str(again), "--init-from", str(frz),
-                 *TINY]) == 0
+                 *at_100hz, *TINY]) == 0
     with open(again / "vecnormalize.pkl", "rb") as fh:
         assert pickle.load(fh).obs_rms.count > vf.obs_rms.count
     assert main(["--total-timesteps", "768", "--out", str(tmp_path / "nofrom"),
@@ -175,5 +176,12 @@ def test_init_from_starts_a_new_run_from_a_trained_policy(tmp_path, capsys):
     assert "--freeze-obs-norm needs --init-from" in capsys.readouterr().err
     bad = [a_ if a_ != "16,16" else "8,8" for a_ in TINY]
     assert main(["--total-timesteps", "768", "--out", str(tmp_path / "bad"), "--init-from",
-                 str(src), *bad]) == 2
+                 str(src), *at_100hz, *bad]) == 2
     assert "--init-from" in capsys.readouterr().err
+    # the 25 Hz default against DIR's 100 Hz: refused, with the flags that match it
+    assert main(["--total-timesteps", "768", "--out", str(tmp_path / "rate"), "--init-from",
+                 str(src), *TINY]) == 2
+    err = capsys.readouterr().err
+    assert "trained at 100 Hz with 2 substeps, this run is at 25 Hz with 8" in err
+    assert "--set control_hz=100 --set substeps=2" in err and not (tmp_path / "rate" /
+                                                                      "model.zip").exists()

@@ -154,11 +154,44 @@ def test_dead_quad_does_not_trigger_tilt_or_slack():
     ({"partial_fraction": 0.0}, "EnvConfig.partial_fraction"),
     ({"observe_failure": 1}, "EnvConfig.observe_failure"),
     ({"dead_link_damping": -1.0}, "EnvConfig.dead_link_damping"),
+    ({"dead_link_damping": 200.0},
+     r"EnvConfig.dead_link_damping must be in \[0, 160\] \(1/s\) for a 5 ms hold, got 200.0"),
     ({"settle_tol": 0.0}, "EnvConfig.settle_tol"),
 ])
 def test_bad_options_name_the_parameter(bad, match):
     with pytest.raises(ValueError, match=match):
         make_task(task="engine_out", **bad)
+
+
+def test_the_damping_bound_follows_the_hold():
+    """The damping force is held over a physics step (0.8 per hold at most): 25 1/s is
+    fine at 5 ms, refused where the realism pipeline holds it over a 40 ms control period,
+    and modes without a dead link do not check it."""
+    t = make_task(task="engine_out", dead_link_damping=25.0)
+    assert t.config.options.dead_link_damping == 25.0
+    with pytest.raises(ValueError, match=r"dead_link_damping must be in \[0, 20\] .*40 ms hold"):
+        make_task(task="engine_out", dead_link_damping=25.0, noise_position=0.001)
+    make_task(task="engine_out", dead_link_damping=25.0, noise_position=0.001,
+              failure_mode="release")
+
+
+def test_dead_link_damping_does_not_depend_on_the_control_rate():
+    """The joint friction is physics: re-evaluated every 5 ms substep, so a dead quad's fall
+    with the motors of the others held the same is the same at 25 Hz x 8 and 50 Hz x 4
+    (both 5 ms steps; the zero action held over 8 substeps = two 4-substep holds)."""
+    a = make_task(task="engine_out", n=4, failure_mode="dead_weight", failure_quad=1,
+                  failure_window=(0.0, 0.0), control_hz=25.0, substeps=8)
+    b = make_task(task="engine_out", n=4, failure_mode="dead_weight", failure_quad=1,
+                  failure_window=(0.0, 0.0), control_hz=50.0, substeps=4)
+    for t in (a, b):
+        t.reset(seeds=[5])
+    np.testing.assert_array_equal(a.S, b.S)
+    for _ in range(10):
+        a.step(np.zeros((1, 4, 4)))
+        b.step(np.zeros((1, 4, 4)))
+        b.step(np.zeros((1, 4, 4)))
+    assert a.failed[0] and b.failed[0]
+    np.testing.assert_allclose(a.S, b.S, rtol=0, atol=1e-12)
 
 
 # ---------------------------------------------------------------------------- the LP per mode

@@ -194,3 +194,28 @@ def test_shared_mode_filter_is_per_agent_and_evaluates(ray_head):
         assert m["episodes"] == 3 and np.isfinite(m["mean_return"])
     finally:
         algo.stop()
+
+
+def test_train_py_forwards_its_environment_flags(monkeypatch, capsys):
+    """``train.py --backend rllib`` builds every env copy with the same EnvConfig keywords
+    as an SB3 run (``--set``, ``--control-hz``, ``--preset``, ...; ``flag_overrides``);
+    ``--config`` and invalid keywords are refused before Ray is touched."""
+    from agents.training.cli import main
+    from slung_env.integrations import rllib
+
+    seen = {}
+
+    def fake_train(**kw):
+        seen.update(kw)
+        return {}
+
+    monkeypatch.setattr(rllib, "train", fake_train)
+    assert main(["--backend", "rllib", "--mode", "central", "--n-quads", "4", "--preset",
+                 "realistic", "--set", "control_hz=100", "--set", "substeps=2",
+                 "--episode-seconds", "2", "--iterations", "1", "--out", "/tmp/unused"]) == 0
+    assert seen["env_config"] == {"n": 4, "preset": "realistic", "control_hz": 100,
+                                  "substeps": 2, "episode_seconds": 2.0}
+    assert main(["--backend", "rllib", "--config", "x.json"]) == 2
+    assert "not --config" in capsys.readouterr().err
+    assert main(["--backend", "rllib", "--set", "substeps=0", "--iterations", "1"]) == 2
+    assert "EnvConfig.substeps must be an integer in [1, 1000]" in capsys.readouterr().err

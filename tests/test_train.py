@@ -103,8 +103,8 @@ def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path
     meta = json.loads(open(os.path.join(directory, "config.json")).read())
     recorded = json.loads(open(os.path.join(directory, "eval.json")).read())
     cfg = EnvConfig.from_dict(meta["env"])
-    # the evaluation perturbations are the protocol's defaults, not shrunk
-    assert cfg.reset == EnvConfig(n=cfg.n).reset
+    # the evaluation perturbations are the protocol's (its task's) defaults, not shrunk
+    assert cfg.reset == EnvConfig(task=cfg.task, n=cfg.n).reset
 
     path = tmp_path / "not_yet_made" / "eval10.json"   # --json creates its folder
     assert main(["eval", directory, "--episodes", "10", "--json", str(path)]) == 0

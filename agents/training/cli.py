@@ -171,11 +171,25 @@ def main(argv=None) -> int:
     if args.mode is None:
         args.mode = DEFAULT_MODE["rllib" if args.backend == "rllib" else "sb3"]
     if args.backend == "rllib":
+        from slung_env.config import EnvConfig
         from slung_env.integrations import MissingExtraError
         from slung_env.integrations.rllib import main_from_args
 
+        from .config_io import flag_overrides
+        from .gate import GateError
+
         if args.mode not in ("shared", "central"):
             print("--backend rllib trains --mode shared or central", file=sys.stderr)
+            return 2
+        if args.config:
+            print("--backend rllib takes the environment from flags (--set FIELD=VALUE, "
+                  "--control-hz, --preset, ...), not --config", file=sys.stderr)
+            return 2
+        try:
+            args.env_overrides = flag_overrides(args)
+            EnvConfig.make(**{"n": 3, **args.env_overrides}).check()
+        except (GateError, ValueError, TypeError) as exc:
+            print(f"invalid configuration: {exc}", file=sys.stderr)
             return 2
         try:
             return main_from_args(args)

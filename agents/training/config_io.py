@@ -30,9 +30,10 @@ def load_config_file(path: str) -> dict:
     return d
 
 
-def build_config(args) -> EnvConfig:
-    """The evaluation EnvConfig of a training run (full perturbations), validated."""
-    base = load_config_file(args.config) if args.config else {}
+def flag_overrides(args) -> dict:
+    """The EnvConfig keywords the CLI flags give (``--task``, ``--n-quads``,
+    ``--control-hz``, ``--episode-seconds``, ``--preset``, ``--action-mode``, every
+    ``--set FIELD=VALUE``), flat, as ``EnvConfig.make`` takes them."""
     over = {}
     if getattr(args, "task", None) is not None:
         over["task"] = args.task
@@ -50,6 +51,13 @@ def build_config(args) -> EnvConfig:
             raise GateError(f"--set expects FIELD=VALUE, got {item!r}")
         k, v = item.split("=", 1)
         over[k.strip()] = _parse_value(v)
+    return over
+
+
+def build_config(args) -> EnvConfig:
+    """The evaluation EnvConfig of a training run (full perturbations), validated."""
+    base = load_config_file(args.config) if args.config else {}
+    over = flag_overrides(args)
     d = dict(base)
     d.update(over)
     if d.get("params") is not None and "n" not in over and "n" not in base:

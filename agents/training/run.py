@@ -78,12 +78,35 @@ class _InterruptFlag:
         return False
 
 
-def warm_start(model, venv, directory: str) -> None:
+def _check_same_timing(directory: str, config) -> None:
+    """Raise ``ValueError`` unless ``config`` runs at DIR's recorded control rate and
+    substeps (a ``config.json`` without a timing record, or none at all, is not checked)."""
+    path = os.path.join(directory, "config.json")
+    if not os.path.exists(path):
+        return
+    with open(path) as fh:
+        env = json.load(fh).get("env", {})
+    timing = env.get("timing", env)                 # grouped form, or the old flat one
+    hz, sub = timing.get("control_hz"), timing.get("substeps")
+    if hz is None or sub is None:
+        return
+    if (float(hz), int(sub)) != (float(config.control_hz), int(config.timing.substeps)):
+        raise ValueError(
+            f"its policy was trained at {float(hz):g} Hz with {int(sub)} substeps, this run "
+            f"is at {config.control_hz:g} Hz with {config.timing.substeps}; a policy's actions "
+            f"are held for its own control period: pass --set control_hz={float(hz):g} "
+            f"--set substeps={int(sub)} to train at its rate")
+
+
+def warm_start(model, venv, directory: str, config=None) -> None:
     """Load the policy weights (``model.zip``: networks, log-std; the optimizer state where
     the file has it, else the optimizer starts fresh) and the
     observation / return normalisation statistics (``vecnormalize.pkl``) of a trained run
     or exported policy into a fresh ``model`` and its ``VecNormalize`` ``venv``. The step
-    counter starts at 0. Raises ``ValueError`` where the networks do not match."""
+    counter starts at 0. Raises ``ValueError`` where the networks do not match, or where
+    ``config`` (this run's ``EnvConfig``) has another control rate or substep count than
+    the one DIR's ``config.json`` records (a policy's actions are held for its own control
+    period)."""
     import pickle
 
     from stable_baselines3.common.running_mean_std import RunningMeanStd
@@ -91,6 +114,8 @@ def warm_start(model, venv, directory: str) -> None:
     for f in ("model.zip", "vecnormalize.pkl"):
         if not os.path.exists(os.path.join(directory, f)):
             raise OSError(f"no {f} in {directory}")
+    if config is not None:
+        _check_same_timing(directory, config)
     with open(os.path.join(directory, "vecnormalize.pkl"), "rb") as fh:
         src = pickle.load(fh)
     if src.obs_rms.mean.shape != venv.obs_rms.mean.shape:
@@ -204,7 +229,7 @@ def train(args) -> int:
                     tensorboard_log=tb_dir, seed=args.seed, device=args.device, verbose=0)
         if getattr(args, "init_from", None):
             try:
-                warm_start(model, venv, args.init_from)
+                warm_start(model, venv, args.init_from, train_config)
             except (OSError, ValueError, RuntimeError) as exc:
                 print(f"\nREFUSING TO TRAIN: --init-from {args.init_from}: {exc}", file=sys.stderr)
                 return 2

@@ -397,21 +397,25 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                    help="remote env runners (Ray actors, 1 CPU each)")
     g.add_argument("--envs-per-runner", type=int, default=None,
                    help="env copies per runner (central: systems of its vector env); "
-                        "default per mode (shared 1, central 64)")
+                        "default per mode (shared 4, central 64)")
     g.add_argument("--rollout-fragment-length", type=int, default=None,
-                   help="env steps per copy per iteration; default per mode (500, 128)")
+                   help="env steps per copy per iteration; default per mode (250, 128)")
     g.add_argument("--iterations", type=int, default=0, help="PPO iterations (0: until --max-minutes)")
     g.add_argument("--rllib-eval-episodes", type=int, default=100,
                    help="evaluation-protocol episodes at the end (0: none)")
 
 
 def main_from_args(a) -> int:
+    """Train from parsed flags. ``a.env_overrides`` (``train.py --backend rllib`` sets it
+    from its environment flags: ``--control-hz``, ``--preset``, ``--action-mode``,
+    ``--set``, ...) are EnvConfig keywords every env copy is built with."""
     mode = getattr(a, "mode", None) or "shared"
     env_config = {"n": a.n_quads or 3}
     if getattr(a, "task", None):
         env_config["task"] = a.task
     if getattr(a, "episode_seconds", None):
         env_config["episode_seconds"] = a.episode_seconds
+    env_config.update(getattr(a, "env_overrides", None) or {})
     minutes = a.max_minutes if a.max_minutes and not a.iterations else 0.0
     out = a.out or os.path.join("runs", f"rllib_{mode}_n{env_config['n']}")
     over = {k: v for k, v in (("num_envs_per_env_runner", a.envs_per_runner),

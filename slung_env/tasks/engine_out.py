@@ -33,7 +33,8 @@ Options (flat keywords, e.g. ``parallel_env(task="engine_out", n=6, max_thrust=2
 failure_mode="release")``): ``failure_mode`` (above, default ``"dead_weight"``),
 ``failure_quad`` (None or an index in [0, n)), ``failure_window`` (s, ``(t_min, t_max)``
 with 0 <= t_min <= t_max, default (2, 4)), ``partial_fraction`` (in (0, 1), default 0.5),
-``observe_failure`` (default True), ``dead_link_damping`` (1/s, default 15; see below),
+``observe_failure`` (default True), ``dead_link_damping`` (1/s, default 15, at most
+0.8 / physics_dt: ``MAX_DAMPING_PER_STEP``; see below),
 ``settle_tol`` (m, default 0.3) and ``settle_window``
 (s, default 2) of the success test.
 
@@ -85,11 +86,16 @@ import numpy as np
 from numba import njit
 
 from .. import kernel as K
+from ..dynamics import advance
 from ..config import TaskOptions
 from .hover import HoverTask, _JIT, terminate_rows
 from .. import fields as F
 
 FAILURE_MODES = ("dead_weight", "release", "partial")
+#: The largest ``dead_link_damping`` x physics step the held damping force stays stable at
+#: (held over a 40 ms control period, 0.8 settled and 1.0 and 1.2 blew up; the default
+#: 15 1/s is 0.075 of a 5 ms step).
+MAX_DAMPING_PER_STEP = 0.8
 
 
 @dataclass(frozen=True)
@@ -197,6 +203,15 @@ class EngineOutTask(HoverTask):
         if o.failure_quad is not None and o.failure_quad >= n:
             raise ValueError(f"EnvConfig.failure_quad must be None or a quad index in "
                              f"[0, {n - 1}], got {o.failure_quad!r}")
+        hold = config.control_dt if config.realism.active else config.physics_dt
+        c_max = MAX_DAMPING_PER_STEP / hold
+        if o.failure_mode == "dead_weight" and o.dead_link_damping > c_max:
+            raise ValueError(
+                f"EnvConfig.dead_link_damping must be in [0, {c_max:g}] (1/s) for a "
+                f"{1000 * hold:g} ms hold, got {o.dead_link_damping!r}: the damping force is "
+                f"held over each physics step (each control period with the realism models "
+                f"on), and beyond {MAX_DAMPING_PER_STEP:g} per hold it overshoots and the "
+                "swing grows without bound")
         self.failure_mode = o.failure_mode
         self.partial_fraction = float(o.partial_fraction)
         #: (B, n) 1.0 healthy, 0.0 dead/released, partial_fraction partial (from the failure on)
@@ -232,38 +247,56 @@ class EngineOutTask(HoverTask):
         due = np.flatnonzero(~self.failed & (self.t == self.failure_step))
         if due.size:
             self._fail(due)
-        if self.failure_mode == "dead_weight" and self.config.options.dead_link_damping > 0:
+
+    def _physics_job(self) -> tuple:
+        """With a damped dead link somewhere, the joint friction is re-evaluated at every
+        physics substep (it is physics, not a control input, so it must not depend on the
+        control rate): the first ``substeps - 1`` substeps run here, the last one in the
+        step's compiled pass with its measurement. With the realism pipeline on, the force
+        is held over the control period (its pass owns the substeps). Otherwise the plain
+        job."""
+        if self.failure_mode != "dead_weight" or self.config.options.dead_link_damping <= 0:
+            return super()._physics_job()
+        if not self.failed.any():
+            if self.wrench is not None:
+                self.wrench[:] = 0.0
+            return super()._physics_job()
+        if self.realism is not None:        # its pipeline owns the substeps: held per period
             self._damp_dead_links()
+            return super()._physics_job()
+        for _ in range(self._substeps - 1):
+            self._damp_dead_links()
+            advance(self.S, self.inputs, self.P, self._dt, 1, self.wrench, self.attached)
+        self._damp_dead_links()
+        return (K.step_measure, (self.S, self.inputs, self.P, self._dt, 1, self.wrench,
+                                 self.attached, self.code, self.tensions, self.quad_pos,
+                                 self.quad_vel))
 
     def _damp_dead_links(self):
         """Joint friction at a dead quad's link: the force ``-m_k c (v_k - v_att)`` on the
         dead quad (its velocity relative to its attachment point, ``-l_k omega_k x q_k``)
         and the opposite force on the payload at ``rho_k`` (internal: momentum kept), held
-        over the step. Zero for every other quad."""
-        rows = np.flatnonzero(self.failed)
-        if self.wrench is None:
-            if not rows.size:
-                return
-            self.enable_wrench()
-        W = self.wrench
+        over one physics substep. Zero for every other quad."""
+        W = self.enable_wrench()
         W[:] = 0.0
+        rows = np.flatnonzero(self.failed)
         if not rows.size:
             return
         c = float(self.config.options.dead_link_damping)
         p = self.params
+        k = self.failure_quad[rows].astype(np.int64)
+        o = F.PAYLOAD_DIM + F.QUAD_DIM * k                          # (r,) quad offsets
+        q = self.S[rows[:, None], o[:, None] + K.Q + np.arange(3)]
+        w = self.S[rows[:, None], o[:, None] + K.W + np.arange(3)]
+        vrel = -np.asarray(p.l)[k, None] * np.cross(w, q)
+        f = -np.asarray(p.m)[k, None] * c * vrel                    # on the dead quad
+        e = F.WRENCH_PAYLOAD_DIM + F.WRENCH_QUAD_DIM * k
+        W[rows[:, None], e[:, None] + K.EF + np.arange(3)] = f
         R0o = F.PAYLOAD_FIELDS["R0"][0]
-        for b in rows:
-            k = int(self.failure_quad[b])
-            o = F.PAYLOAD_DIM + F.QUAD_DIM * k
-            q = self.S[b, o + K.Q:o + K.Q + 3]
-            w = self.S[b, o + K.W:o + K.W + 3]
-            vrel = -p.l[k] * np.cross(w, q)
-            f = -p.m[k] * c * vrel                                  # on the dead quad
-            e = F.WRENCH_PAYLOAD_DIM + F.WRENCH_QUAD_DIM * k
-            W[b, e + K.EF:e + K.EF + 3] = f
-            R0 = self.S[b, R0o:R0o + 9].reshape(3, 3)
-            W[b, K.EF0:K.EF0 + 3] = -f
-            W[b, K.EM0:K.EM0 + 3] = np.cross(p.rho[k], R0.T @ (-f))
+        R0 = self.S[rows, R0o:R0o + 9].reshape(-1, 3, 3)
+        W[rows, K.EF0:K.EF0 + 3] = -f
+        W[rows, K.EM0:K.EM0 + 3] = np.cross(np.asarray(p.rho)[k],
+                                            np.einsum("rji,rj->ri", R0, -f))
 
     def _fail(self, due):
         mode = self.failure_mode
