@@ -16,7 +16,7 @@ from slung_env.evaluation import EVAL_SEED
 
 from . import checkpoints
 from .callbacks import CheckpointSaver
-from .config_io import build_config, scaled_perturbations, write_json
+from .config_io import build_config, load_config_file, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
 from .gate import GateError, equilibrium_gate
 from .hyperparams import hyperparams
@@ -84,8 +84,7 @@ def _check_same_timing(directory: str, config) -> None:
     path = os.path.join(directory, "config.json")
     if not os.path.exists(path):
         return
-    with open(path) as fh:
-        env = json.load(fh).get("env", {})
+    env = load_config_file(path)
     timing = env.get("timing", env)                 # grouped form, or the old flat one
     hz, sub = timing.get("control_hz"), timing.get("substeps")
     if hz is None or sub is None:
@@ -230,7 +229,7 @@ def train(args) -> int:
         if getattr(args, "init_from", None):
             try:
                 warm_start(model, venv, args.init_from, train_config)
-            except (OSError, ValueError, RuntimeError) as exc:
+            except (OSError, ValueError, RuntimeError, GateError) as exc:
                 print(f"\nREFUSING TO TRAIN: --init-from {args.init_from}: {exc}", file=sys.stderr)
                 return 2
             print(f"initialised from {args.init_from} (weights and normalisation statistics)")

@@ -467,14 +467,17 @@ class Task:
 
             self.realism = Realism(self)
 
-    def _physics_job(self) -> tuple:
+    def _physics_job(self, substeps: int | None = None) -> tuple:
         """The first job of a step's pass: advance every system one control period
         (``kernel.step_measure``, or the realism pipeline's ``physics_job`` where it is
-        on), then measure it. Built before ``t`` counts the step."""
+        on), then measure it. Built before ``t`` counts the step. ``substeps``: advance
+        that many physics steps instead (a task that ran the others itself; plain path
+        only)."""
         if self.realism is not None:
             return self.realism.physics_job(self.code, self.tensions, self.quad_pos,
                                             self.quad_vel)
-        return (K.step_measure, (self.S, self.inputs, self.P, self._dt, self._substeps,
+        return (K.step_measure, (self.S, self.inputs, self.P, self._dt,
+                                 self._substeps if substeps is None else int(substeps),
                                  self.wrench, self.attached, self.code, self.tensions,
                                  self.quad_pos, self.quad_vel))
 

@@ -268,9 +268,7 @@ class EngineOutTask(HoverTask):
             self._damp_dead_links()
             advance(self.S, self.inputs, self.P, self._dt, 1, self.wrench, self.attached)
         self._damp_dead_links()
-        return (K.step_measure, (self.S, self.inputs, self.P, self._dt, 1, self.wrench,
-                                 self.attached, self.code, self.tensions, self.quad_pos,
-                                 self.quad_vel))
+        return super()._physics_job(substeps=1)
 
     def _damp_dead_links(self):
         """Joint friction at a dead quad's link: the force ``-m_k c (v_k - v_att)`` on the
