@@ -192,18 +192,23 @@ SNAP_V = 2.1875
 SNAP_A = float(np.max(np.abs(_snap(np.linspace(0, 1, 100001))[2])))
 
 
-def spline_reference(pts, times, t, yaw_amp):
-    """(x, v, a, psi, dpsi) of the rest-to-rest minimum-snap spline at times t (held at
-    the last waypoint after its end)."""
+def spline_reference(pts, times, last, t, yaw_amp):
+    """(x, v, a, psi, dpsi), each (r, m[, 3]), of r rest-to-rest minimum-snap splines at
+    times t (r, m) (s; held at the last waypoint after its end). Spline b has waypoints
+    ``pts[b, :last[b] + 1]`` (r, M, 3) at ``times[b, :last[b] + 1]`` (r, M); the rest of
+    each row is padding (times +inf)."""
     t = np.asarray(t, dtype=np.float64)
-    j = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
-    T = times[j + 1] - times[j]
-    s = np.clip((t - times[j]) / T, 0.0, 1.0)
-    d = pts[j + 1] - pts[j]
+    # the segment: the last waypoint time <= t (padding is +inf), within the valid ones
+    j = np.clip((times[:, None, :] <= t[..., None]).sum(-1) - 1, 0, (last - 1)[:, None])
+    tj, tj1 = np.take_along_axis(times, j, 1), np.take_along_axis(times, j + 1, 1)
+    pj = np.take_along_axis(pts, j[..., None], 1)
+    T = tj1 - tj
+    s = np.clip((t - tj) / T, 0.0, 1.0)
+    d = np.take_along_axis(pts, j[..., None] + 1, 1) - pj
     h, dh, ddh = _snap(s)
     dh, ddh = dh / T, ddh / T ** 2
-    inside = (t >= times[0]) & (t < times[-1])
-    x = pts[j] + d * h[..., None]
+    inside = (t >= times[:, :1]) & (t < np.take_along_axis(times, last[:, None], 1))
+    x = pj + d * h[..., None]
     v = d * np.where(inside, dh, 0.0)[..., None]
     a = d * np.where(inside, ddh, 0.0)[..., None]
     sign = np.where(j % 2 == 0, 1.0, -1.0)
@@ -321,7 +326,11 @@ class TrackTask(HoverTask):
         self.ref_yaws = np.zeros((B, 1 + Kh))
         self._centre = np.asarray(config.target, dtype=np.float64)
         self._yaw_amp = math.radians(o.reference_yaw_deg)
-        self._splines = [None] * B
+        # the random references' waypoints, padded (``spline_reference``): (B, M, 3)
+        # points, (B, M) times (+inf past each row's last, index _spl_last)
+        self._spl_pts = np.zeros((B, 2, 3))
+        self._spl_times = np.full((B, 2), np.inf)
+        self._spl_last = np.ones(B, dtype=np.int64)
         self._ref_t = np.zeros(B)
 
     def _layout(self):
@@ -350,9 +359,12 @@ class TrackTask(HoverTask):
                                                 o.reference_speed, o.reference_ramp,
                                                 self._yaw_amp)
             return self._centre + x, v, a, p, dp
-        out = [spline_reference(*self._splines[b], t[j], self._yaw_amp)
-               for j, b in enumerate(b_idx)]
-        x, v, a, p, dp = (np.stack([r[k] for r in out]) for k in range(5))
+        flat = t.ndim == 1
+        x, v, a, p, dp = spline_reference(self._spl_pts[b_idx], self._spl_times[b_idx],
+                                          self._spl_last[b_idx], t[:, None] if flat else t,
+                                          self._yaw_amp)
+        if flat:
+            x, v, a, p, dp = x[:, 0], v[:, 0], a[:, 0], p[:, 0], dp[:, 0]
         return self._centre + x, v, a, p, dp
 
     def _set_reference(self, idx, t):
@@ -368,15 +380,27 @@ class TrackTask(HoverTask):
         self.ref_future[idx] = x[:, 1:]
         self.ref_yaws[idx] = p
 
+    def _store_spline(self, b, pts, times):
+        """Row b's waypoints into the padded arrays (widened where a row needs more)."""
+        m = len(times)
+        if m > self._spl_times.shape[1]:
+            grow = m - self._spl_times.shape[1]
+            self._spl_pts = np.pad(self._spl_pts, ((0, 0), (0, grow), (0, 0)))
+            self._spl_times = np.pad(self._spl_times, ((0, 0), (0, grow)),
+                                     constant_values=np.inf)
+        self._spl_pts[b, :m], self._spl_pts[b, m:] = pts, pts[-1]
+        self._spl_times[b, :m], self._spl_times[b, m:] = times, np.inf
+        self._spl_last[b] = m - 1
+
     def sample_systems(self, idx):
         super().sample_systems(idx)
         o = self.config.options
         if o.reference == "random":
             span = self.config.timing.episode_seconds + o.reference_spacing * self._horizon + 1
             for b in idx:
-                self._splines[b] = random_waypoints(self.rngs[b], o.reference_size,
-                                                    o.reference_speed, span,
-                                                    o.reference_max_accel)
+                self._store_spline(b, *random_waypoints(self.rngs[b], o.reference_size,
+                                                        o.reference_speed, span,
+                                                        o.reference_max_accel))
         self._set_reference(np.asarray(idx), np.zeros(len(idx)))
 
     def before_physics(self):
