@@ -171,11 +171,10 @@ def main(argv=None) -> int:
     if args.mode is None:
         args.mode = DEFAULT_MODE["rllib" if args.backend == "rllib" else "sb3"]
     if args.backend == "rllib":
-        from slung_env.config import EnvConfig
         from slung_env.integrations import MissingExtraError
         from slung_env.integrations.rllib import main_from_args
 
-        from .config_io import flag_overrides
+        from .config_io import build_config, flag_overrides
         from .gate import GateError
 
         if args.mode not in ("shared", "central"):
@@ -186,11 +185,11 @@ def main(argv=None) -> int:
                   "--control-hz, --preset, ...), not --config", file=sys.stderr)
             return 2
         try:
-            args.env_overrides = flag_overrides(args)
-            EnvConfig.make(**{"n": 3, **args.env_overrides}).check()
-        except (GateError, ValueError, TypeError) as exc:
-            print(f"invalid configuration: {exc}", file=sys.stderr)
+            build_config(args)              # the SB3 route's validation of the same flags
+        except GateError as exc:
+            print(exc, file=sys.stderr)
             return 2
+        args.env_overrides = flag_overrides(args)
         try:
             return main_from_args(args)
         except MissingExtraError as exc:

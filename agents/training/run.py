@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 
+from slung_env.config import EnvConfig
 from slung_env.evaluation import EVAL_SEED
 
 from . import checkpoints
@@ -80,15 +81,16 @@ class _InterruptFlag:
 
 def _check_same_timing(directory: str, config) -> None:
     """Raise ``ValueError`` unless ``config`` runs at DIR's recorded control rate and
-    substeps (a ``config.json`` without a timing record, or none at all, is not checked)."""
+    substeps (read as ``train.py eval`` reads them: ``EnvConfig.from_dict`` of its
+    ``config.json``; a directory without one is not checked)."""
     path = os.path.join(directory, "config.json")
     if not os.path.exists(path):
         return
-    env = load_config_file(path)
-    timing = env.get("timing", env)                 # grouped form, or the old flat one
-    hz, sub = timing.get("control_hz"), timing.get("substeps")
-    if hz is None or sub is None:
-        return
+    try:
+        rec = EnvConfig.from_dict(load_config_file(path))
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"its config.json is not an EnvConfig record: {exc}") from None
+    hz, sub = rec.control_hz, rec.timing.substeps
     if (float(hz), int(sub)) != (float(config.control_hz), int(config.timing.substeps)):
         raise ValueError(
             f"its policy was trained at {float(hz):g} Hz with {int(sub)} substeps, this run "
