@@ -10,9 +10,11 @@ episodes of ``engine_out`` with the failure-aware ``GeometricController``: a ran
 fails at a random time in (1, 2.5) s of a 6 s episode, from small start perturbations
 (0.25 x hover's reset ranges, so the cell measures the failure, not the reset).
 
-A cell's "survived" is the task's success: no termination and the payload within 0.3 m of
-the target over the last 2 s (a static hover exists and was reached). "no term" is the
-weaker rate of episodes without any termination.
+A cell's "survived" is the task's success: no termination, and over the last 2 s the
+payload within 0.3 m of the target and 10 degrees of level (the level hover the LP
+certifies was reached). "no term" is the weaker rate of episodes without any termination;
+"max tilt" the largest payload tilt in the last 2 s of the episodes that held the position
+(no termination, within 0.3 m), tilt aside.
 
     PYTHONPATH=. python benchmarks/engine_out_map.py [--episodes 10] [--out docs]
 
@@ -77,7 +79,8 @@ def run_cell(n: int, mode: str, thrust: float, episodes: int) -> dict:
             "tension_margin": min(v.tension_margin for v in verdicts),
             "degenerate": any(v.degenerate for v in verdicts),
             "survived": m["success_rate"], "no_termination": m["survival_rate"],
-            "terminations": m["terminations"], "final_err": m["mean_final_position_error"]}
+            "terminations": m["terminations"], "final_err": m["mean_final_position_error"],
+            "held": m["held_rate"], "max_tilt": m["max_settled_tilt_deg"]}
 
 
 def undamped(episodes: int) -> list:
@@ -142,16 +145,18 @@ def _mark(r: dict) -> str:
 
 def table(rows: list) -> str:
     head = ("| n | mode | level | thrust (N) | LP s* (N) | LP verdict | margin | tension margin "
-            "(N) | survived | no term | terminations | agrees |")
-    out = [head, "|" + "---|" * 12]
+            "(N) | survived | no term | max tilt | terminations | agrees |")
+    out = [head, "|" + "---|" * 13]
     for r in rows:
         req = "never" if math.isinf(r["required"]) else f"{r['required']:.2f}"
         mar = "-" if math.isinf(r["margin_fraction"]) else f"{100 * r['margin_fraction']:+.0f}%"
         ten = "-" if math.isinf(r["tension_margin"]) else f"{r['tension_margin']:.2f}"
         term = ", ".join(f"{k} {v}" for k, v in r["terminations"].items())
+        tilt = "-" if not np.isfinite(r["max_tilt"]) else f"{r['max_tilt']:.1f}°"
         out.append(f"| {r['n']} | {r['mode']} | {r['level']} | {r['thrust']:.2f} | {req} | "
                    f"{'feasible' if r['lp_feasible'] else 'infeasible'} | {mar} | {ten} | "
-                   f"{100 * r['survived']:.0f}% | {100 * r['no_termination']:.0f}% | {term} | "
+                   f"{100 * r['survived']:.0f}% | {100 * r['no_termination']:.0f}% | {tilt} | "
+                   f"{term} | "
                    f"{_mark(r)} |")
     return "\n".join(out)
 
@@ -227,7 +232,19 @@ def explain(r: dict, lon: list = ()) -> str | None:
     c = verdict_class(r)
     if c == "survive" and r["survived"] >= 0.95:
         return None
+    tilted = (f"; {100 * r['held']:.0f}% held the position (no termination, within 0.3 m), "
+              f"{100 * (r['held'] - r['survived']):.0f}% only further than 10° off level (up to "
+              f"{r['max_tilt']:.1f}°): not the level hover the LP certifies"
+              if r["held"] > r["survived"] else "")
     if c == "fail" and r["survived"] == 0.0:
+        if r["held"] > 0:
+            return (f"n = {r['n']} {r['mode']} {r['level']}: infeasible, and no episode "
+                    f"reached a level hover, as the LP says{tilted}. With the payload tilted, "
+                    "the surviving cables' lines of action move, and a load the level statics "
+                    "rule out can be carried for a while"
+                    + (" (here while the dead quad still stands on its link, a damped inverted "
+                       "pendulum that takes seconds to fall)" if r["mode"] == "dead_weight"
+                       else "") + ".")
         if r["no_termination"] > 0:
             return (f"n = {r['n']} {r['mode']} {r['level']}: infeasible and never settled, as "
                     f"the LP says; {100 * r['no_termination']:.0f}% of the episodes were not "
@@ -244,11 +261,11 @@ def explain(r: dict, lon: list = ()) -> str | None:
                    "tension at all" if r["n"] == 4 else "")
                 + ". The hover sits on the slack boundary, and any transient slackens that "
                 "link (``link_slack``; a cable cannot push). The LP reports it "
-                "(`FailureVerdict.degenerate`): no survival claim.")
+                f"(`FailureVerdict.degenerate`): no survival claim{tilted}.")
     if c == "margin<10%":
         return (f"n = {r['n']} {r['mode']} {r['level']}: feasible with a margin under 10% "
                 f"({100 * r['margin_fraction']:+.1f}%): no claim; survived "
-                f"{100 * r['survived']:.0f}%.")
+                f"{100 * r['survived']:.0f}%{tilted}.")
     if c == "fail" and r["mode"] == "dead_weight":
         later = {secs: sr for n, level, _, secs, sr, _ in lon
                  if (n, level) == (r["n"], r["level"])}
@@ -300,9 +317,14 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "the largest minimum working-link tension of a static hover at that thrust (how far "
         "the best hover keeps every cable from going slack); 0 = `degenerate`.",
         "",
-        "**survived** = the task's success: no termination, and the payload within 0.3 m of "
-        "the target over the last 2 s (a static hover exists and was reached). **no term** "
-        "= the weaker rate of episodes with no termination at all. `dead_weight` runs at the "
+        "**survived** = the task's success: no termination, and over the last 2 s the "
+        "payload within 0.3 m of the target and within 10° of level (`settle_tol`, "
+        "`settle_tilt_deg`: the level static hover the LP certifies was reached). **no "
+        "term** = the weaker rate of episodes with no termination at all. **max tilt** = the "
+        "largest payload tilt in the last 2 s of the episodes that held the position (no "
+        "termination, within 0.3 m), tilt aside: the feasible cells hover within a few "
+        "degrees of level, where the episodes that hold an infeasible dead weight do so far "
+        "off level. `dead_weight` runs at the "
         "task's default `dead_link_damping = 15` 1/s (joint friction at the dead link; see "
         "`slung_env/tasks/engine_out.py`); the undamped case is below.",
         "",
@@ -372,9 +394,13 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "",
         "**What this means for the map.** The dead_weight rows above measure the first "
         "seconds after the failure, not the static hover the LP certifies: once the dead "
-        "quad falls (here 5-10 s after the failure), the swing through the formation ends "
-        "most episodes of the cells the LP calls feasible too (`link_slack`, "
-        "`quad_collision`). The `release` rows do not have this transient. A dead weight "
+        "quad falls (here 5-10 s after the failure), the fall ends most episodes of the "
+        "cells the LP calls feasible too. In a traced n = 6 episode at 1.3 s* the payload "
+        "tilted with the leaning quad (20° off level by 35° of lean, with the survivor "
+        "opposite the dead quad at the allocation's minimum lift) until that survivor's link "
+        "went slack; other episodes end by `payload_tilt` or, after the swing, "
+        "`quad_collision`. Stiffer payload-attitude gains (kR0 8 and 16 instead of 4) lost "
+        "the same cells at 14 s. The `release` rows do not have this transient. A dead weight "
         "that ends hanging still (a cable, or a controller that lowers it deliberately) is "
         "what the LP's verdict needs; neither is modelled yet.",
         "",

@@ -55,6 +55,7 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     yaw = quad_yaw_deviation_deg(st.R, _target_yaw(task))
     task_metrics = getattr(task, "evaluation_metrics", None)
     err_hist = np.full((T, B), np.nan) if task_metrics is not None else None
+    tilt_hist = np.full((T, B), np.nan) if task_metrics is not None else None
     for t in range(T):
         terminated, _ = task.step(policy.act_task(task))
         ret[alive] += task.reward[alive]
@@ -69,6 +70,7 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
             yaw[upd] = quad_yaw_deviation_deg(st.R[upd], _target_yaw(task)[upd])
         if err_hist is not None:
             err_hist[t, alive] = pos_err[alive]
+            tilt_hist[t, alive] = tilt[alive]
         if t >= T - last:
             in_window_ok &= ~alive | ((pos_err < position_tol) & (tilt < tilt_tol_deg))
         ended = alive & terminated
@@ -77,7 +79,8 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     success = (reason == 0) & in_window_ok
     extra = {}
     if task_metrics is not None:
-        success, extra = _task_metrics(task_metrics, success, reason, err_hist, steps)
+        success, extra = _task_metrics(task_metrics, success, reason, err_hist, tilt_hist,
+                                       steps)
     counts = Counter(task.REASONS[r] if r else "time_limit" for r in reason)
     return {
         "task": config.task,
@@ -115,13 +118,14 @@ def _target_yaw(task) -> np.ndarray:
     return np.zeros(task.B) if psi is None else np.asarray(psi, dtype=np.float64)
 
 
-def _task_metrics(hook, success, reason, err_hist, steps):
+def _task_metrics(hook, success, reason, err_hist, tilt_hist, steps):
     """A task's own success test and metrics: its optional ``evaluation_metrics(success,
-    reason, position_error, alive_steps)`` returns ``(success (B,), {name: value})``, with
-    ``position_error`` (T, B) the payload's error from ``task.target`` per step (NaN after
-    an episode ended). ``engine_out`` and ``track`` define one."""
+    reason, position_error, payload_tilt_deg, alive_steps)`` returns ``(success (B,), {name:
+    value})``, with ``position_error`` (T, B) the payload's error from ``task.target`` (m)
+    and ``payload_tilt_deg`` (T, B) the angle of ``R0 e3`` from ``e3`` (degrees) per step
+    (NaN after an episode ended). ``engine_out`` and ``track`` define one."""
     ok, extra = hook(success=success, reason=reason, position_error=err_hist,
-                     alive_steps=steps)
+                     payload_tilt_deg=tilt_hist, alive_steps=steps)
     return np.asarray(ok, dtype=bool), dict(extra)
 
 
@@ -143,6 +147,7 @@ def format_table(results: dict) -> str:
 TASK_METRICS = (("rms_position_error", "RMS pos err (m)", ".3f"),
                 ("max_position_error", "max pos err (m)", ".3f"),
                 ("survival_rate", "no termination", ".0%"),
+                ("held_rate", "held (any tilt)", ".0%"),
                 ("lp_feasible_rate", "LP feasible", ".0%"))
 
 

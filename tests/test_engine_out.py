@@ -157,6 +157,8 @@ def test_dead_quad_does_not_trigger_tilt_or_slack():
     ({"dead_link_damping": 200.0},
      r"EnvConfig.dead_link_damping must be in \[0, 160\] \(1/s\) for a 5 ms hold, got 200.0"),
     ({"settle_tol": 0.0}, "EnvConfig.settle_tol"),
+    ({"settle_tilt_deg": 0.0}, r"EnvConfig.settle_tilt_deg must be a number in \(0, 180\]"),
+    ({"settle_tilt_deg": 200.0}, r"EnvConfig.settle_tilt_deg .*got 200.0"),
 ])
 def test_bad_options_name_the_parameter(bad, match):
     with pytest.raises(ValueError, match=match):
@@ -265,6 +267,45 @@ def test_geometric_controller_survives_a_feasible_failure(mode):
     m = evaluate(GeometricController(cfg), cfg, episodes=4)
     assert m["lp_feasible_rate"] == 1.0
     assert m["survival_rate"] == 1.0 and m["success_rate"] == 1.0, m
+
+
+def test_success_needs_the_level_hover_the_lp_certifies():
+    """The success test bounds the payload's tilt over the window as well as its position
+    (the LP solves the statics of a level payload): the same episode passes at 8 degrees and
+    fails at 12 (default ``settle_tilt_deg`` 10), and passes at 12 with a 15 degree bound.
+    A NaN (ended) entry never passes."""
+    def success(tilt, **kw):
+        t = make_task(task="engine_out", episode_seconds=3.0, **kw)
+        T, last = t.config.max_steps, int(round(2.0 * t.config.control_hz))
+        err = np.full((T, 1), 0.05)
+        tl = np.zeros((T, 1))
+        tl[-last:] = tilt
+        ok, m = t.evaluation_metrics(success=np.ones(1, bool), reason=np.zeros(1, np.int64),
+                                     position_error=err, payload_tilt_deg=tl,
+                                     alive_steps=np.full(1, T))
+        return bool(ok[0]), m
+
+    assert success(8.0)[0] and not success(12.0)[0]
+    assert success(12.0, settle_tilt_deg=15.0)[0]
+    assert not success(np.nan)[0]
+    ok, m = success(12.0)
+    assert m["held_rate"] == 1.0 and m["max_settled_tilt_deg"] == pytest.approx(12.0)
+
+
+def test_an_infeasible_dead_weight_held_off_level_is_not_a_success():
+    """The engine-out map's n = 5 dead weight at twice the hover share: the LP has no hover
+    for it, and the controller holds the payload within 0.3 m in some episodes only by
+    tilting it far off level; the tilt bound counts none of them."""
+    hover = float(np.max(EnvConfig.make(n=5).hover_thrusts))
+    cfg = EnvConfig.make(task="engine_out", n=5, failure_mode="dead_weight",
+                         max_thrust=2.0 * hover, episode_seconds=6.0,
+                         failure_window=(1.0, 2.5), reset=EnvConfig().reset.scaled(0.25))
+    p = cfg.system_params
+    assert not any(failure_verdict(p.rho, p.m0, p.m, 100.0, k, "dead_weight", g=p.g).feasible
+                   for k in range(5))                       # no thrust gives a level hover
+    m = evaluate(GeometricController(cfg), cfg, episodes=3, seed=25_000)   # the map's seeds
+    assert m["lp_feasible_rate"] == 0.0 and m["success_rate"] == 0.0, m
+    assert m["held_rate"] > 0.0 and m["max_settled_tilt_deg"] > 15.0, m
 
 
 def test_infeasible_release_is_not_survived():

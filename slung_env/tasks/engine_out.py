@@ -35,8 +35,8 @@ failure_mode="release")``): ``failure_mode`` (above, default ``"dead_weight"``),
 with 0 <= t_min <= t_max, default (2, 4)), ``partial_fraction`` (in (0, 1), default 0.5),
 ``observe_failure`` (default True), ``dead_link_damping`` (1/s, default 15, at most
 0.8 / physics_dt: ``MAX_DAMPING_PER_STEP``; see below),
-``settle_tol`` (m, default 0.3) and ``settle_window``
-(s, default 2) of the success test.
+``settle_tol`` (m, default 0.3), ``settle_tilt_deg`` (degrees, default 10) and
+``settle_window`` (s, default 2) of the success test.
 
 Observation: the hover observation of quad i (``obs_dim_hover = 43 + 6 (n - 1)``) followed by
 n **health flags** ``health[(i + k) mod n]`` for k = 0 .. n-1 (own first, then the others in
@@ -72,9 +72,14 @@ tension of a static hover) and ``degenerate`` (feasible only with a link at zero
 plus ``mode`` and ``failed`` (quad k), and ``failure_time`` (s).
 
 Success (``evaluation.evaluate``): no termination before the time limit, and over the last
-``settle_window`` seconds the payload stays within ``settle_tol`` of the target (no tilt
-bound: a dead weight may leave a static tilt). ``evaluate`` also reports ``survival_rate``
-(no termination) and ``lp_feasible_rate``.
+``settle_window`` seconds the payload stays within ``settle_tol`` of the target and within
+``settle_tilt_deg`` of level: the hover the LP certifies (``failure_verdict`` solves the
+statics of a level payload, ``R0 = I``). The tilt bound matters: an LP-infeasible dead
+weight can be carried for seconds with the payload held 19-25 degrees off level (the map's
+n = 5 cells), a different equilibrium from the one the LP rules out; the cells the LP calls
+feasible with margin stay within 2.2 degrees (``benchmarks/engine_out_map.py``, which
+prints each cell's largest tilt). ``evaluate`` also reports ``survival_rate`` (no
+termination) and ``lp_feasible_rate``.
 """
 
 from __future__ import annotations
@@ -108,6 +113,7 @@ class EngineOutOptions(TaskOptions):
     partial_fraction: float = 0.5
     observe_failure: bool = True
     settle_tol: float = 0.3
+    settle_tilt_deg: float = 10.0
     settle_window: float = 2.0
     dead_link_damping: float = 15.0
 
@@ -145,6 +151,11 @@ class EngineOutOptions(TaskOptions):
             if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not (
                     np.isfinite(v) and v > 0):
                 raise ValueError(f"EnvConfig.{name} must be a finite number > 0, got {v!r}")
+        t = self.settle_tilt_deg
+        if isinstance(t, bool) or not isinstance(t, (int, float, np.floating)) or not (
+                0.0 < t <= 180.0):
+            raise ValueError(f"EnvConfig.settle_tilt_deg must be a number in (0, 180] "
+                             f"(degrees), got {t!r}")
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -373,18 +384,28 @@ class EngineOutTask(HoverTask):
         out["failure_time"][rows] = self.failure_step[rows] / self.config.control_hz
         return out
 
-    def evaluation_metrics(self, success, reason, position_error, alive_steps):
+    def evaluation_metrics(self, success, reason, position_error, payload_tilt_deg,
+                           alive_steps):
         """Task-level evaluation (``evaluation.evaluate``): success = no termination and the
-        payload within ``settle_tol`` of the target over the last ``settle_window`` s.
-        ``position_error`` (T, B) per step (NaN after the end)."""
+        payload within ``settle_tol`` of the target and ``settle_tilt_deg`` of level over the
+        last ``settle_window`` s. ``position_error`` (T, B, m) and ``payload_tilt_deg``
+        (T, B) per step (NaN after the end)."""
         o = self.config.options
         last = max(1, int(round(o.settle_window * self.config.control_hz)))
-        tail = position_error[-last:]
+        err = np.nan_to_num(position_error[-last:], nan=np.inf)
+        tilt = np.nan_to_num(payload_tilt_deg[-last:], nan=np.inf)
         survived = reason == 0
-        settled = np.all(np.nan_to_num(tail, nan=np.inf) < o.settle_tol, axis=0)
+        settled = np.all((err < o.settle_tol) & (tilt < o.settle_tilt_deg), axis=0)
         ok = survived & settled
+        near = survived & np.all(err < o.settle_tol, axis=0)    # settled, tilt aside
         lp = np.array([self.verdict(b).feasible for b in range(self.B)])
         return ok, {"survival_rate": float(np.mean(survived)),
                     "lp_feasible_rate": float(np.mean(lp)),
                     "settle_tol_m": float(o.settle_tol),
+                    "settle_tilt_deg": float(o.settle_tilt_deg),
+                    # the episodes that survived within settle_tol, tilt aside, and the
+                    # largest tilt (deg) in their window (NaN if none): how far from level
+                    "held_rate": float(np.mean(near)),
+                    "max_settled_tilt_deg": (float(np.max(tilt[:, near])) if near.any()
+                                             else float("nan")),
                     "failure_mode": self.failure_mode}

@@ -420,7 +420,8 @@ class TrackTask(HoverTask):
                                      v.reward_terms)),)
 
     # --- evaluation
-    def evaluation_metrics(self, success, reason, position_error, alive_steps):
+    def evaluation_metrics(self, success, reason, position_error, payload_tilt_deg,
+                           alive_steps):
         o = self.config.options
         start = int(round(o.error_start * self.config.control_hz))
         e = position_error[start:] if start < position_error.shape[0] else position_error[-1:]
