@@ -13,6 +13,13 @@ holds its base), ``torch.from_numpy`` tensor or buffer export. The check is the
 reference count, so a caller that keeps an array (or any view of it) keeps its contents:
 the semantics are those of a new array. A caller that keeps every array gets a new
 array each step, as before.
+
+``zeros(shape, dtype, rows)`` serves arrays that are zero except in the few rows the
+producer then writes (a vector env's ``final_obs`` of the systems that ended): a reused
+one has the rows written at its previous use zeroed again, O(rows) instead of a fresh
+``np.zeros`` of the whole batch. Its rows outside ``rows`` are zero as far as the producer
+wrote them; a consumer that writes into such an array outside the rows it was told are
+valid, and then lets it go, may see those writes in a later array of the same producer.
 """
 
 from __future__ import annotations
@@ -50,23 +57,41 @@ class Recycler:
         self.keep = int(keep)
         self._pools: dict = {}
         self._next: dict = {}
+        self._dirty: dict = {}              # (key, slot) -> rows written (``zeros``)
 
-    def empty(self, shape, dtype) -> np.ndarray:
-        key = (tuple(shape), np.dtype(dtype))
+    def _take(self, key, new):
+        """(array, slot, reused) for ``key``: a pooled one nobody holds, else ``new()``
+        remembered in a slot (the oldest one's once ``keep`` are held)."""
         pool = self._pools.get(key)
         if pool is None:
             pool = self._pools[key] = []
             self._next[key] = 0
         for i in range(len(pool)):
             if _count(pool, i) == _FREE:
-                return pool[i]
-        a = np.empty(key[0], key[1])
+                return pool[i], i, True
+        a = new()
         if len(pool) < self.keep:
             pool.append(a)
+            j = len(pool) - 1
         else:                               # every kept one is held: forget the oldest
             j = self._next[key]
             pool[j] = a
             self._next[key] = (j + 1) % self.keep
+        self._dirty.pop((key, j), None)
+        return a, j, False
+
+    def empty(self, shape, dtype) -> np.ndarray:
+        key = (tuple(shape), np.dtype(dtype))
+        return self._take(key, lambda: np.empty(key[0], key[1]))[0]
+
+    def zeros(self, shape, dtype, rows) -> np.ndarray:
+        """An array of zeros for a producer that writes only ``rows`` (an index array into
+        the first axis) of it (see the module docstring)."""
+        key = (tuple(shape), np.dtype(dtype), "zeros")
+        a, slot, reused = self._take(key, lambda: np.zeros(key[0], key[1]))
+        if reused:
+            a[self._dirty[(key, slot)]] = 0
+        self._dirty[(key, slot)] = np.array(rows, dtype=np.intp, copy=True)
         return a
 
     def copy(self, a: np.ndarray) -> np.ndarray:

@@ -144,9 +144,12 @@ def _reasons(task: Task, truncated: np.ndarray | None = None) -> np.ndarray:
     return table[code]
 
 
-def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> dict:
+def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None,
+          zeros=None) -> dict:
     """Per-system info arrays (copies), the PettingZoo env's per-agent infos stacked. With
-    ``rows``, only those rows are filled (the others are zero / ""), which costs O(rows).
+    ``rows``, only those rows are filled (the others are zero / ""), which costs O(rows);
+    ``zeros(shape, dtype)`` then makes the zero arrays (default ``np.zeros``; the vector
+    envs pass their ``Recycler.zeros`` for these rows).
     Where the state blew up (``non_finite``) the payload position is the last finite one,
     as in the PettingZoo env. (A step's own arrays come from its compiled pass instead:
     ``_Batched._outputs``.)"""
@@ -162,9 +165,10 @@ def _info(task: Task, reasons: np.ndarray, rows: np.ndarray | None = None) -> di
                 "quad_positions": np.copy(task.quad_pos), "payload_position": x0,
                 "reward_terms": np.copy(task.reward_terms), **_task_info(task, None)}
     part = _info(_Rows(task, rows), reasons[rows])
+    zeros = np.zeros if zeros is None else zeros
     out = {}
     for k, v in part.items():
-        full = np.full(B, "", dtype=object) if k == "reason" else np.zeros((B, *v.shape[1:]), v.dtype)
+        full = np.full(B, "", dtype=object) if k == "reason" else zeros((B, *v.shape[1:]), v.dtype)
         full[rows] = v
         out[k] = full
     out.update(_task_info(task, rows))
@@ -202,6 +206,7 @@ class _Batched:
 
     task: Task
     _rec: Recycler                      # set by the subclass constructors
+    _final_rec: Recycler                # the ended systems' final arrays (``zeros``)
     _needs_reset = True
 
     def _obs(self) -> np.ndarray:
@@ -223,13 +228,16 @@ class _Batched:
         final = None
         if ended.size:
             obs_now = self._obs()
-            # np.zeros, not the recycler: fresh zero pages cost only where rows are written
-            final_obs = np.zeros(obs_now.shape, obs_now.dtype)
+            # zero but for the ended rows: recycled, re-zeroed where last written (O(rows))
+            def zeros(shape, dtype):
+                return self._final_rec.zeros(shape, dtype, ended)
+
+            final_obs = zeros(obs_now.shape, obs_now.dtype)
             final_obs[ended] = obs_now[ended]
-            final_state = np.zeros(task.global_state.shape, task.global_state.dtype)
+            final_state = zeros(task.global_state.shape, task.global_state.dtype)
             final_state[ended] = task.global_state[ended]
-            final = (final_obs, final_state, _info(task, _reasons(task, truncated), ended),
-                     ended_mask)
+            final = (final_obs, final_state,
+                     _info(task, _reasons(task, truncated), ended, zeros), ended_mask)
             task.reset(ended)
             # the reset systems' rows describe their new episodes' starts (not the reward)
             now = _info(_Rows(task, ended), _reasons(task)[ended])
@@ -295,6 +303,7 @@ class SlungVecEnv(_Batched):
         self.state_space = state_box(self.task)
         self._needs_reset = True
         self._rec = Recycler(8)         # the step's result arrays (slung_env.buffers)
+        self._final_rec = Recycler(8)   # final_obs / final_info of the ended systems
 
     def _obs(self):
         return self.task.obs
@@ -388,6 +397,7 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
         self._needs_reset = True
         self._pending = np.zeros(self.num_envs, dtype=bool)   # NEXT_STEP: reset at next step
         self._rec = Recycler(8)         # the step's result arrays (slung_env.buffers)
+        self._final_rec = Recycler(8)   # final_obs / final_info of the ended systems
 
     def _obs(self):
         return self.task.global_state

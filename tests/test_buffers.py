@@ -41,6 +41,49 @@ def test_copy_and_bounded_pool():
         Recycler(keep=0)
 
 
+def test_zeros_rezeroes_only_the_rows_written_and_never_a_held_array():
+    """``zeros(shape, dtype, rows)``: zero outside the rows the producer writes, also when a
+    released array comes back (its previous rows are zeroed again); a held one is never
+    handed out or touched; ``empty`` arrays of the same shape are a separate pool."""
+    rec = Recycler(keep=2)
+    rng = np.random.default_rng(0)
+    held = []
+    for step in range(12):
+        rows = np.sort(rng.choice(10, size=int(rng.integers(1, 4)), replace=False))
+        a = rec.zeros((10, 3), np.float32, rows)
+        assert not a.any(), step                                 # all zero when handed out
+        a[rows] = step + 1.0
+        if step % 3 == 0:
+            held.append((a, a.copy()))                           # kept by the caller
+        del a
+    for a, copy in held:
+        np.testing.assert_array_equal(a, copy)                   # never re-zeroed or reused
+    e = rec.empty((10, 3), np.float32)
+    assert not any(np.shares_memory(e, a) for a, _ in held)
+
+
+def test_vector_env_final_arrays_are_zero_outside_the_ended_rows():
+    """``final_obs`` / ``final_state`` / ``final_info`` arrays (recycled) hold the ended
+    systems' rows and zeros elsewhere, step after step."""
+    env = SlungVecEnv(64, EnvConfig(n=3, control_hz=100, substeps=2))
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    seen = 0
+    for _ in range(200):                # random actions: a few systems end on most steps
+        *_, info = env.step(rng.uniform(-1, 1, (64, 3, 4)))
+        if "final_obs" not in info:
+            continue
+        seen += 1
+        m = info["_final_obs"]
+        assert not info["final_obs"][~m].any() and not info["final_state"][~m].any()
+        assert info["final_obs"][m].any(axis=(1, 2)).all()
+        fi = info["final_info"]
+        for k in ("tensions", "thrusts", "quad_positions", "payload_position", "reward_terms"):
+            assert not fi[k][~m].any(), k
+        assert (fi["reason"][~m] == "").all() and (fi["reason"][m] != "").all()
+    assert seen >= 50
+
+
 def test_vector_env_results_stay_valid_while_held():
     """A kept observation is never overwritten by later steps; a released one is recycled."""
     env = SlungVecEnv(8, EnvConfig(n=3))

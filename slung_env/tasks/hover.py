@@ -332,7 +332,10 @@ def draws_per_reset(n: int) -> int:
 def perturbation_draws(rngs, n: int) -> np.ndarray:
     """The uniform draws of one perturbed reset, (E, ``draws_per_reset(n)``): one row per
     generator in ``rngs``, each advanced by that many doubles."""
-    return np.stack([rng.random(draws_per_reset(n)) for rng in rngs])
+    out = np.empty((len(rngs), draws_per_reset(n)))
+    for row, rng in zip(out, rngs):
+        rng.random(out=row)                    # the same doubles as rng.random(size)
+    return out
 
 
 def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
