@@ -286,8 +286,10 @@ class SlungVecEnv(_Batched):
     episode's start (as the ParallelEnv's ``reset()`` infos); the step that ended is in
     ``info["final_obs"]`` (B, n, obs_dim), ``info["final_state"]`` (B, state_dim) and
     ``info["final_info"]`` (the same keys; ``reason`` = why it ended), valid where
-    ``info["_final_obs"]`` (= ``info["_final_info"]``) is True. These keys are present only
-    on steps where some system ended.
+    ``info["_final_obs"]`` (= ``info["_final_info"]``) is True, and zero (``""``) in the
+    other rows. These keys are present only on steps where some system ended. Like every
+    array a step hands out, they are recycled only once nothing refers to them
+    (``slung_env.buffers``).
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
