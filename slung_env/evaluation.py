@@ -33,7 +33,8 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     (the quads' mean |yaw - target heading|, ``quad_yaw_deviation_deg``), ``mean_survival_time`` (s),
     ``terminations`` (reason -> count), and the protocol's settings. A task may define
     its own success and add metrics (``evaluation_metrics``, see ``_task_metrics``):
-    ``engine_out`` (``survival_rate``, ``lp_feasible_rate``), ``track``
+    ``engine_out`` (``survival_rate``, ``lp_feasible_rate``, ``held_rate``,
+    ``max_settled_tilt_deg``), ``track``
     (``rms_position_error``, ``max_position_error``).
     """
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)) or episodes < 1:
