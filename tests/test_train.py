@@ -277,3 +277,32 @@ def test_preset_and_action_mode_flags_reach_the_config(tmp_path, capsys):
     assert cfg.realism.motor_tau > 0                      # the preset's values, not just its name
     rc = main(["--preset", "bogus", "--out", str(tmp_path / "x"), "--no-progress"])
     assert rc == 2 and "preset" in capsys.readouterr().err
+
+
+def test_control_hz_flag_keeps_the_physics_step(tmp_path):
+    """``--control-hz HZ`` keeps the 5 ms physics step (or a ``--config``'s own): 100 Hz
+    gives 2 substeps, 50 Hz 4; ``--set substeps=K`` beside it rules; a rate that does not
+    divide the physics rate is refused with the way out."""
+    import json
+
+    from agents.training.cli import _train_parser
+    from agents.training.config_io import build_config
+    from agents.training.gate import GateError
+
+    def cfg(*flags):
+        return build_config(_train_parser().parse_args(list(flags)))
+
+    for hz, sub in ((100, 2), (50, 4), (25, 8), (200, 1)):
+        c = cfg("--control-hz", str(hz))
+        assert (c.control_hz, c.timing.substeps, c.physics_dt) == (hz, sub, pytest.approx(0.005))
+    c = cfg("--control-hz", "100", "--set", "substeps=8")
+    assert c.timing.substeps == 8 and c.physics_dt == pytest.approx(0.00125)
+    path = tmp_path / "fine.json"
+    path.write_text(json.dumps({"control_hz": 100.0, "substeps": 4}))   # a 2.5 ms step
+    c = cfg("--config", str(path), "--control-hz", "50")
+    assert c.timing.substeps == 8 and c.physics_dt == pytest.approx(0.0025)
+    with pytest.raises(GateError, match=r"--control-hz 30 is not a whole fraction of the "
+                                        r"physics rate \(200 Hz.*--set substeps=K"):
+        cfg("--control-hz", "30")
+    c = cfg("--control-hz", "30", "--set", "substeps=7")
+    assert c.timing.substeps == 7

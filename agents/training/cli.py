@@ -76,9 +76,10 @@ def _train_parser() -> argparse.ArgumentParser:
     g = ap.add_argument_group("environment")
     g.add_argument("--config", default=None, help="JSON of EnvConfig fields (or a run's config.json)")
     g.add_argument("--control-hz", type=float, default=None,
-                   help="actions per second (default 25); the substeps stay as configured "
-                        "(8), so the physics step is 1 / (hz x substeps): for the 5 ms step "
-                        "at 100 Hz use --set control_hz=100 --set substeps=2")
+                   help="actions per second (default 25), keeping the physics step (5 ms, "
+                        "or --config's): the substeps become 1 / (hz x step), e.g. 2 at "
+                        "100 Hz; a rate that does not divide the physics rate needs --set "
+                        "substeps=K too")
     g.add_argument("--episode-seconds", type=float, default=None)
     g.add_argument("--perturb-scale", type=float, default=1.0,
                    help="scale of the TRAINING reset perturbations (evaluation always uses the "

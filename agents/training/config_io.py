@@ -30,17 +30,20 @@ def load_config_file(path: str) -> dict:
     return d
 
 
-def flag_overrides(args) -> dict:
+def flag_overrides(args, base: dict | None = None) -> dict:
     """The EnvConfig keywords the CLI flags give (``--task``, ``--n-quads``,
     ``--control-hz``, ``--episode-seconds``, ``--preset``, ``--action-mode``, every
-    ``--set FIELD=VALUE``), flat, as ``EnvConfig.make`` takes them."""
+    ``--set FIELD=VALUE``), flat, as ``EnvConfig.make`` takes them.
+
+    ``--control-hz HZ`` keeps the physics step of ``base`` (the ``--config`` fields; the
+    default config's 5 ms without one): it sets ``substeps`` to ``1 / (HZ dt)``, and
+    refuses a rate that is not a whole fraction of the physics rate. ``--set substeps=K``
+    given beside it rules instead."""
     over = {}
     if getattr(args, "task", None) is not None:
         over["task"] = args.task
     if args.n_quads is not None:
         over["n"] = args.n_quads
-    if args.control_hz is not None:
-        over["control_hz"] = args.control_hz
     if args.episode_seconds is not None:
         over["episode_seconds"] = args.episode_seconds
     for flag in ("preset", "action_mode"):
@@ -51,13 +54,39 @@ def flag_overrides(args) -> dict:
             raise GateError(f"--set expects FIELD=VALUE, got {item!r}")
         k, v = item.split("=", 1)
         over[k.strip()] = _parse_value(v)
+    if args.control_hz is not None:
+        over["control_hz"] = args.control_hz
+        if "substeps" not in over:
+            over["substeps"] = _substeps_keeping_dt(args.control_hz, base)
     return over
+
+
+def _substeps_keeping_dt(hz, base: dict | None) -> int:
+    """The substeps that keep ``base``'s physics step at ``hz`` control (``--control-hz``)."""
+    from slung_env.config import TimingConfig
+
+    base = base or {}
+    grouped = base.get("timing") if isinstance(base.get("timing"), dict) else {}
+    default = TimingConfig()
+    hz0 = base.get("control_hz", grouped.get("control_hz", default.control_hz))
+    sub0 = base.get("substeps", grouped.get("substeps", default.substeps))
+    try:
+        dt = 1.0 / (float(hz0) * int(sub0))
+        k = 1.0 / (float(hz) * dt)
+    except (ValueError, TypeError, ZeroDivisionError) as exc:
+        raise GateError(f"invalid configuration: {exc}") from exc
+    if not (np.isfinite(k) and round(k) >= 1 and abs(k - round(k)) < 1e-9 * k):
+        raise GateError(f"--control-hz {hz:g} is not a whole fraction of the physics rate "
+                        f"({1.0 / dt:g} Hz, a {1000.0 * dt:g} ms step): pick a rate that "
+                        f"divides it, or give --set substeps=K beside it (physics step "
+                        f"1 / ({hz:g} K) s)")
+    return int(round(k))
 
 
 def build_config(args) -> EnvConfig:
     """The evaluation EnvConfig of a training run (full perturbations), validated."""
     base = load_config_file(args.config) if args.config else {}
-    over = flag_overrides(args)
+    over = flag_overrides(args, base)
     d = dict(base)
     d.update(over)
     if d.get("params") is not None and "n" not in over and "n" not in base:
