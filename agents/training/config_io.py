@@ -63,18 +63,11 @@ def flag_overrides(args, base: dict | None = None) -> dict:
 
 def _substeps_keeping_dt(hz, base: dict | None) -> int:
     """The substeps that keep ``base``'s physics step at ``hz`` control (``--control-hz``)."""
-    from slung_env.config import TimingConfig
-
-    base = base or {}
-    grouped = base.get("timing") if isinstance(base.get("timing"), dict) else {}
-    default = TimingConfig()
-    hz0 = base.get("control_hz", grouped.get("control_hz", default.control_hz))
-    sub0 = base.get("substeps", grouped.get("substeps", default.substeps))
     try:
-        dt = 1.0 / (float(hz0) * int(sub0))
-        k = 1.0 / (float(hz) * dt)
-    except (ValueError, TypeError, ZeroDivisionError) as exc:
+        dt = (_make(base) if base else EnvConfig()).physics_dt
+    except (ValueError, TypeError, KeyError) as exc:
         raise GateError(f"invalid configuration: {exc}") from exc
+    k = 1.0 / (float(hz) * dt)
     if not (np.isfinite(k) and round(k) >= 1 and abs(k - round(k)) < 1e-9 * k):
         raise GateError(f"--control-hz {hz:g} is not a whole fraction of the physics rate "
                         f"({1.0 / dt:g} Hz, a {1000.0 * dt:g} ms step): pick a rate that "
@@ -83,20 +76,25 @@ def _substeps_keeping_dt(hz, base: dict | None) -> int:
     return int(round(k))
 
 
+def _make(d: dict) -> EnvConfig:
+    """``EnvConfig.make`` of CLI and ``--config`` fields: a ``params`` dict becomes a
+    ``SystemParams`` (and gives ``n`` where none is set)."""
+    d = dict(d)
+    if d.get("params") is not None:
+        from slung_env.params import SystemParams
+
+        d.setdefault("n", len(d["params"]["rho"]))
+        d["params"] = SystemParams.from_dict(d["params"])
+    return EnvConfig.make(d)
+
+
 def build_config(args) -> EnvConfig:
     """The evaluation EnvConfig of a training run (full perturbations), validated."""
     base = load_config_file(args.config) if args.config else {}
-    over = flag_overrides(args, base)
     d = dict(base)
-    d.update(over)
-    if d.get("params") is not None and "n" not in over and "n" not in base:
-        d["n"] = len(d["params"]["rho"])
+    d.update(flag_overrides(args, base))
     try:
-        if d.get("params") is not None:
-            from slung_env.params import SystemParams
-
-            d["params"] = SystemParams.from_dict(d["params"])
-        return EnvConfig.make(d).check()
+        return _make(d).check()
     except (ValueError, TypeError, KeyError) as exc:
         raise GateError(f"invalid configuration: {exc}") from exc
 
