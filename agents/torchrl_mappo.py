@@ -1,6 +1,10 @@
 """MAPPO (or IPPO) on the native TorchRL env with TorchRL's own modules (extra ``torchrl``).
 
     python -m agents.torchrl_mappo --minutes 3 --out runs/torchrl_mappo
+    python -m agents.torchrl_mappo --control-hz 100 --set w_heading=2   # env options
+
+``--control-hz`` (keeping the 5 ms physics step, as in ``train.py``) and ``--set
+FIELD=VALUE`` (any ``EnvConfig`` field) configure the env; default: the env's default.
 
 Shared actor (``MultiAgentMLP``, ``share_params=True``, decentralised: each quad's own
 observation) with a ``TanhNormal`` head in the action box; critic: an MLP on the global
@@ -15,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 
 
@@ -73,7 +78,10 @@ def build(num_envs: int, n: int, critic: str, hidden: int, seed: int, **config):
 
 def train(minutes: float, out: str, num_envs: int = 64, n: int = 3, steps: int = 100,
           critic: str = "state", hidden: int = 128, seed: int = 0, epochs: int = 4,
-          minibatch: int = 1600, lr: float = 3e-4, gamma: float = 0.99) -> dict:
+          minibatch: int = 1600, lr: float = 3e-4, gamma: float = 0.99,
+          config: dict | None = None, flags: str = "") -> dict:
+    """Train for ``minutes``; ``config``: ``EnvConfig`` keywords of the env (flat);
+    ``flags``: the env flags as given on the command line (for the record)."""
     import torch
     from tensordict import TensorDict  # noqa: F401
     from torchrl.collectors import Collector
@@ -82,7 +90,7 @@ def train(minutes: float, out: str, num_envs: int = 64, n: int = 3, steps: int =
     from slung_env.integrations.torchrl_env import GROUP
 
     torch.set_num_threads(1)
-    env, actor, value = build(num_envs, n, critic, hidden, seed)
+    env, actor, value = build(num_envs, n, critic, hidden, seed, **(config or {}))
     base_hz = env.base_env.config.control_hz
     frames = num_envs * steps
     collector = Collector(env, actor, frames_per_batch=frames, total_frames=-1,
@@ -129,8 +137,8 @@ def train(minutes: float, out: str, num_envs: int = 64, n: int = 3, steps: int =
     collector.shutdown()
     os.makedirs(out, exist_ok=True)
     result = {"command": f"python -m agents.torchrl_mappo --minutes {minutes} --critic {critic} "
-                         f"--num-envs {num_envs} --seed {seed}",
-              "critic": critic, "num_envs": num_envs, "n": n, "frames_per_batch": frames,
+                         f"--num-envs {num_envs} --seed {seed}" + (f" {flags}" if flags else ""),
+              "env": dict(config or {}), "control_hz": base_hz, "critic": critic, "num_envs": num_envs, "n": n, "frames_per_batch": frames,
               "loadavg_1min_at_end": round(os.getloadavg()[0], 2),
               "torch": torch.__version__, "curve": curve}
     import torchrl
@@ -138,11 +146,11 @@ def train(minutes: float, out: str, num_envs: int = 64, n: int = 3, steps: int =
     result["torchrl"] = torchrl.__version__
     with open(os.path.join(out, "curve.json"), "w") as fh:
         json.dump(result, fh, indent=1)
-    _plot(curve, os.path.join(out, "curve.png"), critic)
+    _plot(curve, os.path.join(out, "curve.png"), critic, n)
     return result
 
 
-def _plot(curve, path, critic):
+def _plot(curve, path, critic, n):
     import matplotlib
 
     matplotlib.use("Agg")
@@ -157,7 +165,7 @@ def _plot(curve, path, critic):
     ax2.plot(x, [r["mean_episode_s"] for r in curve], color="C1", alpha=0.6,
              label="episode length (s)")
     ax2.set_ylabel("episode length (s)", color="C1")
-    ax.set_title(f"TorchRL {'MAPPO' if critic == 'state' else 'IPPO'} on SlungTorchRLEnv (hover, n=3)")
+    ax.set_title(f"TorchRL {'MAPPO' if critic == 'state' else 'IPPO'} on SlungTorchRLEnv (n={n})")
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -171,9 +179,38 @@ def main(argv=None) -> int:
     ap.add_argument("--steps", type=int, default=100, help="steps per system per batch")
     ap.add_argument("--critic", choices=("state", "local"), default="state")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--control-hz", type=float, default=None,
+                    help="actions per second, keeping the physics step (train.py's flag)")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="an EnvConfig field (repeatable), e.g. --set episode_seconds=5")
     a = ap.parse_args(argv)
-    train(a.minutes, a.out, a.num_envs, steps=a.steps, critic=a.critic, seed=a.seed)
+    from .training.gate import GateError
+
+    try:
+        config = env_overrides(a)
+    except (GateError, ValueError, TypeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    flags = " ".join(([f"--control-hz {a.control_hz:g}"] if a.control_hz is not None else [])
+                     + [f"--set {item}" for item in a.set])
+    n = config.pop("n", 3)
+    train(a.minutes, a.out, a.num_envs, n=n, steps=a.steps, critic=a.critic, seed=a.seed,
+          config=config, flags=flags)
     return 0
+
+
+def env_overrides(a) -> dict:
+    """The env's ``EnvConfig`` keywords from ``--control-hz`` and ``--set`` (``train.py``'s
+    ``flag_overrides``, so both CLIs read them alike), checked by building the config."""
+    from slung_env.config import EnvConfig
+
+    from .training.config_io import flag_overrides
+
+    ns = argparse.Namespace(task=None, n_quads=None, control_hz=a.control_hz,
+                            episode_seconds=None, preset=None, action_mode=None, set=a.set)
+    over = flag_overrides(ns)
+    EnvConfig.make(**{"n": 3, **over})          # a bad field fails here, before torch loads
+    return over
 
 
 if __name__ == "__main__":

@@ -306,3 +306,27 @@ def test_control_hz_flag_keeps_the_physics_step(tmp_path):
         cfg("--control-hz", "30")
     c = cfg("--control-hz", "30", "--set", "substeps=7")
     assert c.timing.substeps == 7
+
+
+def test_torchrl_mappo_reads_the_env_flags_as_train_py_does(capsys):
+    """``agents.torchrl_mappo``'s ``--control-hz`` / ``--set`` give the same EnvConfig
+    keywords as ``train.py``'s (no torchrl needed to check them); a bad one exits 2 with
+    the parameter named, before any training."""
+    import argparse
+
+    from agents import torchrl_mappo as T
+
+    def over(*flags):
+        ap = argparse.ArgumentParser()
+        ap.add_argument("--control-hz", type=float, default=None)
+        ap.add_argument("--set", action="append", default=[])
+        return T.env_overrides(ap.parse_args(list(flags)))
+
+    assert over() == {}
+    assert over("--control-hz", "100") == {"control_hz": 100.0, "substeps": 2}
+    assert over("--set", "episode_seconds=4", "--set", "n=4") == {"episode_seconds": 4,
+                                                                  "n": 4}
+    assert T.main(["--set", "w_bogus=1"]) == 2
+    assert "w_bogus" in capsys.readouterr().err
+    assert T.main(["--control-hz", "30"]) == 2
+    assert "--control-hz 30" in capsys.readouterr().err
