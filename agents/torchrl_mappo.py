@@ -138,7 +138,8 @@ def train(minutes: float, out: str, num_envs: int = 64, n: int = 3, steps: int =
     os.makedirs(out, exist_ok=True)
     result = {"command": f"python -m agents.torchrl_mappo --minutes {minutes} --critic {critic} "
                          f"--num-envs {num_envs} --seed {seed}" + (f" {flags}" if flags else ""),
-              "env": dict(config or {}), "control_hz": base_hz, "critic": critic, "num_envs": num_envs, "n": n, "frames_per_batch": frames,
+              "env": dict(config or {}), "control_hz": base_hz, "critic": critic,
+              "num_envs": num_envs, "n": n, "frames_per_batch": frames,
               "loadavg_1min_at_end": round(os.getloadavg()[0], 2),
               "torch": torch.__version__, "curve": curve}
     import torchrl
