@@ -395,9 +395,8 @@ class EngineOutTask(HoverTask):
         err = np.nan_to_num(position_error[-last:], nan=np.inf)
         tilt = np.nan_to_num(payload_tilt_deg[-last:], nan=np.inf)
         survived = reason == 0
-        settled = np.all((err < o.settle_tol) & (tilt < o.settle_tilt_deg), axis=0)
-        ok = survived & settled
-        near = survived & np.all(err < o.settle_tol, axis=0)    # settled, tilt aside
+        near = survived & np.all(err < o.settle_tol, axis=0)    # held the position
+        ok = near & np.all(tilt < o.settle_tilt_deg, axis=0)    # ... and level
         lp = np.array([self.verdict(b).feasible for b in range(self.B)])
         return ok, {"survival_rate": float(np.mean(survived)),
                     "lp_feasible_rate": float(np.mean(lp)),
