@@ -51,7 +51,8 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from . import fields as _L
-from .lanes import LANES, ld, ld2, pick, st, st2, vsqrt, zero_like
+from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2, vsqrt,
+                    zero_like)
 
 # numba's default OpenMP layer spins its worker threads; on a small shared machine they fight
 # torch and other processes for the cores (measured on the 2-core CI machine under load:
@@ -105,16 +106,45 @@ def m9(a, o):
 
 @njit(**_JIT)
 def put3(a, o, x):
-    """``a[o:o + 3] = x``."""
+    """``a[o:o + 3] = x`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(3):
-        st(a, o + k, x[k])
+        emit(a, o + k, x[k])
 
 
 @njit(**_JIT)
 def put9(a, o, X):
-    """``a[o:o + 9] = X``."""
+    """``a[o:o + 9] = X`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(9):
-        st(a, o + k, X[k])
+        emit(a, o + k, X[k])
+
+
+#: RK4 stage kinds (``emit``): the first, the second and third, the last.
+STAGE_FIRST, STAGE_MID, STAGE_LAST = 0, 1, 2
+
+
+def emit(ds, j, d):
+    """Write the derivative ``d`` of state entry j: ``ds[j] = d`` for an array ``ds``; for
+    an RK4 stage ``ds = (kind, y, acc, s, c)`` (``rk4_row``) fold it into the step instead,
+    without storing it: ``STAGE_FIRST``: acc = d, y = s + c d; ``STAGE_MID``: acc = acc + 2 d,
+    y = s + c d; ``STAGE_LAST``: s = s + c (acc + d)."""
+
+
+@overload(emit, jit_options=_JIT)
+def _emit(ds, j, d):
+    if not isinstance(ds, types.BaseTuple):
+        return lambda ds, j, d: st(ds, j, d)
+
+    def impl(ds, j, d):
+        kind, y, acc, s, c = ds
+        if kind == STAGE_LAST:
+            st(s, j, ld(s, j) + c * (ld(acc, j) + d))
+            return
+        if kind == STAGE_FIRST:
+            st(acc, j, d)
+        else:
+            st(acc, j, ld(acc, j) + 2.0 * d)
+        st(y, j, ld(s, j) + c * d)
+    return impl
 
 
 @njit(**_JIT)
@@ -496,25 +526,16 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
     ``work`` is a (3, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
-    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step).
+    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). Each stage's
+    derivative is folded into the step as it is written (``emit``): y = s + dt/2 k1,
+    s + dt/2 k2, s + dt k3 alternate between two rows, acc = k1 + 2 k2 + 2 k3, and the
+    last stage writes s + dt/6 (acc + k4).
     """
-    D = s.shape[0]
-    y, k, acc = work[0], work[1], work[2]
-    derivatives_row(s, U, P, k, h, u, e, att)                              # k1
-    for j in range(D):
-        st(acc, j, ld(k, j))
-        st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
-    derivatives_row(y, U, P, k, h, u, e, att)                              # k2
-    for j in range(D):
-        st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
-        st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
-    derivatives_row(y, U, P, k, h, u, e, att)                              # k3
-    for j in range(D):
-        st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
-        st(y, j, ld(s, j) + dt * ld(k, j))
-    derivatives_row(y, U, P, k, h, u, e, att)                              # k4
-    for j in range(D):
-        st(s, j, ld(s, j) + (dt / 6.0) * (ld(acc, j) + ld(k, j)))
+    y1, y2, acc = work[0], work[1], work[2]
+    derivatives_row(s, U, P, (STAGE_FIRST, y1, acc, s, 0.5 * dt), h, u, e, att)    # k1
+    derivatives_row(y1, U, P, (STAGE_MID, y2, acc, s, 0.5 * dt), h, u, e, att)     # k2
+    derivatives_row(y2, U, P, (STAGE_MID, y1, acc, s, dt), h, u, e, att)           # k3
+    derivatives_row(y1, U, P, (STAGE_LAST, y1, acc, s, dt / 6.0), h, u, e, att)    # k4
     project_row(s, n_quads(P))
 
 
@@ -564,6 +585,11 @@ def _new_block(X):
     return lambda X: np.empty((X.shape[1], LANES))
 
 
+def _transposable(X, Xb) -> bool:
+    """Whether ``lanes.rows_to_block`` / ``block_to_rows`` take these types."""
+    return all(a.layout == "C" and a.dtype == types.float64 for a in (X, Xb))
+
+
 def gather(X, Xb, b0, cnt, first):
     """Fill block ``Xb`` (m, LANES) from rows b0 .. b0 + cnt of X (B or 1, m) (padded with
     the last row). A 1-row X is broadcast once, when ``first``; None: nothing."""
@@ -573,6 +599,7 @@ def gather(X, Xb, b0, cnt, first):
 def _gather(X, Xb, b0, cnt, first):
     if isinstance(X, types.NoneType):
         return lambda X, Xb, b0, cnt, first: None
+    fast = _transposable(X, Xb)                          # a full block: 4 x 4 transposes
 
     def impl(X, Xb, b0, cnt, first):
         if X.shape[0] == 1:
@@ -581,10 +608,33 @@ def _gather(X, Xb, b0, cnt, first):
                     for ln in range(LANES):
                         Xb[j, ln] = X[0, j]
             return
+        if fast and cnt == LANES:
+            rows_to_block(X, b0, Xb)
+            return
         for ln in range(LANES):
             r = X[b0 + min(ln, cnt - 1)]
             for j in range(X.shape[1]):
                 Xb[j, ln] = r[j]
+    return impl
+
+
+def scatter(X, Xb, b0, cnt):
+    """Rows b0 .. b0 + cnt of X (B, m) = the first ``cnt`` lanes of block ``Xb`` (m, LANES)
+    (``gather``'s way back)."""
+
+
+@overload(scatter, jit_options=_JIT)
+def _scatter(X, Xb, b0, cnt):
+    fast = _transposable(X, Xb)
+
+    def impl(X, Xb, b0, cnt):
+        if fast and cnt == LANES:
+            block_to_rows(X, b0, Xb)
+            return
+        for ln in range(cnt):
+            r = X[b0 + ln]
+            for j in range(X.shape[1]):
+                r[j] = Xb[j, ln]
     return impl
 
 
@@ -693,7 +743,6 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
     """``substeps`` RK4 steps of rows [lo, hi) (block-aligned ``lo``), then ``measure``
     (``M`` None: no measurement); ``scr`` from ``block_scratch``."""
     n = n_quads(P[0])
-    D = S.shape[1]
     sb, ub, pb, eb, ab, work, h, u, work1, h1, u1 = scr
     first = True
     for b0 in range(lo, hi, LANES):
@@ -713,10 +762,7 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
         first = False
         for _ in range(substeps):
             rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
-        for ln in range(cnt):
-            r = S[b0 + ln]
-            for j in range(D):
-                r[j] = sb[j, ln]
+        scatter(S, sb, b0, cnt)
         measure(sb, ub, pb, eb, ab, M, S, b0, cnt)
 
 

@@ -267,3 +267,81 @@ def _ov_st2(a, i, k, x):
     def impl(a, i, k, x):
         a[i, k] = x
     return impl
+
+
+# ----------------------------------------------------------------------------- transposition
+# A block's systems are rows of the batch: moving LANES rows into a (D, LANES) block and back
+# is a transposition, done here 4 x 4 doubles at a time (four 256-bit loads, eight shuffles,
+# four stores) instead of one scalar load and store per number. Only data moves: the bits
+# are the rows' own.
+_V4 = ir.VectorType(ir.DoubleType(), 4)
+assert LANES % 4 == 0, "the transposition moves 4 lanes at a time"
+
+
+def _transpose4(builder, r):
+    """The 4 columns of the 4 x 4 doubles whose rows are the <4 x double> ``r``."""
+    m = lambda *ix: ir.Constant(ir.VectorType(_I32, 4), list(ix))   # noqa: E731
+    t0 = builder.shuffle_vector(r[0], r[1], m(0, 4, 2, 6))
+    t1 = builder.shuffle_vector(r[0], r[1], m(1, 5, 3, 7))
+    t2 = builder.shuffle_vector(r[2], r[3], m(0, 4, 2, 6))
+    t3 = builder.shuffle_vector(r[2], r[3], m(1, 5, 3, 7))
+    lo, hi = m(0, 1, 4, 5), m(2, 3, 6, 7)
+    return (builder.shuffle_vector(t0, t2, lo), builder.shuffle_vector(t1, t3, lo),
+            builder.shuffle_vector(t0, t2, hi), builder.shuffle_vector(t1, t3, hi))
+
+
+def _c2d(a) -> bool:
+    return (isinstance(a, types.Array) and a.ndim == 2 and a.layout == "C"
+            and a.dtype == types.float64)
+
+
+def _transposer(to_block):
+    @intrinsic
+    def move(typingctx, S, b0, sb):
+        if not (_c2d(S) and _c2d(sb) and isinstance(b0, types.Integer)):
+            return None
+
+        def codegen(context, builder, sig, args):
+            intp = context.get_value_type(types.intp)
+            S_ = context.make_array(sig.args[0])(context, builder, args[0])
+            sb_ = context.make_array(sig.args[2])(context, builder, args[2])
+            b0 = context.cast(builder, args[1], sig.args[1], types.intp)
+            D = cgutils.unpack_tuple(builder, S_.shape)[1]
+            c = lambda v: ir.Constant(intp, v)                      # noqa: E731
+            D4 = builder.sub(D, builder.srem(D, c(4)))
+
+            def row_ptr(ln, j):                  # &S[b0 + ln, j]
+                row = builder.mul(builder.add(b0, c(ln)), D)
+                return builder.gep(S_.data, [builder.add(row, j)])
+
+            def lane_ptr(j, ln):                 # &sb[j, ln]
+                return builder.gep(sb_.data, [builder.add(builder.mul(j, c(LANES)), c(ln))])
+
+            with cgutils.for_range_slice(builder, c(0), D4, c(4), intp=intp) as (j, _):
+                for g in range(0, LANES, 4):
+                    if to_block:
+                        src = [row_ptr(g + k, j) for k in range(4)]
+                        dst = [lane_ptr(builder.add(j, c(k)), g) for k in range(4)]
+                    else:
+                        src = [lane_ptr(builder.add(j, c(k)), g) for k in range(4)]
+                        dst = [row_ptr(g + k, j) for k in range(4)]
+                    rows = [builder.load(builder.bitcast(p, _V4.as_pointer()), align=8)
+                            for p in src]
+                    for col, p in zip(_transpose4(builder, rows), dst):
+                        builder.store(col, builder.bitcast(p, _V4.as_pointer()), align=8)
+            with cgutils.for_range_slice(builder, D4, D, c(1), intp=intp) as (j, _):
+                for ln in range(LANES):
+                    if to_block:
+                        builder.store(builder.load(row_ptr(ln, j)), lane_ptr(j, ln))
+                    else:
+                        builder.store(builder.load(lane_ptr(j, ln)), row_ptr(ln, j))
+            return context.get_dummy_value()
+        return types.none(S, b0, sb), codegen
+    return move
+
+
+#: ``rows_to_block(S, b0, sb)``: ``sb[j, ln] = S[b0 + ln, j]`` for a full block of LANES rows
+#: (S (B, D) and sb (D, LANES) C-contiguous float64; the caller keeps b0 + LANES <= B).
+#: ``block_to_rows(S, b0, sb)``: the way back, ``S[b0 + ln, j] = sb[j, ln]``.
+rows_to_block = _transposer(True)
+block_to_rows = _transposer(False)

@@ -322,7 +322,6 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
     ``U`` and ``Wc`` hold the last physics step's inputs and wrench, and ``M = (code, T, X,
     V)`` the measurement."""
     n = K.n_quads(P[0])
-    D = S.shape[1]
     sb, ub, pb, eb, ab, work, h, u, work1, h1, u1 = K.block_scratch(S, U, P, E, A)
     w0b = K.new_block(W0)
     Xb, Vb = np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES))
@@ -392,10 +391,9 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
                             Vb)
             for _ in range(steps):
                 K.rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
+        K.scatter(S, sb, b0, cnt)
         for ln in range(cnt):
             b = b0 + ln
-            for j in range(D):
-                S[b, j] = sb[j, ln]
             for i in range(n):
                 for k in range(4):
                     U[b, i, k] = ub[i, k, ln]

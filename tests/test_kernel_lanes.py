@@ -6,12 +6,28 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from slung_env import dynamics as dyn
 from slung_env import kernel
 from slung_env.params import SystemParams
 from slung_env.tasks.base import measure_rows
+
+
+@njit
+def _gather_block(X, Xb, b0):
+    kernel.gather(X, Xb, b0, kernel.LANES, True)
+
+
+@njit
+def _scatter_block(X, Xb, b0):
+    kernel.scatter(X, Xb, b0, kernel.LANES)
+
+
+@njit
+def _scatter_part(X, Xb, b0, cnt):
+    kernel.scatter(X, Xb, b0, cnt)
 
 
 def _batch(n, B, seed):
@@ -85,3 +101,48 @@ def test_step_measure_equals_step_then_measure(B):
     for x, y in zip(out, ref):
         np.testing.assert_array_equal(x, y)
     assert out[0][1] == 1 and (out[1][1] == -1.0).all() and (out[0][np.arange(B) != 1] == 0).all()
+
+
+@pytest.mark.parametrize("D", [72, 126, 5, 3])
+def test_full_block_transposition_moves_exactly_its_rows(D):
+    """``gather`` / ``scatter`` of a full block (the 4 x 4 transposes of ``lanes``) copy the
+    block's LANES rows and nothing else, also where D is not a multiple of 4."""
+    L = kernel.LANES
+    rng = np.random.default_rng(D)
+    X = rng.normal(size=(3 * L + 1, D))
+    Xb = np.full((D, L), np.nan)
+    _gather_block(X, Xb, L)
+    np.testing.assert_array_equal(Xb, X[L:2 * L].T)
+    Y = np.zeros_like(X)
+    _scatter_block(Y, Xb, 2 * L + 1)
+    np.testing.assert_array_equal(Y[2 * L + 1:], X[L:2 * L])
+    assert not Y[:2 * L + 1].any()
+    part = np.zeros_like(X)                  # a partial block: the first cnt lanes only
+    _scatter_part(part, Xb, 1, 3)
+    np.testing.assert_array_equal(part[1:4], X[L:L + 3])
+    assert not part[0].any() and not part[4:].any()
+
+
+@pytest.mark.parametrize("n", [3, 6])
+def test_fused_rk4_stages_are_the_classical_step(n):
+    """``rk4_row`` folds each stage's derivative into the step as it is written; the result
+    is the classical RK4 step built from separately stored derivatives (``derivatives_batch``)
+    followed by the same re-projection, to rounding (the kernel contracts multiply-adds)."""
+    B, dt = 13, 0.005
+    S, U, P, E, A = _batch(n, B, seed=n)
+    k = [np.empty_like(S) for _ in range(4)]
+
+    def f(Y, i):
+        kernel.derivatives_batch(Y, U, P, k[i], E, A)
+        return k[i]
+    k1 = f(S, 0)
+    k2 = f(S + 0.5 * dt * k1, 1)
+    k3 = f(S + 0.5 * dt * k2, 2)
+    k4 = f(S + dt * k3, 3)
+    ref = S + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    for b in range(B):
+        kernel.project_row(ref[b], n)
+    got = S.copy()
+    kernel.step_serial(got, U, P, dt, 1, E, A)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
+    assert np.abs(got - S).max() > 1e-4               # it moved: the check is not vacuous
