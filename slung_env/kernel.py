@@ -521,21 +521,53 @@ def project_row(s, n):
         project_rotation(s, o + R_)
 
 
+def fuses_stages(s):
+    """Whether ``rk4_row`` folds the stages into the step (``emit``) for state ``s``: for a
+    block, where it saves the stores and loads of k; a row keeps its stage loops, which LLVM
+    vectorises over the entries. The same arithmetic, so the same bits."""
+    return s.ndim == 2
+
+
+@overload(fuses_stages, jit_options=_JIT)
+def _fuses_stages(s):
+    block = s.ndim == 2
+    return lambda s: block
+
+
 @njit(**_JIT)
 def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
     ``work`` is a (3, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
-    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). Each stage's
-    derivative is folded into the step as it is written (``emit``): y = s + dt/2 k1,
-    s + dt/2 k2, s + dt k3 alternate between two rows, acc = k1 + 2 k2 + 2 k3, and the
-    last stage writes s + dt/6 (acc + k4).
+    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). On a block each
+    stage's derivative is folded into the step as it is written (``emit``): y = s + dt/2 k1,
+    s + dt/2 k2, s + dt k3 alternate between two rows, acc = k1 + 2 k2 + 2 k3, and the last
+    stage writes s + dt/6 (acc + k4). A row stores each k and combines them in loops.
     """
     y1, y2, acc = work[0], work[1], work[2]
-    derivatives_row(s, U, P, (STAGE_FIRST, y1, acc, s, 0.5 * dt), h, u, e, att)    # k1
-    derivatives_row(y1, U, P, (STAGE_MID, y2, acc, s, 0.5 * dt), h, u, e, att)     # k2
-    derivatives_row(y2, U, P, (STAGE_MID, y1, acc, s, dt), h, u, e, att)           # k3
-    derivatives_row(y1, U, P, (STAGE_LAST, y1, acc, s, dt / 6.0), h, u, e, att)    # k4
+    if fuses_stages(s):
+        derivatives_row(s, U, P, (STAGE_FIRST, y1, acc, s, 0.5 * dt), h, u, e, att)   # k1
+        derivatives_row(y1, U, P, (STAGE_MID, y2, acc, s, 0.5 * dt), h, u, e, att)    # k2
+        derivatives_row(y2, U, P, (STAGE_MID, y1, acc, s, dt), h, u, e, att)          # k3
+        derivatives_row(y1, U, P, (STAGE_LAST, y1, acc, s, dt / 6.0), h, u, e, att)   # k4
+    else:
+        D = s.shape[0]
+        y, k = y1, y2
+        derivatives_row(s, U, P, k, h, u, e, att)                                      # k1
+        for j in range(D):
+            st(acc, j, ld(k, j))
+            st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
+        derivatives_row(y, U, P, k, h, u, e, att)                                      # k2
+        for j in range(D):
+            st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
+            st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
+        derivatives_row(y, U, P, k, h, u, e, att)                                      # k3
+        for j in range(D):
+            st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
+            st(y, j, ld(s, j) + dt * ld(k, j))
+        derivatives_row(y, U, P, k, h, u, e, att)                                      # k4
+        for j in range(D):
+            st(s, j, ld(s, j) + (dt / 6.0) * (ld(acc, j) + ld(k, j)))
     project_row(s, n_quads(P))
 
 
