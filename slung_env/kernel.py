@@ -522,9 +522,10 @@ def project_row(s, n):
 
 
 def fuses_stages(s):
-    """Whether ``rk4_row`` folds the stages into the step (``emit``) for state ``s``: for a
-    block, where it saves the stores and loads of k; a row keeps its stage loops, which LLVM
-    vectorises over the entries. The same arithmetic, so the same bits."""
+    """Whether ``rk4_row`` folds each stage's derivative into the step as it is written
+    (``emit``), for state ``s``: for a block, where it saves storing and reloading k. A row
+    stores k and folds it in a loop, which LLVM vectorises over the entries. The same
+    arithmetic either way, so the same bits."""
     return s.ndim == 2
 
 
@@ -535,39 +536,41 @@ def _fuses_stages(s):
 
 
 @njit(**_JIT)
+def fold(stage, k):
+    """``emit`` every entry of a stored derivative ``k`` into an RK4 stage."""
+    for j in range(k.shape[0]):
+        emit(stage, j, ld(k, j))
+
+
+@njit(**_JIT)
 def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
-    ``work`` is a (3, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
-    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). On a block each
-    stage's derivative is folded into the step as it is written (``emit``): y = s + dt/2 k1,
-    s + dt/2 k2, s + dt k3 alternate between two rows, acc = k1 + 2 k2 + 2 k3, and the last
-    stage writes s + dt/6 (acc + k4). A row stores each k and combines them in loops.
+    ``work`` is a (4, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
+    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). The stages
+    (``emit``) alternate y between two rows and sum acc = k1 + 2 k2 + 2 k3; the last one
+    writes s + dt/6 (acc + k4).
     """
     y1, y2, acc = work[0], work[1], work[2]
+    stage1 = (STAGE_FIRST, y1, acc, s, 0.5 * dt)   # acc = k1, y1 = s + dt/2 k1
+    stage2 = (STAGE_MID, y2, acc, s, 0.5 * dt)     # acc += 2 k2, y2 = s + dt/2 k2
+    stage3 = (STAGE_MID, y1, acc, s, dt)           # acc += 2 k3, y1 = s + dt k3
+    stage4 = (STAGE_LAST, y1, acc, s, dt / 6.0)    # s += dt/6 (acc + k4)
     if fuses_stages(s):
-        derivatives_row(s, U, P, (STAGE_FIRST, y1, acc, s, 0.5 * dt), h, u, e, att)   # k1
-        derivatives_row(y1, U, P, (STAGE_MID, y2, acc, s, 0.5 * dt), h, u, e, att)    # k2
-        derivatives_row(y2, U, P, (STAGE_MID, y1, acc, s, dt), h, u, e, att)          # k3
-        derivatives_row(y1, U, P, (STAGE_LAST, y1, acc, s, dt / 6.0), h, u, e, att)   # k4
+        derivatives_row(s, U, P, stage1, h, u, e, att)
+        derivatives_row(y1, U, P, stage2, h, u, e, att)
+        derivatives_row(y2, U, P, stage3, h, u, e, att)
+        derivatives_row(y1, U, P, stage4, h, u, e, att)
     else:
-        D = s.shape[0]
-        y, k = y1, y2
-        derivatives_row(s, U, P, k, h, u, e, att)                                      # k1
-        for j in range(D):
-            st(acc, j, ld(k, j))
-            st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
-        derivatives_row(y, U, P, k, h, u, e, att)                                      # k2
-        for j in range(D):
-            st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
-            st(y, j, ld(s, j) + 0.5 * dt * ld(k, j))
-        derivatives_row(y, U, P, k, h, u, e, att)                                      # k3
-        for j in range(D):
-            st(acc, j, ld(acc, j) + 2.0 * ld(k, j))
-            st(y, j, ld(s, j) + dt * ld(k, j))
-        derivatives_row(y, U, P, k, h, u, e, att)                                      # k4
-        for j in range(D):
-            st(s, j, ld(s, j) + (dt / 6.0) * (ld(acc, j) + ld(k, j)))
+        k = work[3]
+        derivatives_row(s, U, P, k, h, u, e, att)
+        fold(stage1, k)
+        derivatives_row(y1, U, P, k, h, u, e, att)
+        fold(stage2, k)
+        derivatives_row(y2, U, P, k, h, u, e, att)
+        fold(stage3, k)
+        derivatives_row(y1, U, P, k, h, u, e, att)
+        fold(stage4, k)
     project_row(s, n_quads(P))
 
 
@@ -754,15 +757,15 @@ def block_scratch(S, U, P, E, A):
 
 @njit(**_JIT)
 def row_scratch(S, P):
-    """The scratch arrays of ``step_rows``: ``work1`` (3, D), ``h1``, ``u1`` (n, 3)."""
+    """The scratch arrays of ``step_rows``: ``work1`` (4, D), ``h1``, ``u1`` (n, 3)."""
     n = n_quads(P[0])
-    return np.empty((3, S.shape[1])), np.empty((n, 3)), np.empty((n, 3))
+    return np.empty((4, S.shape[1])), np.empty((n, 3)), np.empty((n, 3))
 
 
 @njit(**_JIT)
 def step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, work1, h1, u1):
     """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
-    scratch ``work1`` (3, D), ``h1``, ``u1`` (n, 3)."""
+    scratch ``work1`` (4, D), ``h1``, ``u1`` (n, 3)."""
     for b in range(lo, hi):
         p, e, att = row(P, b), row(E, b), row(A, b)
         for _ in range(substeps):
