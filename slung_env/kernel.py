@@ -51,8 +51,8 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from . import fields as _L
-from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2, vsqrt,
-                    zero_like)
+from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
+                    transposable, vsqrt, zero_like)
 
 # numba's default OpenMP layer spins its worker threads; on a small shared machine they fight
 # torch and other processes for the cores (measured on the 2-core CI machine under load:
@@ -620,11 +620,6 @@ def _new_block(X):
     return lambda X: np.empty((X.shape[1], LANES))
 
 
-def _transposable(X, Xb) -> bool:
-    """Whether ``lanes.rows_to_block`` / ``block_to_rows`` take these types."""
-    return all(a.layout == "C" and a.dtype == types.float64 for a in (X, Xb))
-
-
 def gather(X, Xb, b0, cnt, first):
     """Fill block ``Xb`` (m, LANES) from rows b0 .. b0 + cnt of X (B or 1, m) (padded with
     the last row). A 1-row X is broadcast once, when ``first``; None: nothing."""
@@ -634,7 +629,7 @@ def gather(X, Xb, b0, cnt, first):
 def _gather(X, Xb, b0, cnt, first):
     if isinstance(X, types.NoneType):
         return lambda X, Xb, b0, cnt, first: None
-    fast = _transposable(X, Xb)                          # a full block: 4 x 4 transposes
+    fast = transposable(X, Xb)                          # a full block: 4 x 4 transposes
 
     def impl(X, Xb, b0, cnt, first):
         if X.shape[0] == 1:
@@ -660,7 +655,7 @@ def scatter(X, Xb, b0, cnt):
 
 @overload(scatter, jit_options=_JIT)
 def _scatter(X, Xb, b0, cnt):
-    fast = _transposable(X, Xb)
+    fast = transposable(X, Xb)
 
     def impl(X, Xb, b0, cnt):
         if fast and cnt == LANES:

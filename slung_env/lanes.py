@@ -295,10 +295,15 @@ def _c2d(a) -> bool:
             and a.dtype == types.float64)
 
 
+def transposable(S, sb) -> bool:
+    """Whether ``rows_to_block`` / ``block_to_rows`` take arrays of these numba types."""
+    return _c2d(S) and _c2d(sb)
+
+
 def _transposer(to_block):
     @intrinsic
     def move(typingctx, S, b0, sb):
-        if not (_c2d(S) and _c2d(sb) and isinstance(b0, types.Integer)):
+        if not (transposable(S, sb) and isinstance(b0, types.Integer)):
             return None
 
         def codegen(context, builder, sig, args):
