@@ -63,6 +63,15 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 
 # "contract" lets LLVM fuse multiply-adds; no reassociation, so results stay deterministic.
 _JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
+# The equations (``v3`` .. ``rk4_row``) only read and write arrays they are handed: none
+# allocates, none returns an array. They are compiled without NRT reference counting
+# (numba's ``_nrt`` option). Otherwise numba wraps each array argument, tuple of arrays
+# and view in an atomic incref / decref pair: 16 per ``derivatives_row`` call on a block,
+# each a locked instruction that drains the store buffer. The arithmetic, and so every bit,
+# is the same. Without NRT numba refuses to compile an allocation; a function that
+# *returned* an array would hand its caller a reference it does not own, so none may
+# (tests/test_kernel_lanes.py checks every compiled signature).
+_EQ = dict(_JIT, _nrt=False)
 #: Newton-Schulz iterations after each RK4 step (quadratic convergence: 2 take an
 #: orthogonality error of 1e-6, far above what one RK4 step leaves, to machine precision).
 NS_ITERS = 2
@@ -93,25 +102,25 @@ def pack_params(p) -> np.ndarray:
 # ----------------------------------------------------------------------------- tuples
 # ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.lanes``):
 # every function below that reads arrays through them is one source for both.
-@njit(**_JIT)
+@njit(**_EQ)
 def v3(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def m9(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2), ld(a, o + 3), ld(a, o + 4), ld(a, o + 5),
             ld(a, o + 6), ld(a, o + 7), ld(a, o + 8))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def put3(a, o, x):
     """``a[o:o + 3] = x`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(3):
         emit(a, o + k, x[k])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def put9(a, o, X):
     """``a[o:o + 9] = X`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(9):
@@ -129,7 +138,7 @@ def emit(ds, j, d):
     y = s + c d; ``STAGE_LAST``: s = s + c (acc + d)."""
 
 
-@overload(emit, jit_options=_JIT)
+@overload(emit, jit_options=_EQ)
 def _emit(ds, j, d):
     if not isinstance(ds, types.BaseTuple):
         return lambda ds, j, d: st(ds, j, d)
@@ -147,45 +156,45 @@ def _emit(ds, j, d):
     return impl
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def v3r(a, i):
     """Row i of an (n, 3) array (or block) as a 3-tuple."""
     return (ld2(a, i, 0), ld2(a, i, 1), ld2(a, i, 2))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def put3r(a, i, x):
     """Row i of an (n, 3) array (or block) ``= x``."""
     for k in range(3):
         st2(a, i, k, x[k])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def scl(s, a):
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def mv(A, x):
     """A x."""
     return (A[0] * x[0] + A[1] * x[1] + A[2] * x[2],
@@ -193,7 +202,7 @@ def mv(A, x):
             A[6] * x[0] + A[7] * x[1] + A[8] * x[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def mtv(A, x):
     """A^T x."""
     return (A[0] * x[0] + A[3] * x[1] + A[6] * x[2],
@@ -201,7 +210,7 @@ def mtv(A, x):
             A[2] * x[0] + A[5] * x[1] + A[8] * x[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def mm(A, B):
     """A B."""
     return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
@@ -212,7 +221,7 @@ def mm(A, B):
             A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def mtm(A, B):
     """A^T B."""
     return (A[0] * B[0] + A[3] * B[3] + A[6] * B[6], A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
@@ -223,25 +232,25 @@ def mtm(A, B):
             A[2] * B[2] + A[5] * B[5] + A[8] * B[8])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def madd(A, B, s):
     """A + s B."""
     return (A[0] + s * B[0], A[1] + s * B[1], A[2] + s * B[2], A[3] + s * B[3], A[4] + s * B[4],
             A[5] + s * B[5], A[6] + s * B[6], A[7] + s * B[7], A[8] + s * B[8])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def outer(a, b):
     return (a[0] * b[0], a[0] * b[1], a[0] * b[2], a[1] * b[0], a[1] * b[1], a[1] * b[2],
             a[2] * b[0], a[2] * b[1], a[2] * b[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def hat(a):
     return (0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0)
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def mhat(A, w):
     """A hat(w): row i is (row i of A) x w."""
     r0 = cross((A[0], A[1], A[2]), w)
@@ -250,7 +259,7 @@ def mhat(A, w):
     return (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def inv3(A):
     """Inverse of a 3x3 (adjugate / determinant)."""
     c00 = A[4] * A[8] - A[5] * A[7]
@@ -264,12 +273,12 @@ def inv3(A):
 
 
 # ----------------------------------------------------------------------------- parameters
-@njit(**_JIT)
+@njit(**_EQ)
 def n_quads(P):
     return (P.shape[0] - PQUADS) // PQUAD
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def quad_params(P, i):
     """(rho_i, m_i, l_i) of quad i."""
     o = PQUADS + PQUAD * i
@@ -280,7 +289,7 @@ def quad_params(P, i):
 # The optional inputs (wrench row ``e``, attached flags ``att``) may be None. These helpers
 # take them as arguments, so numba compiles the None case to nothing (dead-branch pruning)
 # and the plain path is exactly the equations without them.
-@njit(**_JIT)
+@njit(**_EQ)
 def is_attached(att, i):
     """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
     if att is None:
@@ -288,7 +297,7 @@ def is_attached(att, i):
     return att[i] != 0.0
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def if_attached(att, i, x, y):
     """Number ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -297,7 +306,7 @@ def if_attached(att, i, x, y):
     return pick(ld(att, i), x, y)
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def if_attached3(att, i, x, y):
     """3-tuple ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -307,7 +316,7 @@ def if_attached3(att, i, x, y):
     return (pick(f, x[0], y[0]), pick(f, x[1], y[1]), pick(f, x[2], y[2]))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def if_attached9(att, i, X, Y):
     """``if_attached3`` of 9-tuples."""
     if att is None:
@@ -318,7 +327,7 @@ def if_attached9(att, i, X, Y):
             pick(f, X[8], Y[8]))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def with_quad_force(ui, e, i):
     """``ui`` plus the external force on quad i (inertial), if any."""
     if e is None:
@@ -326,7 +335,7 @@ def with_quad_force(ui, e, i):
     return add(ui, v3(e, EQUADS + EQUAD * i + EF))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def with_quad_torque(Mi, e, i):
     """``Mi`` plus the external torque on quad i (quad body frame), if any."""
     if e is None:
@@ -334,7 +343,7 @@ def with_quad_torque(Mi, e, i):
     return add(Mi, v3(e, EQUADS + EQUAD * i + EM))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def with_payload_force(r, e):
     """``r`` plus the external force on the payload (inertial), if any."""
     if e is None:
@@ -342,7 +351,7 @@ def with_payload_force(r, e):
     return add(r, v3(e, EF0))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def with_payload_torque(r, e):
     """``r`` plus the external torque on the payload (payload frame), if any."""
     if e is None:
@@ -354,7 +363,7 @@ def with_payload_torque(r, e):
 # Written once over ``ld``/``st`` (``slung_env.lanes``): ``s`` is a packed row (D,) or a
 # block (D, LANES), ``U`` (n, 4) or (n, 4, LANES), ``P`` a parameter row or block, ``h``,
 # ``u`` (n, 3) or (n, 3, LANES) scratch, ``e`` / ``att`` a row, a block or None.
-@njit(**_JIT)
+@njit(**_EQ)
 def payload_accel(s, U, P, h, u, e, att):
     """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
 
@@ -404,14 +413,14 @@ def payload_accel(s, U, P, h, u, e, att):
     return a, dOm0
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def link_accel(s, P, i, a, dOm0, h):
     """``c_i = a + R0 hat(Omega0)^2 rho_i - R0 hat(rho_i) dOmega0`` (inertial)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
     return add(add(a, v3r(h, i)), scl(-1.0, mv(m9(s, R0_), cross(rh, dOm0))))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def derivatives_row(s, U, P, ds, h, u, e, att):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
@@ -444,7 +453,7 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
     return a, dOm0
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def tensions_row(s, U, P, T, h, u, e, att):
     """Link tensions T_i (N, positive = pulling) at state s under inputs U (0 for a
     released quad)."""
@@ -459,7 +468,7 @@ def tensions_row(s, U, P, T, h, u, e, att):
         st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def quad_pos_vel_row(s, P, x, v):
     """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial)."""
     x0 = v3(s, X0)
@@ -475,7 +484,7 @@ def quad_pos_vel_row(s, P, x, v):
         put3r(v, i, sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q))))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def energy_row(s, P, x, v):
     """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays."""
     g = P[PG]
@@ -494,7 +503,7 @@ def energy_row(s, P, x, v):
     return E
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def project_rotation(s, o):
     """Newton-Schulz polar iterations X <- X (3 I - X^T X) / 2 on the 3x3 at offset o."""
     X = m9(s, o)
@@ -506,7 +515,7 @@ def project_rotation(s, o):
     put9(s, o, X)
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def project_row(s, n):
     """Put a packed state back on SO(3) x (TS^2 x SO(3))^n."""
     project_rotation(s, R0_)
@@ -529,20 +538,20 @@ def fuses_stages(s):
     return s.ndim == 2
 
 
-@overload(fuses_stages, jit_options=_JIT)
+@overload(fuses_stages, jit_options=_EQ)
 def _fuses_stages(s):
     block = s.ndim == 2
     return lambda s: block
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def fold(stage, k):
     """``emit`` every entry of a stored derivative ``k`` into an RK4 stage."""
     for j in range(k.shape[0]):
         emit(stage, j, ld(k, j))
 
 
-@njit(**_JIT)
+@njit(**_EQ)
 def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
