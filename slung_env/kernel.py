@@ -51,6 +51,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from . import fields as _L
+from .jit import BORROW, JIT
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vsqrt, zero_like)
 
@@ -61,17 +62,9 @@ from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
 if "NUMBA_THREADING_LAYER" not in os.environ:
     numba.config.THREADING_LAYER = "workqueue"
 
-# "contract" lets LLVM fuse multiply-adds; no reassociation, so results stay deterministic.
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
-# The equations (``v3`` .. ``rk4_row``) only read and write arrays they are handed: none
-# allocates, none returns an array. They are compiled without NRT reference counting
-# (numba's ``_nrt`` option). Otherwise numba wraps each array argument, tuple of arrays
-# and view in an atomic incref / decref pair: 16 per ``derivatives_row`` call on a block,
-# each a locked instruction that drains the store buffer. The arithmetic, and so every bit,
-# is the same. Without NRT numba refuses to compile an allocation; a function that
-# *returned* an array would hand its caller a reference it does not own, so none may
-# (tests/test_kernel_lanes.py checks every compiled signature).
-_EQ = dict(_JIT, _nrt=False)
+# The equations (``v3`` .. ``rk4_row``) only read and write the arrays they are handed: they
+# are compiled as ``jit.BORROW``, without reference counting (same bits, no locked
+# instructions in the inner loops). The batched entries below allocate, so they are ``JIT``.
 #: Newton-Schulz iterations after each RK4 step (quadratic convergence: 2 take an
 #: orthogonality error of 1e-6, far above what one RK4 step leaves, to machine precision).
 NS_ITERS = 2
@@ -102,25 +95,25 @@ def pack_params(p) -> np.ndarray:
 # ----------------------------------------------------------------------------- tuples
 # ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.lanes``):
 # every function below that reads arrays through them is one source for both.
-@njit(**_EQ)
+@njit(**BORROW)
 def v3(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def m9(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2), ld(a, o + 3), ld(a, o + 4), ld(a, o + 5),
             ld(a, o + 6), ld(a, o + 7), ld(a, o + 8))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def put3(a, o, x):
     """``a[o:o + 3] = x`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(3):
         emit(a, o + k, x[k])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def put9(a, o, X):
     """``a[o:o + 9] = X`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(9):
@@ -138,7 +131,7 @@ def emit(ds, j, d):
     y = s + c d; ``STAGE_LAST``: s = s + c (acc + d)."""
 
 
-@overload(emit, jit_options=_EQ)
+@overload(emit, jit_options=BORROW)
 def _emit(ds, j, d):
     if not isinstance(ds, types.BaseTuple):
         return lambda ds, j, d: st(ds, j, d)
@@ -156,45 +149,45 @@ def _emit(ds, j, d):
     return impl
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def v3r(a, i):
     """Row i of an (n, 3) array (or block) as a 3-tuple."""
     return (ld2(a, i, 0), ld2(a, i, 1), ld2(a, i, 2))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def put3r(a, i, x):
     """Row i of an (n, 3) array (or block) ``= x``."""
     for k in range(3):
         st2(a, i, k, x[k])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def scl(s, a):
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def mv(A, x):
     """A x."""
     return (A[0] * x[0] + A[1] * x[1] + A[2] * x[2],
@@ -202,7 +195,7 @@ def mv(A, x):
             A[6] * x[0] + A[7] * x[1] + A[8] * x[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def mtv(A, x):
     """A^T x."""
     return (A[0] * x[0] + A[3] * x[1] + A[6] * x[2],
@@ -210,7 +203,7 @@ def mtv(A, x):
             A[2] * x[0] + A[5] * x[1] + A[8] * x[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def mm(A, B):
     """A B."""
     return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
@@ -221,7 +214,7 @@ def mm(A, B):
             A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def mtm(A, B):
     """A^T B."""
     return (A[0] * B[0] + A[3] * B[3] + A[6] * B[6], A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
@@ -232,25 +225,25 @@ def mtm(A, B):
             A[2] * B[2] + A[5] * B[5] + A[8] * B[8])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def madd(A, B, s):
     """A + s B."""
     return (A[0] + s * B[0], A[1] + s * B[1], A[2] + s * B[2], A[3] + s * B[3], A[4] + s * B[4],
             A[5] + s * B[5], A[6] + s * B[6], A[7] + s * B[7], A[8] + s * B[8])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def outer(a, b):
     return (a[0] * b[0], a[0] * b[1], a[0] * b[2], a[1] * b[0], a[1] * b[1], a[1] * b[2],
             a[2] * b[0], a[2] * b[1], a[2] * b[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def hat(a):
     return (0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0)
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def mhat(A, w):
     """A hat(w): row i is (row i of A) x w."""
     r0 = cross((A[0], A[1], A[2]), w)
@@ -259,7 +252,7 @@ def mhat(A, w):
     return (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def inv3(A):
     """Inverse of a 3x3 (adjugate / determinant)."""
     c00 = A[4] * A[8] - A[5] * A[7]
@@ -273,12 +266,12 @@ def inv3(A):
 
 
 # ----------------------------------------------------------------------------- parameters
-@njit(**_EQ)
+@njit(**BORROW)
 def n_quads(P):
     return (P.shape[0] - PQUADS) // PQUAD
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def quad_params(P, i):
     """(rho_i, m_i, l_i) of quad i."""
     o = PQUADS + PQUAD * i
@@ -289,7 +282,7 @@ def quad_params(P, i):
 # The optional inputs (wrench row ``e``, attached flags ``att``) may be None. These helpers
 # take them as arguments, so numba compiles the None case to nothing (dead-branch pruning)
 # and the plain path is exactly the equations without them.
-@njit(**_EQ)
+@njit(**BORROW)
 def is_attached(att, i):
     """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
     if att is None:
@@ -297,7 +290,7 @@ def is_attached(att, i):
     return att[i] != 0.0
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def if_attached(att, i, x, y):
     """Number ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -306,7 +299,7 @@ def if_attached(att, i, x, y):
     return pick(ld(att, i), x, y)
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def if_attached3(att, i, x, y):
     """3-tuple ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -316,7 +309,7 @@ def if_attached3(att, i, x, y):
     return (pick(f, x[0], y[0]), pick(f, x[1], y[1]), pick(f, x[2], y[2]))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def if_attached9(att, i, X, Y):
     """``if_attached3`` of 9-tuples."""
     if att is None:
@@ -327,7 +320,7 @@ def if_attached9(att, i, X, Y):
             pick(f, X[8], Y[8]))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def with_quad_force(ui, e, i):
     """``ui`` plus the external force on quad i (inertial), if any."""
     if e is None:
@@ -335,7 +328,7 @@ def with_quad_force(ui, e, i):
     return add(ui, v3(e, EQUADS + EQUAD * i + EF))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def with_quad_torque(Mi, e, i):
     """``Mi`` plus the external torque on quad i (quad body frame), if any."""
     if e is None:
@@ -343,7 +336,7 @@ def with_quad_torque(Mi, e, i):
     return add(Mi, v3(e, EQUADS + EQUAD * i + EM))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def with_payload_force(r, e):
     """``r`` plus the external force on the payload (inertial), if any."""
     if e is None:
@@ -351,7 +344,7 @@ def with_payload_force(r, e):
     return add(r, v3(e, EF0))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def with_payload_torque(r, e):
     """``r`` plus the external torque on the payload (payload frame), if any."""
     if e is None:
@@ -363,7 +356,7 @@ def with_payload_torque(r, e):
 # Written once over ``ld``/``st`` (``slung_env.lanes``): ``s`` is a packed row (D,) or a
 # block (D, LANES), ``U`` (n, 4) or (n, 4, LANES), ``P`` a parameter row or block, ``h``,
 # ``u`` (n, 3) or (n, 3, LANES) scratch, ``e`` / ``att`` a row, a block or None.
-@njit(**_EQ)
+@njit(**BORROW)
 def payload_accel(s, U, P, h, u, e, att):
     """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
 
@@ -413,14 +406,14 @@ def payload_accel(s, U, P, h, u, e, att):
     return a, dOm0
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def link_accel(s, P, i, a, dOm0, h):
     """``c_i = a + R0 hat(Omega0)^2 rho_i - R0 hat(rho_i) dOmega0`` (inertial)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
     return add(add(a, v3r(h, i)), scl(-1.0, mv(m9(s, R0_), cross(rh, dOm0))))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def derivatives_row(s, U, P, ds, h, u, e, att):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
@@ -453,7 +446,7 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
     return a, dOm0
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def tensions_row(s, U, P, T, h, u, e, att):
     """Link tensions T_i (N, positive = pulling) at state s under inputs U (0 for a
     released quad)."""
@@ -468,7 +461,7 @@ def tensions_row(s, U, P, T, h, u, e, att):
         st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def quad_pos_vel_row(s, P, x, v):
     """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial)."""
     x0 = v3(s, X0)
@@ -484,7 +477,7 @@ def quad_pos_vel_row(s, P, x, v):
         put3r(v, i, sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q))))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def energy_row(s, P, x, v):
     """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays."""
     g = P[PG]
@@ -503,7 +496,7 @@ def energy_row(s, P, x, v):
     return E
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def project_rotation(s, o):
     """Newton-Schulz polar iterations X <- X (3 I - X^T X) / 2 on the 3x3 at offset o."""
     X = m9(s, o)
@@ -515,7 +508,7 @@ def project_rotation(s, o):
     put9(s, o, X)
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def project_row(s, n):
     """Put a packed state back on SO(3) x (TS^2 x SO(3))^n."""
     project_rotation(s, R0_)
@@ -538,20 +531,20 @@ def fuses_stages(s):
     return s.ndim == 2
 
 
-@overload(fuses_stages, jit_options=_EQ)
+@overload(fuses_stages, jit_options=BORROW)
 def _fuses_stages(s):
     block = s.ndim == 2
     return lambda s: block
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def fold(stage, k):
     """``emit`` every entry of a stored derivative ``k`` into an RK4 stage."""
     for j in range(k.shape[0]):
         emit(stage, j, ld(k, j))
 
 
-@njit(**_EQ)
+@njit(**BORROW)
 def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
@@ -593,18 +586,21 @@ def row(X, b):
     return X[0] if X.shape[0] == 1 else X[b]
 
 
-@overload(row, jit_options=_JIT)
+@overload(row, jit_options=JIT)
 def _row(X, b):
     # chosen by type at compile time: a plain ``if X is None`` inside one njit function would
     # make the result Optional for arrays too, and every use of the row would pay for it
     if isinstance(X, types.NoneType):
         return lambda X, b: None
+    return lambda X, b: X[ri(X, b)]
 
-    def impl(X, b):
-        if X.shape[0] == 1:
-            return X[0]
-        return X[b]
-    return impl
+
+@njit(**BORROW)
+def ri(X, b):
+    """The index of the row of per-system array X (1 or B rows) that system b reads: a
+    ``BORROW`` function (``slung_env.jit``) takes the row as ``X[ri(X, b)]``, since it may
+    not take a view from ``row``."""
+    return 0 if X.shape[0] == 1 else b
 
 
 # ----------------------------------------------------------------------------- blocks
@@ -622,7 +618,7 @@ def new_block(X):
     return np.empty((X.shape[1], LANES))
 
 
-@overload(new_block, jit_options=_JIT)
+@overload(new_block, jit_options=JIT)
 def _new_block(X):
     if isinstance(X, types.NoneType):
         return lambda X: None
@@ -634,7 +630,7 @@ def gather(X, Xb, b0, cnt, first):
     the last row). A 1-row X is broadcast once, when ``first``; None: nothing."""
 
 
-@overload(gather, jit_options=_JIT)
+@overload(gather, jit_options=JIT)
 def _gather(X, Xb, b0, cnt, first):
     if isinstance(X, types.NoneType):
         return lambda X, Xb, b0, cnt, first: None
@@ -662,7 +658,7 @@ def scatter(X, Xb, b0, cnt):
     (``gather``'s way back)."""
 
 
-@overload(scatter, jit_options=_JIT)
+@overload(scatter, jit_options=JIT)
 def _scatter(X, Xb, b0, cnt):
     fast = transposable(X, Xb)
 
@@ -677,25 +673,13 @@ def _scatter(X, Xb, b0, cnt):
     return impl
 
 
-def scratch(like, shape):
-    """Scratch of ``shape`` for a row (``like`` 1-D), of ``(*shape, LANES)`` for a block."""
-    return np.empty(shape)
-
-
-@overload(scratch, jit_options=_JIT)
-def _scratch(like, shape):
-    if like.ndim == 2:
-        return lambda like, shape: np.empty((*shape, LANES))
-    return lambda like, shape: np.empty(shape)
-
-
 def as_lanes(like, X):
     """A row's result array (``like`` 1-D) with a last axis of one lane; a block's as it
     is."""
     return X if like.ndim == 2 else X[..., None]
 
 
-@overload(as_lanes, jit_options=_JIT)
+@overload(as_lanes, jit_options=JIT)
 def _as_lanes(like, X):
     if like.ndim == 2:
         return lambda like, X: X
@@ -704,24 +688,23 @@ def _as_lanes(like, X):
     return lambda like, X: X.reshape((X.shape[0], X.shape[1], 1))
 
 
-def measure(s, U, p, e, att, M, S, b0, cnt):
+def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
     """After a step of row or block ``s`` (rows b0 .. b0 + cnt of S): the tensions and
     quad positions/velocities, written to ``M = (code, T, X, V)`` (see ``step_measure``);
-    ``M`` None: nothing."""
+    ``M`` None: nothing. ``h``, ``u`` are the step's scratch (free after it), ``ms`` the
+    row's or block's measurement scratch (``row_scratch`` / ``block_scratch``)."""
 
 
-@overload(measure, jit_options=_JIT)
-def _measure(s, U, p, e, att, M, S, b0, cnt):
+@overload(measure, jit_options=JIT)
+def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
     if isinstance(M, types.NoneType):
-        return lambda s, U, p, e, att, M, S, b0, cnt: None
+        return lambda s, U, p, e, att, M, S, b0, cnt, h, u, ms: None
 
-    def impl(s, U, p, e, att, M, S, b0, cnt):
+    def impl(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
         code, T, X, V = M
         n = T.shape[1]
-        Ts = scratch(s, (n,))
-        xs = scratch(s, (n, 3))
-        vs = scratch(s, (n, 3))
-        tensions_row(s, U, p, Ts, scratch(s, (n, 3)), scratch(s, (n, 3)), e, att)
+        Ts, xs, vs = ms
+        tensions_row(s, U, p, Ts, h, u, e, att)
         quad_pos_vel_row(s, p, xs, vs)
         Tb, xb, vb = as_lanes(s, Ts), as_lanes(s, xs), as_lanes(s, vs)
         for ln in range(cnt):
@@ -749,45 +732,50 @@ def _measure(s, U, p, e, att, M, S, b0, cnt):
 ROW_TAIL = 2
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def block_scratch(S, U, P, E, A):
-    """The scratch arrays of ``step_range`` for these arrays (allocate once, reuse)."""
+    """The scratch arrays of ``step_range`` for these arrays (allocate once, reuse): the
+    block's ``sb, ub, pb, eb, ab, work, h, u, ms`` (``ms`` the measurement's tensions,
+    quad positions and velocities), then ``row_scratch``."""
     n = n_quads(P[0])
     D = S.shape[1]
+    ms = (np.empty((n, LANES)), np.empty((n, 3, LANES)), np.empty((n, 3, LANES)))
     return (np.empty((D, LANES)), np.empty((n, 4, LANES)), np.empty((P.shape[1], LANES)),
             new_block(E), new_block(A), np.empty((3, D, LANES)), np.empty((n, 3, LANES)),
-            np.empty((n, 3, LANES))) + row_scratch(S, P)
+            np.empty((n, 3, LANES)), ms) + row_scratch(S, P)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def row_scratch(S, P):
-    """The scratch arrays of ``step_rows``: ``work1`` (4, D), ``h1``, ``u1`` (n, 3)."""
+    """The scratch arrays of ``step_rows``: ``work1`` (4, D), ``h1``, ``u1`` (n, 3) and
+    the measurement's ``ms1`` ((n,), (n, 3), (n, 3))."""
     n = n_quads(P[0])
-    return np.empty((4, S.shape[1])), np.empty((n, 3)), np.empty((n, 3))
+    return (np.empty((4, S.shape[1])), np.empty((n, 3)), np.empty((n, 3)),
+            (np.empty(n), np.empty((n, 3)), np.empty((n, 3))))
 
 
-@njit(**_JIT)
-def step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, work1, h1, u1):
+@njit(**JIT)
+def step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, work1, h1, u1, ms1):
     """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
-    scratch ``work1`` (4, D), ``h1``, ``u1`` (n, 3)."""
+    scratch (``row_scratch``)."""
     for b in range(lo, hi):
         p, e, att = row(P, b), row(E, b), row(A, b)
         for _ in range(substeps):
             rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
-        measure(S[b], U[b], p, e, att, M, S, b, 1)
+        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
     """``substeps`` RK4 steps of rows [lo, hi) (block-aligned ``lo``), then ``measure``
     (``M`` None: no measurement); ``scr`` from ``block_scratch``."""
     n = n_quads(P[0])
-    sb, ub, pb, eb, ab, work, h, u, work1, h1, u1 = scr
+    sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = scr
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
         if cnt <= ROW_TAIL:
-            step_rows(S, U, P, dt, substeps, E, A, b0, b0 + cnt, M, work1, h1, u1)
+            step_rows(S, U, P, dt, substeps, E, A, b0, b0 + cnt, M, work1, h1, u1, ms1)
             continue
         gather(S, sb, b0, cnt, True)
         for ln in range(LANES):
@@ -802,10 +790,10 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
         for _ in range(substeps):
             rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
         scatter(S, sb, b0, cnt)
-        measure(sb, ub, pb, eb, ab, M, S, b0, cnt)
+        measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
     if hi - lo <= ROW_TAIL:     # a row or two (B = 1): no block scratch to allocate
         step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, *row_scratch(S, P))
@@ -813,7 +801,7 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
         step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step_measure(lo, hi, args):
     """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
     ``slung_env.tasks.base.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
@@ -825,14 +813,14 @@ def step_measure(lo, hi, args):
     _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step_serial(S, U, P, dt, substeps, E=None, A=None):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
     E (wrench) and A (attached flags) optional (None: absent)."""
     _step_blocks(S, U, P, dt, substeps, E, A, 0, S.shape[0])
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step_copy1(s0, f, M, P, dt, substeps):
     """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
     (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``)."""
@@ -845,7 +833,7 @@ def step_copy1(s0, f, M, P, dt, substeps):
     return S[0]
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def step_copy(S0, f, M, P, dt, substeps):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
     moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy."""
@@ -861,7 +849,7 @@ def step_copy(S0, f, M, P, dt, substeps):
     return S
 
 
-@njit(parallel=True, **_JIT)
+@njit(parallel=True, **JIT)
 def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
     """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
     bounds on whole blocks of LANES systems)."""
@@ -872,7 +860,7 @@ def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
         _step_blocks(S, U, P, dt, substeps, E, A, lo, hi)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def derivatives_batch(S, U, P, dS, E, A):
     n = n_quads(P[0])
     h = np.empty((n, 3))
@@ -881,7 +869,7 @@ def derivatives_batch(S, U, P, dS, E, A):
         derivatives_row(S[b], U[b], row(P, b), dS[b], h, u, row(E, b), row(A, b))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def tensions_batch(S, U, P, T, E, A):
     n = n_quads(P[0])
     h = np.empty((n, 3))
@@ -890,13 +878,13 @@ def tensions_batch(S, U, P, T, E, A):
         tensions_row(S[b], U[b], row(P, b), T[b], h, u, row(E, b), row(A, b))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def quad_pos_vel_batch(S, P, X, V):
     for b in range(S.shape[0]):
         quad_pos_vel_row(S[b], row(P, b), X[b], V[b])
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def energy_batch(S, P, out):
     n = n_quads(P[0])
     x = np.empty((n, 3))

@@ -24,9 +24,10 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic, models, overload, register_model
 
+from .jit import JIT
+
 #: Systems per block: 8 float64 = one 512-bit vector (AVX-512), two 256-bit ones (AVX2).
 LANES = 8
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 _FLAGS = ("contract",)
 _VEC = ir.VectorType(ir.DoubleType(), LANES)
 _I32 = ir.IntType(32)
@@ -86,7 +87,7 @@ _ADD, _SUB, _MUL, _DIV = (_binop(o) for o in ("fadd", "fsub", "fmul", "fdiv"))
 
 
 def _overload_binop(pyop, vop):
-    @overload(pyop, jit_options=_JIT)
+    @overload(pyop, jit_options=JIT)
     def _ov(a, b):
         if isinstance(a, LaneType) and isinstance(b, LaneType):
             return lambda a, b: vop(a, b)
@@ -112,7 +113,7 @@ def _neg(typingctx, a):
     return lane(lane), codegen
 
 
-@overload(operator.neg, jit_options=_JIT)
+@overload(operator.neg, jit_options=JIT)
 def _ov_neg(a):
     if isinstance(a, LaneType):
         return lambda a: _neg(a)
@@ -133,7 +134,7 @@ def vsqrt(x):
     return x ** 0.5
 
 
-@overload(vsqrt, jit_options=_JIT)
+@overload(vsqrt, jit_options=JIT)
 def _ov_vsqrt(x):
     if isinstance(x, LaneType):
         return lambda x: _vsqrt(x)
@@ -146,7 +147,7 @@ def zero_like(x):
     return 0.0
 
 
-@overload(zero_like, jit_options=_JIT)
+@overload(zero_like, jit_options=JIT)
 def _ov_zero_like(x):
     if isinstance(x, LaneType):
         return lambda x: splat(0.0)
@@ -167,7 +168,7 @@ def pick(flag, x, y):
     return x if flag != 0.0 else y
 
 
-@overload(pick, jit_options=_JIT)
+@overload(pick, jit_options=JIT)
 def _ov_pick(flag, x, y):
     if isinstance(flag, LaneType):
         return lambda flag, x, y: _select(flag, x, y)
@@ -235,14 +236,14 @@ def st2(a, i, k, x):
     a[i, k] = x
 
 
-@overload(ld, jit_options=_JIT)
+@overload(ld, jit_options=JIT)
 def _ov_ld(a, i):
     if isinstance(a, types.Array) and a.ndim == 2:
         return lambda a, i: _vload(a, i, None)
     return lambda a, i: a[i]
 
 
-@overload(st, jit_options=_JIT)
+@overload(st, jit_options=JIT)
 def _ov_st(a, i, x):
     if isinstance(a, types.Array) and a.ndim == 2:
         return lambda a, i, x: _vstore(a, i, None, x)
@@ -252,14 +253,14 @@ def _ov_st(a, i, x):
     return impl
 
 
-@overload(ld2, jit_options=_JIT)
+@overload(ld2, jit_options=JIT)
 def _ov_ld2(a, i, k):
     if isinstance(a, types.Array) and a.ndim == 3:
         return lambda a, i, k: _vload(a, i, k)
     return lambda a, i, k: a[i, k]
 
 
-@overload(st2, jit_options=_JIT)
+@overload(st2, jit_options=JIT)
 def _ov_st2(a, i, k, x):
     if isinstance(a, types.Array) and a.ndim == 3:
         return lambda a, i, k, x: _vstore(a, i, k, x)

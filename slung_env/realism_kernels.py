@@ -18,11 +18,11 @@ from numba import njit
 from . import kernel as K
 from .lanes import ld, st, vsqrt, zero_like
 from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uniform_from
+from .jit import BORROW, JIT
 
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def rodrigues9(p):
     """exp(hat(p)) (9-tuple, row-major) of rotation vector p: ``I + a H + c H^2`` with
     ``a = sin(th) / th``, ``c = (1 - cos th) / th^2``; for th < 0.01 (sensor noise) by
@@ -43,19 +43,19 @@ def rodrigues9(p):
             a * H[6] + c * H2[6], a * H[7] + c * H2[7], 1.0 + a * H[8] + c * H2[8])
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _e3(sig, g, z, j, bias, jb):
     """sigma_g * normals j..j+2 + bias jb..jb+2."""
     s = sig[g, 0]
     return (s * z[j] + bias[jb], s * z[j + 1] + bias[jb + 1], s * z[j + 2] + bias[jb + 2])
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _put(m, o, v):
     m[o], m[o + 1], m[o + 2] = v[0], v[1], v[2]
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def sense_rows(lo, hi, args):
     """Measured states of rows [lo, hi) (``sensors.measure``: groups 0..5 = position,
     velocity, attitude, rate, link, link_rate; ``sig[g] = (noise std, on)``), through the
@@ -131,7 +131,7 @@ def sense_rows(lo, hi, args):
             K.quad_pos_vel_row(Sm[b], K.row(P, b), Xm[b], Vm[b])
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def wind_row(b, key, ctr, turb, Ad, G, C, x, wmean, heading, wind, xi):
     """System b's wind (m/s, inertial) at physics step ``ctr``: its mean plus, with
     ``turb``, the Dryden gust (filter state ``x[b]`` stepped once, normals of (key, ctr,
@@ -165,7 +165,7 @@ def wind_row(b, key, ctr, turb, Ad, G, C, x, wmean, heading, wind, xi):
     return (w0, w1, w2)
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V):
     """The wrench ``Wo`` (6 + 6 n) of state ``s_`` with parameters ``p`` in wind ``wv``
     (3-tuple, m/s): the task's own ``W0``, the push force ``pf`` (3-tuple, N) and the
@@ -197,7 +197,7 @@ def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V):
                 st(Wo, o + j, ld(Wo, o + j) + F[j])
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def wrench_rows(lo, hi, args):
     """Wind (mean + Dryden, stepped once per call at the systems' counters), drag and
     push of rows [lo, hi) into ``W`` (B, 6 + 6 n), plus the task's own wrench ``W0``
@@ -215,7 +215,7 @@ def wrench_rows(lo, hi, args):
                     W[b], X, V)
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def push_row(key, t, p_hit, force, out, d):
     """The push of control step t into ``out`` (3,): with probability ``p_hit`` a force of
     magnitude ``force`` (N) in a uniformly random direction, else zero (``Realism.
@@ -227,14 +227,14 @@ def push_row(key, t, p_hit, force, out, d):
         out[j] = d[j] / nd * force if u < p_hit else 0.0
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def push_batch(keys, t, p_hit, force, out):
     d = np.empty(3)
     for b in range(keys.shape[0]):
         push_row(keys[b], t[b], p_hit, force, out[b], d)
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def inputs_row(b, s_, cmd, Uo, inner, J, gain, Mmax, mcap, lag, Uact, alpha, kc, u):
     """System b's inputs ``Uo`` (n, 4) applied during one physics step (``actuators``): the
     command ``cmd`` (n, 7: thrust, moments or the body-rate command of an inner loop), its rate
@@ -272,7 +272,7 @@ def inputs_row(b, s_, cmd, Uo, inner, J, gain, Mmax, mcap, lag, Uact, alpha, kc,
                 Uo[i, k] = u[k]
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def command_row(b, t, src, rate, inner, dk, dbuf, c):
     """System b's command for control step t into ``c`` (n, 7): the action map's
     ``src[b]`` (n, 4) and, with an inner loop, its body rates ``rate[b]`` (n, 3), through
@@ -294,7 +294,7 @@ def command_row(b, t, src, rate, inner, dk, dbuf, c):
                 c[i, k] = dbuf[back, b, i, k]
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def physics_rows(lo, hi, args):
     """One control period of rows [lo, hi) with the realism models at the physics rate,
     then the measurement (a row job: the first job of ``Task.step``'s pass); see
@@ -307,7 +307,7 @@ def physics_rows(lo, hi, args):
                    wmean, heading, W0, p_hit, push_force, coef, crot, wind, (code, T, X, V))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain,
                    Mmax, mcap, lag, Uact, alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x,
                    wmean, heading, W0, p_hit, push_force, coef, crot, wind, M):
@@ -322,7 +322,7 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
     ``U`` and ``Wc`` hold the last physics step's inputs and wrench, and ``M = (code, T, X,
     V)`` the measurement."""
     n = K.n_quads(P[0])
-    sb, ub, pb, eb, ab, work, h, u, work1, h1, u1 = K.block_scratch(S, U, P, E, A)
+    sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = K.block_scratch(S, U, P, E, A)
     w0b = K.new_block(W0)
     Xb, Vb = np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES))
     Xs, Vs = np.empty((n, 3)), np.empty((n, 3))
@@ -360,7 +360,7 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
                                     K.row(W0, b), coef, crot, Wc[b], Xs, Vs)
                     for _ in range(steps):
                         K.rk4_row(S[b], U[b], p, dt, work1, h1, u1, K.row(E, b), att)
-                K.measure(S[b], U[b], p, K.row(E, b), att, M, S, b, 1)
+                K.measure(S[b], U[b], p, K.row(E, b), att, M, S, b, 1, h1, u1, ms1)
             continue
         K.gather(S, sb, b0, cnt, True)
         K.gather(P, pb, b0, cnt, first)
@@ -400,4 +400,4 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
             if Wc is not None:
                 for j in range(eb.shape[0]):
                     Wc[b, j] = eb[j, ln]
-        K.measure(sb, ub, pb, eb, ab, M, S, b0, cnt)
+        K.measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms)

@@ -39,8 +39,8 @@ from numba import njit
 from . import fields as F
 from . import kernel as K
 from .disturbances import noise
+from .jit import JIT
 
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 GROUPS = ("position", "velocity", "attitude", "rate", "link", "link_rate")
 
 
@@ -154,7 +154,7 @@ class DelayLine:
         return self.buf[(t - self.k) % (self.k + 1), rows]
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def quad_pos_vel_rows(lo, hi, args):
     """Quad positions and velocities of the measured states (a job after ``measure_rows``;
     rows already NON_FINITE are skipped)."""

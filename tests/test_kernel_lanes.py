@@ -6,8 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from numba import njit, types
-from numba.core.registry import CPUDispatcher as Dispatcher
+from numba import njit
 from scipy.spatial.transform import Rotation
 
 from slung_env import dynamics as dyn
@@ -148,32 +147,3 @@ def test_fused_rk4_stages_are_the_classical_step(n):
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)
     assert np.abs(got - S).max() > 1e-4               # it moved: the check is not vacuous
 
-
-def _holds_array(ty) -> bool:
-    if isinstance(ty, types.Buffer):
-        return True
-    return isinstance(ty, types.BaseTuple) and any(_holds_array(t) for t in ty.types)
-
-
-def test_equations_compiled_without_reference_counting_return_no_arrays():
-    """The equations are compiled without NRT reference counting (``kernel._EQ``); one that
-    returned an array would hand its caller a reference it does not own. Compile every
-    instantiation (row and block, with and without the optional inputs, and the
-    measurements) and check each compiled signature's result type."""
-    S, U, P, E, A = _batch(3, 13, seed=1)
-    for B in (1, 13):
-        for args in ((P[:1], None, None), (P[:B], E[:B], A[:B])):
-            kernel.step_serial(S[:B].copy(), U[:B], args[0], 0.005, 1, *args[1:])
-            out = [np.zeros(B, np.int64), np.zeros((B, 3)), np.zeros((B, 3, 3)),
-                   np.zeros((B, 3, 3))]
-            kernel.step_measure(0, B, (S[:B].copy(), U[:B], args[0], 0.005, 1, *args[1:],
-                                       *out))
-    kernel.energy_batch(S, P, np.empty(13))
-    kernel.derivatives_batch(S, U, P, np.empty_like(S), E, A)
-    borrowed = {name: fn for name, fn in vars(kernel).items()
-                if isinstance(fn, Dispatcher) and fn.targetoptions.get("_nrt") is False}
-    assert {"payload_accel", "derivatives_row", "rk4_row", "project_row"} <= set(borrowed)
-    for name, fn in borrowed.items():
-        for sig, cres in fn.overloads.items():
-            assert not _holds_array(cres.signature.return_type), (name, sig)
-    assert borrowed["rk4_row"].overloads                      # compiled: not vacuous

@@ -20,9 +20,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..kernel import row
+from ..kernel import ri
+from ..jit import BORROW
 
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 
 
 class ActionMap:
@@ -57,7 +57,7 @@ def float32_bounds(lo, hi) -> tuple[np.ndarray, np.ndarray]:
 
 
 # ----------------------------------------------------------------------------- the kernel
-@njit(**_JIT)
+@njit(**BORROW)
 def all_finite(A) -> bool:
     for b in range(A.shape[0]):
         for i in range(A.shape[1]):
@@ -67,7 +67,7 @@ def all_finite(A) -> bool:
     return True
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def map_ctbm(A, physical, FH, FMAX, MMAX, FCAP, MCAP, U, An):
     """Thrust-and-moment actions A (B, n, 4) -> inputs U and normalized commands An.
 
@@ -79,7 +79,7 @@ def map_ctbm(A, physical, FH, FMAX, MMAX, FCAP, MCAP, U, An):
     if not all_finite(A):
         return False
     for b in range(A.shape[0]):
-        fhb, fmb, mmb = row(FH, b), row(FMAX, b), row(MMAX, b)
+        fhb, fmb, mmb = FH[ri(FH, b)], FMAX[ri(FMAX, b)], MMAX[ri(MMAX, b)]
         for i in range(A.shape[1]):
             fh = fhb[i]
             fmax = fmb[i]

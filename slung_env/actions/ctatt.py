@@ -43,7 +43,7 @@ import numpy as np
 from numba import njit
 
 from .. import kernel as K
-from .base import _JIT
+from ..jit import BORROW
 from .ctbr import CTBRActions
 
 
@@ -79,7 +79,7 @@ class CTATTActions(CTBRActions):
         return setpoint_of(Rd @ np.swapaxes(Rh, -1, -2), self.max_tilt)
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def attitude_rates(A, S, Rh, max_tilt, gain, max_rate, out):
     """The attitude loop: body-rate commands ``out`` (B, n, 3) (rad/s) for the finite
     actions A (B, n, 4) (clipped to the box here), packed states S (B, D) and hover

@@ -15,34 +15,35 @@ import math
 import numpy as np
 from numba import njit
 
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
+from ..jit import JIT
+
 
 #: stream ids of the models
 WIND, PUSH, SENSOR, RESET, BIAS = 1, 2, 3, 4, 5
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _mix(z):
     z = (z ^ (z >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
     z = (z ^ (z >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
     return z ^ (z >> np.uint64(31))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def base_hash(key, counter, stream):
     """The hash of (key, counter, stream) that a draw's numbers derive from."""
     return _mix(key ^ _mix(np.uint64(counter) * np.uint64(0x9E3779B97F4A7C15)
                            + np.uint64(stream) * np.uint64(0xD1B54A32D192ED03)))
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def uniform_from(h, j):
     """The j-th uniform in (0, 1) of base hash h."""
     z = _mix(h + np.uint64(j + 1) * np.uint64(0x8CB92BA72F3D8DD7))
     return (np.float64(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def _uniform(key, counter, stream, j):
     return uniform_from(base_hash(key, counter, stream), j)
 
@@ -75,7 +76,7 @@ def _ziggurat_tables():
 ZIG_X, ZIG_RATIO, ZIG_F = _ziggurat_tables()
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _bits(hj, k):
     """The k-th 64-bit number of normal draw hj's chain (k = 0: hj itself)."""
     if k == 0:
@@ -83,12 +84,12 @@ def _bits(hj, k):
     return _mix(hj + np.uint64(k) * np.uint64(0x9E3779B97F4A7C15))
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def _u01(z):
     return (np.float64(z >> np.uint64(11)) + 0.5) * (1.0 / 9007199254740992.0)
 
 
-@njit(inline="always", **_JIT)
+@njit(inline="always", **JIT)
 def normal_from(h, j):
     """The j-th standard normal of base hash h (ziggurat, see above)."""
     hj = _mix(h + np.uint64(j + 1) * np.uint64(0x8CB92BA72F3D8DD7))
@@ -114,7 +115,7 @@ def normal_from(h, j):
             return x
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def fill_normals(key, counter, stream, z):
     """z[:] = the standard normals 0..len(z)-1 of (key, counter, stream)."""
     h = base_hash(key, counter, stream)
@@ -122,13 +123,13 @@ def fill_normals(key, counter, stream, z):
         z[j] = normal_from(h, j)
 
 
-@njit(parallel=False, **_JIT)
+@njit(parallel=False, **JIT)
 def _normals(keys, counters, stream, out):
     for b in range(out.shape[0]):
         fill_normals(keys[b], counters[b], stream, out[b])
 
 
-@njit(parallel=False, **_JIT)
+@njit(parallel=False, **JIT)
 def _uniforms(keys, counters, stream, out):
     B, m = out.shape
     for b in range(B):

@@ -93,7 +93,8 @@ from numba import njit
 from .. import kernel as K
 from ..dynamics import advance
 from ..config import TaskOptions
-from .hover import HoverTask, _JIT, terminate_rows
+from ..jit import BORROW
+from .hover import HoverTask, terminate_rows
 from .. import fields as F
 
 FAILURE_MODES = ("dead_weight", "release", "partial")
@@ -159,7 +160,7 @@ class EngineOutOptions(TaskOptions):
 
 
 # ----------------------------------------------------------------------------- kernels
-@njit(**_JIT)
+@njit(**BORROW)
 def health_rows(lo, hi, args):
     """Append the health flags to each quad's observation and to the global state."""
     H, observed, code, O, G, o_off, g_off = args

@@ -99,9 +99,9 @@ from numba.extending import overload
 
 from .. import fields as F
 from .. import kernel as K
+from ..jit import BORROW, JIT
 from .base import NON_FINITE, OK, Task
 
-_JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 
 #: Termination codes of the hover family, in priority order (0: running).
 REASONS = ("", "non_finite", "position_error", "payload_tilt", "quad_tilt", "quad_collision",
@@ -128,12 +128,12 @@ G_LINK, G_LRATE, G_QATT, G_QRATE, G_ACT = (_GQ[k] for k in ("link", "link_rate",
 
 
 # ----------------------------------------------------------------------------- kernels
-@njit(**_JIT)
+@njit(**BORROW)
 def _put3(out, o, v, s):
     out[o], out[o + 1], out[o + 2] = v[0] * s, v[1] * s, v[2] * s
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def observe_rows(lo, hi, args):
     """Per-quad observations and the global state of rows [lo, hi) (not NON_FINITE ones)."""
     S, An, P, TGT, code, O, G, X, V = args
@@ -141,7 +141,7 @@ def observe_rows(lo, hi, args):
     for b in range(lo, hi):
         if code[b] == NON_FINITE:
             continue
-        s, p, gst, x, v = S[b], K.row(P, b), G[b], X[b], V[b]
+        s, p, gst, x, v = S[b], P[K.ri(P, b)], G[b], X[b], V[b]
         ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
         v0 = K.v3(s, K.V0)
         R0 = K.m9(s, K.R0_)
@@ -182,7 +182,7 @@ def observe_rows(lo, hi, args):
                 _put3(ob, oo + O_RELV, K.mtv(R0, K.sub(K.v3(v[j], 0), vi)), 1.0 / VEL_SCALE)
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def reward_rows(lo, hi, args):
     """The team reward and its named terms of rows [lo, hi) (``team_reward``; reward 0
     where NON_FINITE, terms kept)."""
@@ -198,7 +198,7 @@ def reward_rows(lo, hi, args):
         c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
         c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
         c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
-        quad_terms(s, U[b], w, K.row(FH, b), K.row(MMAX, b), c, n, 1.0, 0.0)
+        quad_terms(s, U[b], w, FH[K.ri(FH, b)], MMAX[K.ri(MMAX, b)], c, n, 1.0, 0.0)
         R[b] = team_reward(c, w, ex, s[K.R0_ + 8])
 
 
@@ -208,7 +208,7 @@ HEADING, PRECISION = 10, 11
 PRECISION_TILT, SIGMA, SIGMA_TILT = 12, 13, 14         # weights only
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def quad_terms(s, Ub, w, fhb, mmb, c, n, cy, sy):
     """The per-quad cost terms ``c[4:11]`` (link tilt and rate, quad tilt and rate, thrust
     and moment effort, heading), each averaged over the n quads. The heading cost of quad
@@ -238,7 +238,7 @@ def quad_terms(s, Ub, w, fhb, mmb, c, n, cy, sy):
         c[HEADING] += w[HEADING] * (1.0 - h) / n
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def team_reward(c, w, ex, r22):
     """``r = (exp(-cost) + bonus) / (1 + w_precision + w_precision_tilt)`` in (0, 1]:
     ``cost`` the sum of the cost terms ``c[:PRECISION]``; ``bonus = w_precision
@@ -264,14 +264,14 @@ def _healthy(H, b, i):
     return H is None or H[b, i] > 0.0
 
 
-@overload(_healthy, jit_options=_JIT)
+@overload(_healthy, jit_options=BORROW)
 def _healthy_impl(H, b, i):
     if isinstance(H, types.NoneType):
         return lambda H, b, i: True
     return lambda H, b, i: H[b, i] > 0.0
 
 
-@njit(**_JIT)
+@njit(**JIT)
 def terminate_rows(lo, hi, args):
     """Termination codes of rows [lo, hi), first reason in priority order. ``H``: None, or
     per-quad health (B, n): a failed quad (health 0) skips the tilt, collision and slack

@@ -67,8 +67,9 @@ from numba import njit
 from .. import fields as F
 from .. import kernel as K
 from ..config import ResetConfig, TaskOptions
+from ..jit import BORROW
 from .base import NON_FINITE
-from .hover import HoverTask, _JIT, quad_terms, team_reward
+from .hover import HoverTask, quad_terms, team_reward
 
 REFERENCES = ("circle", "figure_eight", "random")
 
@@ -218,7 +219,7 @@ def spline_reference(pts, times, last, t, yaw_amp):
 
 
 # ----------------------------------------------------------------------------- kernels
-@njit(**_JIT)
+@njit(**BORROW)
 def reference_obs_rows(lo, hi, args):
     """Append the yaw reference and the K future points to observations and global state."""
     S, FUT, YAW, code, O, G, o_off, g_off = args
@@ -245,7 +246,7 @@ def reference_obs_rows(lo, hi, args):
             G[b, o + 3] = YAW[b, 1 + k]
 
 
-@njit(**_JIT)
+@njit(**BORROW)
 def track_reward_rows(lo, hi, args):
     """Hover's reward with the reference: position and velocity errors from the reference,
     attitude from ``R0d = Rz(psi)``; the cost is the sum of the named terms."""
@@ -255,7 +256,7 @@ def track_reward_rows(lo, hi, args):
         if code[b] == NON_FINITE:
             R[b] = 0.0
             continue
-        s, fhb, mmb, c = S[b], K.row(FH, b), K.row(MMAX, b), C[b]
+        s, fhb, mmb, c = S[b], FH[K.ri(FH, b)], MMAX[K.ri(MMAX, b)], C[b]
         ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
         ev = K.sub(K.v3(s, K.V0), K.v3(VREF[b], 0))
         cy, sy = math.cos(YAW[b, 0]), math.sin(YAW[b, 0])
