@@ -17,8 +17,9 @@ buffer. The arithmetic, and so every bit, is the same. Rules for a ``BORROW`` fu
 * it takes no array from a reference-counting call, whose reference it would never release:
   it reads a per-system row as ``X[kernel.ri(X, b)]``, not through ``kernel.row``.
 
-``tests/test_borrow.py`` checks the results of every compiled ``BORROW`` signature and that
-stepping every task leaks no reference.
+``tests/test_borrow.py`` checks that stepping every task leaks no reference and (slow suite,
+in a process with an empty numba cache: a caller loaded from the cache compiles none of its
+callees) the results of every compiled ``BORROW`` signature.
 
 numba's cache checks only each function's own file: after changing these options, delete
 the caches (``find slung_env -name "*.nb[ic]" -delete``).

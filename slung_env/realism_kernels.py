@@ -21,7 +21,6 @@ from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uni
 from .jit import BORROW, JIT
 
 
-
 @njit(**BORROW)
 def rodrigues9(p):
     """exp(hat(p)) (9-tuple, row-major) of rotation vector p: ``I + a H + c H^2`` with

@@ -6,6 +6,8 @@ taken from a reference-counting call would never be released)."""
 from __future__ import annotations
 
 import importlib
+import os
+import subprocess
 import sys
 
 import numpy as np
@@ -16,6 +18,8 @@ from numba.core.registry import CPUDispatcher
 from slung_env import EnvConfig, task_names
 from slung_env.actions import action_map_names
 from slung_env.tasks import make_task
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 MODULES = ("kernel", "realism_kernels", "tasks.base", "tasks.hover", "tasks.track",
            "tasks.engine_out", "actions.base", "actions.ctatt")
@@ -68,9 +72,11 @@ def test_stepping_leaks_no_reference(case, B):
     assert after == before
 
 
-def test_borrowing_functions_return_no_arrays():
-    """Every compiled signature of every ``BORROW`` function (the tasks above compile the
-    row and block instantiations) returns no array."""
+def check_return_types() -> int:
+    """Compile the row and block instantiations (every case at B = 3 and 21), then check
+    that no compiled signature of a ``BORROW`` function returns an array; returns the
+    number of signatures checked. Only a compile from source shows them: a caller loaded
+    from numba's cache leaves its callees uncompiled (hence the fresh cache below)."""
     for case in CASES:
         for B in (3, 21):
             task = make_task(EnvConfig.make(n=3, **case), num_envs=B)
@@ -78,8 +84,24 @@ def test_borrowing_functions_return_no_arrays():
             _steps(task, np.random.default_rng(1), 2)
     borrowed = _borrowed()
     for name in ("kernel.payload_accel", "kernel.derivatives_row", "kernel.rk4_row",
-                 "tasks.hover.observe_rows", "actions.base.map_ctbm"):
+                 "tasks.hover.observe_rows", "actions.base.map_ctbm",
+                 "realism_kernels.drag_wrench"):
         assert borrowed[name].overloads, name                # compiled: the check is not vacuous
+    checked = 0
     for name, fn in borrowed.items():
         for sig, cres in fn.overloads.items():
             assert not _holds_array(cres.signature.return_type), (name, sig)
+            checked += 1
+    return checked
+
+
+@pytest.mark.slow
+def test_borrowing_functions_return_no_arrays(tmp_path):
+    """``check_return_types`` in a fresh process with an empty numba cache (about 2 minutes
+    of compiling on one core)."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    code = "from tests.test_borrow import check_return_types; print(check_return_types())"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True,
+                         text=True, timeout=900)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert int(out.stdout.split()[-1]) > 50

@@ -20,9 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..kernel import ri
 from ..jit import BORROW
-
+from ..kernel import ri
 
 
 class ActionMap:

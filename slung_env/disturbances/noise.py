@@ -17,7 +17,6 @@ from numba import njit
 
 from ..jit import JIT
 
-
 #: stream ids of the models
 WIND, PUSH, SENSOR, RESET, BIAS = 1, 2, 3, 4, 5
 

@@ -83,7 +83,6 @@ from ..dynamics import PARALLEL_MIN_BATCH, SlungState, hover_state, packed_param
 from ..jit import BORROW, JIT
 from ..threads import run_ranges
 
-
 #: The reasons every task has: running, and a state that is no longer finite.
 OK, NON_FINITE = 0, 1
 

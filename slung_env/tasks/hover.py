@@ -102,7 +102,6 @@ from .. import kernel as K
 from ..jit import BORROW, JIT
 from .base import NON_FINITE, OK, Task
 
-
 #: Termination codes of the hover family, in priority order (0: running).
 REASONS = ("", "non_finite", "position_error", "payload_tilt", "quad_tilt", "quad_collision",
            "link_slack")
