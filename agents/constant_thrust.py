@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from slung_env.dynamics import (DEFAULT_DT, SlungState, hover_state, hover_thrusts,
+from slung_env.physics.dynamics import (DEFAULT_DT, SlungState, hover_state, hover_thrusts,
                                 rotation_angle, step_packed, vector_angle)
 from slung_env.params import SystemParams
 

@@ -132,7 +132,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from slung_env.actions import physical_to_normalized
-from slung_env.dynamics import SlungState
+from slung_env.physics.dynamics import SlungState
 
 from .base import Policy
 
@@ -144,7 +144,7 @@ E3 = np.array([0.0, 0.0, 1.0])
 RATE_SIZED_GAINS = ("kq", "kw", "kR", "kW")
 #: Control rates (Hz) the link and attitude loops were tuned at, and their natural
 #: frequencies there (rad/s, zeta 0.9); ``for_rate`` interpolates linearly in between and
-#: keeps the last beyond (docs/geometric.md, ``benchmarks/geometric_rates.py``).
+#: keeps the last beyond (docs/geometric.md, ``experiments/geometric_rates.py``).
 RATE_ANCHORS_HZ = (0.0, 25.0, 40.0)
 LINK_OMEGA_AT_ANCHORS = (0.0, 3.5, 5.0)
 ATTITUDE_OMEGA_AT_ANCHORS = (0.0, 12.5, 20.0)
@@ -311,7 +311,7 @@ def tilted_internal_forces(params, link_tilt: float) -> Optional[np.ndarray]:
     vertical links."""
     if not link_tilt:
         return None
-    from slung_env.dynamics import hover_state, hover_tensions
+    from slung_env.physics.dynamics import hover_state, hover_tensions
 
     q = hover_state(params, link_tilt=link_tilt).q
     T = hover_tensions(params, link_tilt=link_tilt)

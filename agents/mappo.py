@@ -1,7 +1,7 @@
 """MAPPO in Stable-Baselines3: decentralised shared actors, a centralised critic.
 
 SB3 has no centralised critic, so MAPPO is PPO with a custom policy over the
-parameter-sharing vector env ``slung_env.vector.SB3MAPPOVecEnv``: sub-env ``k = b n + i``
+parameter-sharing vector env ``slung_env.envs.vector.SB3MAPPOVecEnv``: sub-env ``k = b n + i``
 observes ``[quad i's observation (task.obs_dim) | system b's global state
 (task.state_dim)]``. ``MAPPOPolicy`` splits that vector at ``local_dim`` (= ``task.obs_dim``,
 read from the env, never a literal): the actor network (shared by every quad) reads only
@@ -19,7 +19,7 @@ import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch import nn
 
-from slung_env.vector import mappo_observations  # noqa: F401  (re-exported)
+from slung_env.envs.vector import mappo_observations  # noqa: F401  (re-exported)
 
 
 def _mlp(in_dim: int, sizes, activation_fn) -> tuple[nn.Sequential, int]:

@@ -129,7 +129,7 @@ class PPOPolicy(Policy):
         if self.mode == "shared":
             return task.obs.reshape(task.B * task.n, -1)
         if self.mode == "mappo":        # [obs_i | state]; the actor reads only obs_i
-            from slung_env.vector import mappo_observations
+            from slung_env.envs.vector import mappo_observations
 
             return mappo_observations(task)
         return task.global_state

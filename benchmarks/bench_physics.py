@@ -52,7 +52,7 @@ SLOW_TEST_FILES = ("tests/test_dynamics.py", "tests/test_params.py", "tests/test
 def _perturbed_hover(params, B, rng, scale=1.0):
     from scipy.spatial.transform import Rotation
 
-    from slung_env import dynamics as dyn
+    from slung_env.physics import dynamics as dyn
 
     s = dyn.SlungState.stack([dyn.hover_state(params)] * B)
     n = params.n
@@ -88,7 +88,7 @@ def _time(fn, min_time, repeats):
 
 
 def bench_speed(quick=False) -> dict:
-    from slung_env import dynamics as dyn
+    from slung_env.physics import dynamics as dyn
     from slung_env.params import SystemParams
 
     p = SystemParams.paper_example(N_QUADS)
@@ -153,7 +153,7 @@ _COMPILE_SNIPPET = r"""
 import time, json
 t0 = time.perf_counter()
 import numpy as np
-from slung_env import dynamics as dyn
+from slung_env.physics import dynamics as dyn
 from slung_env.params import SystemParams
 t_import = time.perf_counter() - t0
 t1 = time.perf_counter()
@@ -188,7 +188,7 @@ def bench_compile() -> dict:
             res["process_wall_s"] = time.perf_counter() - t0
             out[label] = res
         # where the import time goes (cumulative microseconds of a few modules)
-        r = subprocess.run([sys.executable, "-X", "importtime", "-c", "import slung_env.dynamics"],
+        r = subprocess.run([sys.executable, "-X", "importtime", "-c", "import slung_env.physics.dynamics"],
                            cwd=ROOT, env=env, capture_output=True, text=True, check=True)
         cum = {}
         for line in r.stderr.splitlines():
@@ -196,15 +196,15 @@ def bench_compile() -> dict:
             if len(parts) == 3 and parts[1].isdigit():
                 cum[parts[2]] = int(parts[1]) * 1e-6
         out["import_breakdown_s"] = {k: cum[k] for k in ("slung_env", "torch", "numba", "scipy",
-                                                          "slung_env.kernel", "slung_env.dynamics")
+                                                          "slung_env.physics.kernel", "slung_env.physics.dynamics")
                                      if k in cum}
     return out
 
 
 # ----------------------------------------------------------------------------- accuracy
 def bench_accuracy(duration=5.0, seeds=8, refine=16) -> dict:
-    from slung_env import dynamics as dyn
-    from slung_env.dynamics import SlungState, rotation_angle, vector_angle
+    from slung_env.physics import dynamics as dyn
+    from slung_env.physics.dynamics import SlungState, rotation_angle, vector_angle
     from slung_env.params import SystemParams
 
     p = SystemParams.paper_example(N_QUADS)
@@ -240,7 +240,7 @@ def bench_mujoco() -> dict | None:
         import mujoco  # noqa: F401
     except ImportError:
         return None
-    from slung_env import dynamics as dyn
+    from slung_env.physics import dynamics as dyn
     from slung_env.params import SystemParams
     from tests import mujoco_model as mm
     from tests import test_mujoco_reference as T
@@ -296,7 +296,7 @@ def report(res: dict) -> str:
     for t in res["targets"]:
         L.append(f"- {t['name']}: measured {t['measured']} -> **{'PASS' if t['passed'] else 'FAIL'}**")
     L += ["", "## Compile and start-up time (fresh subprocesses)", "",
-          "| numba cache | import slung_env.dynamics (s) | paper_example + hover_thrusts (s) | "
+          "| numba cache | import slung_env.physics.dynamics (s) | paper_example + hover_thrusts (s) | "
           "first step_packed B=1 (s) | first parallel call (s) | "
           "first derivatives/tensions/energy (s) | in-process total (s) | process wall (s) |",
           "|---|---:|---:|---:|---:|---:|---:|---:|"]
@@ -310,7 +310,7 @@ def report(res: dict) -> str:
     br = res["compile"].get("import_breakdown_s", {})
     if br:
         L += ["", "Import time by module (cumulative, `python -X importtime -c 'import "
-              "slung_env.dynamics'`): " + ", ".join(f"{k} {v:.2f} s" for k, v in br.items()) + "."]
+              "slung_env.physics.dynamics'`): " + ", ".join(f"{k} {v:.2f} s" for k, v in br.items()) + "."]
     a = res["accuracy"]
     L += ["", "## Accuracy of the default step", "",
           f"dt = {a['dt']} s against dt/16 = {a['reference_dt']} s, {a['duration_s']} s of perturbed "
@@ -354,7 +354,7 @@ def main(argv=None) -> int:
 
     import numba
 
-    from slung_env import dynamics as dyn
+    from slung_env.physics import dynamics as dyn
 
     res = {"command": " ".join([Path(sys.executable).name, *sys.argv])}
     res["machine"] = machine_info(("numpy", "numba", "scipy", "mujoco"))

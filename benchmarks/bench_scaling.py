@@ -37,9 +37,9 @@ import numpy as np  # noqa: E402
 
 from slung_env.config import EnvConfig  # noqa: E402
 from slung_env.design.layouts import fit_tilt  # noqa: E402
-from slung_env.dynamics import advance, hover_state, hover_thrusts  # noqa: E402
+from slung_env.physics.dynamics import advance, hover_state, hover_thrusts  # noqa: E402
 from slung_env.params import PAPER_DIMS  # noqa: E402
-from slung_env.parallel_env import SlungParallelEnv  # noqa: E402
+from slung_env.envs.parallel_env import SlungParallelEnv  # noqa: E402
 
 from machine import machine_info  # noqa: E402
 from protocol import SPEED_TIMING  # noqa: E402

@@ -1,4 +1,4 @@
-"""Throughput of the batched vector envs (``slung_env.vector``) against the old per-env route.
+"""Throughput of the batched vector envs (``slung_env.envs.vector``) against the old per-env route.
 
     python benchmarks/bench_vector.py                       # the full table (n = 3)
     python benchmarks/bench_vector.py --sizes 64 1024 --min-time 2
@@ -44,7 +44,7 @@ from machine import machine_info, threading_layer  # noqa: E402  (benchmarks/mac
 from protocol import add_timing_argument, timing  # noqa: E402  (benchmarks/protocol.py)
 
 from slung_env import EnvConfig, HoverTask
-from slung_env.vector import (
+from slung_env.envs.vector import (
     SB3CentralVecEnv,
     SB3SharedVecEnv,
     SlungGymVectorEnv,
@@ -160,7 +160,7 @@ def bench_supersuit(B, cfg, rng, **kw):
     from supersuit.vector.concat_vec_env import ConcatVecEnv
     from supersuit.vector.sb3_vector_wrapper import SB3VecEnvWrapper
 
-    from slung_env.parallel_env import parallel_env
+    from slung_env.envs.parallel_env import parallel_env
 
     first = ss.pettingzoo_env_to_vec_env_v1(parallel_env(config=cfg))
     fns = [lambda: first] + [lambda: ss.pettingzoo_env_to_vec_env_v1(parallel_env(config=cfg))] * (B - 1)
@@ -174,7 +174,7 @@ def bench_supersuit(B, cfg, rng, **kw):
 def bench_dummy(B, cfg, rng, **kw):
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from slung_env.gym_env import SlungGymEnv
+    from slung_env.envs.gym_env import SlungGymEnv
 
     venv = DummyVecEnv([lambda: SlungGymEnv(config=cfg) for _ in range(B)])
     venv.seed(0)
@@ -277,7 +277,7 @@ def markdown(out: dict) -> str:
 SUPERSUIT_CHECK = r'''
 import traceback, numpy as np, supersuit as ss
 from stable_baselines3 import PPO
-from slung_env.parallel_env import parallel_env
+from slung_env.envs.parallel_env import parallel_env
 
 def make(B=2, **cfg):
     return ss.concat_vec_envs_v1(ss.pettingzoo_env_to_vec_env_v1(parallel_env(**cfg)), B,

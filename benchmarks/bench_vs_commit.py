@@ -50,9 +50,13 @@ import numpy as np
 B, n, steps, extra = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
 threads = [int(t) for t in sys.argv[5].split(",")]
 import numba
-from slung_env import dynamics as dyn, kernel
+try:
+    from slung_env.physics import dynamics as dyn, kernel
+    from slung_env.envs.vector import SB3SharedVecEnv, SlungVecEnv
+except ImportError:  # a tree from before the physics and envs packages
+    from slung_env import dynamics as dyn, kernel
+    from slung_env.vector import SB3SharedVecEnv, SlungVecEnv
 from slung_env.params import SystemParams
-from slung_env.vector import SB3SharedVecEnv, SlungVecEnv
 def rate(fn, per_call, calls, warm=5, k=3):
     for _ in range(warm):
         fn()
@@ -119,7 +123,10 @@ AGREE = r"""
 import sys
 import numpy as np
 from scipy.spatial.transform import Rotation
-from slung_env import dynamics as dyn, kernel
+try:
+    from slung_env.physics import dynamics as dyn, kernel
+except ImportError:  # a tree from before the physics package
+    from slung_env import dynamics as dyn, kernel
 from slung_env.params import SystemParams
 n, scale, path, steps = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3], int(sys.argv[4])
 B = 64

@@ -32,7 +32,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--top", type=int, default=25)
     args = ap.parse_args()
-    from slung_env.vector import SlungVecEnv
+    from slung_env.envs.vector import SlungVecEnv
 
     print(json.dumps(machine_info()))
     rng = np.random.default_rng(0)

@@ -1,8 +1,9 @@
 """slung_env: n quadrotors carrying a rigid-body payload on rigid links, as RL environments.
 
-Physics (``dynamics``, ``kernel``, layouts in ``fields``), parameters (``params``), design
-(``design``), the tasks (``config``, ``actions``, ``tasks``) and their adapters: PettingZoo
-(``parallel_env``), Gymnasium (``gym_env``) and batched vector envs (``vector``).
+Physics (``physics``: ``dynamics``, ``kernel``; layouts in ``fields``), parameters
+(``params``), design (``design``), the tasks (``config``, ``actions``, ``tasks``), the
+sim-to-real models (``realism``) and the adapters (``envs``): PettingZoo (``parallel_env``),
+Gymnasium (``gym_env``) and batched vector envs (``vector``).
 
 Names are imported lazily, so ``slung-size`` or ``import slung_env.params`` does not pay
 for numba, torch or Stable-Baselines3.
@@ -14,28 +15,29 @@ __version__ = "0.1.0"
 
 _EXPORTS = {
     "params": ("PayloadParams", "QuadParams", "SystemParams"),
-    "dynamics": ("SlungState", "derivatives", "energy", "hover_state", "hover_tensions",
-                 "hover_thrusts", "quad_positions", "static_tensions", "step", "tensions"),
+    "physics.dynamics": ("SlungState", "derivatives", "energy", "hover_state", "hover_tensions",
+                         "hover_thrusts", "quad_positions", "static_tensions", "step",
+                         "tensions"),
     "config": ("EnvConfig",),
     "tasks": ("make_task", "register_task", "task_names"),
     "tasks.base": ("Task",),
     "tasks.hover": ("HoverTask",),
     "actions": ("normalized_to_physical", "physical_to_normalized", "register_action_map"),
-    "vector": ("SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv", "SlungGymVectorEnv"),
-    "parallel_env": ("SlungParallelEnv", "raw_env", "env"),
-    "gym_env": ("SlungGymEnv",),
+    "envs.vector": ("SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv", "SlungGymVectorEnv"),
+    "envs.parallel_env": ("SlungParallelEnv", "raw_env", "env"),
+    "envs.gym_env": ("SlungGymEnv",),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE) + ["parallel_env", "register_envs"]
 
-from .registration import register_envs  # noqa: E402
+from .envs.registration import register_envs  # noqa: E402
 
 register_envs()
 
 
 def __getattr__(name):
     if name == "parallel_env":  # the factory function (the submodule of the same name is callable too)
-        from .parallel_env import parallel_env
+        from .envs.parallel_env import parallel_env
 
         return parallel_env
     if name in _WHERE:

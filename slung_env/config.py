@@ -19,7 +19,7 @@ The keyword form is flat: any field of any group by its name, e.g.
 unique across the groups. Reading is flat too (``config.n`` is ``config.system.n``).
 
 Units: SI (m, s, kg, N, N m); angles in DEGREES in this config (``*_deg`` fields) for
-readability, converted once. The inertial frame has e3 DOWN (see ``slung_env.dynamics``).
+readability, converted once. The inertial frame has e3 DOWN (see ``slung_env.physics.dynamics``).
 Validation is cheap and runs no physics: whatever needs the dynamics (the hover thrusts,
 the spacing of the quads at hover) is computed on first use and checked when a task is
 built (``EnvConfig.check()``). Errors name the field as ``EnvConfig.<field>``.
@@ -361,7 +361,7 @@ class RealismConfig:
     default (then the task runs exactly as without them). ``preset`` names the
     ``REALISM_PRESETS`` entry the group started from (a record; the fields rule).
 
-    Wind and drag (``slung_env.disturbances``): ``wind_mean`` (m/s, inertial; rotated about
+    Wind and drag (``slung_env.realism.disturbances``): ``wind_mean`` (m/s, inertial; rotated about
     e3 by a uniform angle per system and episode if ``wind_direction_random``), Dryden
     turbulence ``turbulence_sigma`` (u, v, w intensities, m/s) and ``turbulence_length``
     (L_u, L_v, L_w, m), ``turbulence_airspeed`` (m/s; 0: |wind_mean|, at least 1 m/s);
@@ -370,17 +370,17 @@ class RealismConfig:
     payload at ``push_rate`` (Hz, Poisson) of ``push_impulse`` (N s, random direction).
     Wind acts only through the drag models.
 
-    Randomisation at reset (``slung_env.randomization``; uniform, relative half-widths
+    Randomisation at reset (``slung_env.realism.randomization``; uniform, relative half-widths
     unless noted): ``payload_mass_range``, ``payload_inertia_range``, ``com_offset_range``
     (m per axis, shifts every rho), ``link_length_range``, ``quad_mass_range``,
     ``thrust_coeff_range`` (per quad: applied = (1 + d) x commanded), ``motor_tau_range``.
 
-    Sensors (``slung_env.sensors``): Gaussian noise std per group ``noise_position`` (m),
+    Sensors (``slung_env.realism.sensors``): Gaussian noise std per group ``noise_position`` (m),
     ``noise_velocity`` (m/s), ``noise_attitude`` (rad), ``noise_rate`` (rad/s, payload and
     quad body rates), ``noise_link`` (rad), ``noise_link_rate`` (rad/s); per-episode
     constant biases ``bias_*`` (std, same groups); ``obs_latency`` (control steps).
 
-    Actuators (``slung_env.actuators``): ``motor_tau`` (s, first-order lag of every input at
+    Actuators (``slung_env.realism.actuators``): ``motor_tau`` (s, first-order lag of every input at
     the physics rate; 0 = off), ``action_latency`` (control steps).
 
     CTBR (``action_mode="ctbr"``): ``rate_gain`` (1/s per body axis) and ``max_body_rate``
@@ -657,7 +657,7 @@ class EnvConfig:
     def hover_spacing(self) -> float:
         """Closest distance (m) between two quads at the (tilted, ``hover_link_tilt_deg``)
         hover; inf for n = 1."""
-        from .dynamics import hover_state, quad_positions
+        from .physics.dynamics import hover_state, quad_positions
 
         if self.n < 2:
             return math.inf
@@ -772,7 +772,7 @@ def _apply_flat(groups: dict, fields: dict, types: dict, task: str) -> dict:
 def _hover_thrusts(system: SystemConfig) -> np.ndarray:
     cached = system.__dict__.get("_hover_thrusts")
     if cached is None:
-        from .dynamics import hover_thrusts
+        from .physics.dynamics import hover_thrusts
 
         cached = hover_thrusts(system.system_params, link_tilt=system.link_tilt)
         cached.setflags(write=False)

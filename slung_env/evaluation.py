@@ -15,7 +15,7 @@ from collections import Counter
 import numpy as np
 
 from .config import EnvConfig
-from .dynamics import SlungState
+from .physics.dynamics import SlungState
 from .tasks import make_task
 
 #: The protocol's fixed default first seed.

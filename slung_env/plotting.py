@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dynamics import SlungState, quad_positions_velocities
+from .physics.dynamics import SlungState, quad_positions_velocities
 from .params import SystemParams
 
 _AX = ("x", "y", "z")

@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .dynamics import SlungState, quad_positions
+from .physics.dynamics import SlungState, quad_positions
 from .params import SystemParams
 
 #: Colours (RGB, 0-255).
@@ -201,7 +201,7 @@ class Renderer:
         th = np.linspace(0.0, 2.0 * math.pi, 16, endpoint=False)
         self.circle = np.stack([np.cos(th), np.sin(th), np.zeros_like(th)], axis=1)
         # ground below the payload bottom; scale to fit the hover scene
-        from .dynamics import hover_state
+        from .physics.dynamics import hover_state
 
         hov = hover_state(self.params, centre, link_tilt=self._link_tilt)
         X = quad_positions(self.params, hov)

@@ -21,7 +21,7 @@ import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
-from . import kernel as K
+from .physics import kernel as K
 
 _lock = threading.Lock()
 _pool: ThreadPoolExecutor | None = None

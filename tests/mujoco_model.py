@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from slung_env.dynamics import SlungState
+from slung_env.physics.dynamics import SlungState
 from slung_env.params import SystemParams
 
 E3 = np.array([0.0, 0.0, 1.0])

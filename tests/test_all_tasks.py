@@ -22,11 +22,11 @@ from agents import GeometricController
 from slung_env.actions import action_map_names
 from slung_env import EnvConfig, task_names
 from slung_env.evaluation import evaluate
-from slung_env.gym_env import ENV_ID
-from slung_env.parallel_env import env, parallel_env
+from slung_env.envs.gym_env import ENV_ID
+from slung_env.envs.parallel_env import env, parallel_env
 from slung_env.tasks import make_task, register_task, task_class
 from slung_env.tasks.base import Task
-from slung_env.vector import SB3SharedVecEnv, SlungGymVectorEnv, SlungVecEnv
+from slung_env.envs.vector import SB3SharedVecEnv, SlungGymVectorEnv, SlungVecEnv
 
 from .test_gym_env import ALLOWED, checked
 from .test_parallel_env import run_checked
@@ -179,7 +179,7 @@ def test_reward_terms_are_named_and_sum_to_the_cost(task):
 
 def _yawed_hover(task, psi_deg, quad=0):
     """The task's exact hover with quad ``quad`` turned by ``psi_deg`` about e3."""
-    from slung_env.dynamics import SlungState
+    from slung_env.physics.dynamics import SlungState
 
     t = make_task(task=task, n=3)
     t.reset(seeds=[0], perturb=False)
@@ -216,7 +216,7 @@ def test_tilt_bonus_pays_inside_its_band_and_keeps_the_reward_bounded():
     """With ``w_precision_tilt`` on, the bonus at the exact hover is w_precision +
     w_precision_tilt (reward 1), and a payload tilted by precision_tilt_deg gets 1/e of
     the tilt half."""
-    from slung_env.dynamics import SlungState
+    from slung_env.physics.dynamics import SlungState
 
     e = parallel_env(task="hover", n=3, w_precision_tilt=0.5)
     e.reset(seed=0, options={"perturb": False})

@@ -1,4 +1,4 @@
-"""The functions compiled without NRT reference counting (``slung_env.jit.BORROW``) keep its
+"""The functions compiled without NRT reference counting (``slung_env.physics.jit.BORROW``) keep its
 rules: every compiled signature returns no array, and stepping every task, action map and
 the realism pipeline leaves every array's reference count where it was (a borrowed array
 taken from a reference-counting call would never be released)."""

@@ -19,9 +19,9 @@ from scipy.optimize import minimize
 from scipy.spatial.transform import Rotation
 
 from agents.constant_thrust import hover_check
-from slung_env import dynamics as dyn
-from slung_env import kernel
-from slung_env.dynamics import SlungState
+from slung_env.physics import dynamics as dyn
+from slung_env.physics import kernel
+from slung_env.physics.dynamics import SlungState
 from slung_env.params import SystemParams, box_inertia
 
 E3 = np.array([0.0, 0.0, 1.0])

@@ -12,10 +12,10 @@ from agents import GeometricController
 from slung_env import EnvConfig
 from slung_env import fields as F
 from slung_env.design.engine_out import engine_out, failure_verdict
-from slung_env.dynamics import advance, packed_params
+from slung_env.physics.dynamics import advance, packed_params
 from slung_env.evaluation import evaluate
 from slung_env.params import SystemParams
-from slung_env.parallel_env import parallel_env
+from slung_env.envs.parallel_env import parallel_env
 from slung_env.tasks import make_task
 from .timing import seconds
 
@@ -362,7 +362,7 @@ def test_evaluate_switches_a_hover_config_to_the_task():
 
 
 def test_vector_envs_carry_the_lp_verdict_per_system():
-    from slung_env.vector import SlungGymVectorEnv, SlungVecEnv
+    from slung_env.envs.vector import SlungGymVectorEnv, SlungVecEnv
 
     for venv in (SlungVecEnv(3, task="engine_out", n=6, max_thrust=20.0, failure_mode="release",
                              failure_window=(0.02, 0.03)),
@@ -382,7 +382,7 @@ def test_sb3_vec_env_carries_the_lp_verdict_of_the_ended_episode():
     """The SB3 parameter-sharing VecEnv puts the ended episode's verdict ("lp", as in the
     PettingZoo info) into every one of its quads' terminal infos, before the reset draws a
     new failure; running sub-envs keep empty infos."""
-    from slung_env.vector import SB3SharedVecEnv
+    from slung_env.envs.vector import SB3SharedVecEnv
 
     venv = SB3SharedVecEnv(2, EnvConfig(task="engine_out", n=6, max_thrust=20.0,
                                         failure_mode="release",

@@ -350,8 +350,8 @@ def test_evaluation_protocol_100_episodes():
 def test_acts_through_the_pettingzoo_and_gymnasium_envs(mode):
     """``act_parallel`` / ``act_gym`` (agents.base) drive the two envs; 3 s from a seeded
     perturbed start, both recover (the same start as the protocol's first episode)."""
-    from slung_env.gym_env import SlungGymEnv
-    from slung_env.parallel_env import parallel_env
+    from slung_env.envs.gym_env import SlungGymEnv
+    from slung_env.envs.parallel_env import parallel_env
 
     cfg = EnvConfig(action_mode=mode)
     pol = GeometricController(cfg)

@@ -21,9 +21,9 @@ from hypothesis import strategies as st
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from agents.constant_thrust import ConstantThrustPolicy
-from slung_env.dynamics import hover_state
-from slung_env.gym_env import ENV_ID, SlungGymEnv, register_envs
-from slung_env.parallel_env import parallel_env
+from slung_env.physics.dynamics import hover_state
+from slung_env.envs.gym_env import ENV_ID, SlungGymEnv, register_envs
+from slung_env.envs.parallel_env import parallel_env
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.tasks.hover import HoverTask
 
@@ -67,8 +67,8 @@ def test_registration():
     register_envs()
     register_envs()  # idempotent
     spec = gymnasium.spec(ENV_ID)
-    assert spec.entry_point == "slung_env.gym_env:SlungGymEnv"
-    assert spec.vector_entry_point == "slung_env.vector:SlungGymVectorEnv"
+    assert spec.entry_point == "slung_env.envs.gym_env:SlungGymEnv"
+    assert spec.vector_entry_point == "slung_env.envs.vector:SlungGymVectorEnv"
     assert spec.max_episode_steps is None
     e = gymnasium.make(ENV_ID, n=4, episode_seconds=seconds(5))
     assert isinstance(e.unwrapped, SlungGymEnv) and e.unwrapped.config.n == 4
@@ -287,7 +287,7 @@ def test_gym_env_equals_parallel_env(n, seed, actions):
 
 def test_determinism_across_processes():
     code = ("import hashlib, numpy as np\n"
-            "from slung_env.gym_env import SlungGymEnv\n"
+            "from slung_env.envs.gym_env import SlungGymEnv\n"
             "e = SlungGymEnv(n=2); e.reset(seed=5); rng = np.random.default_rng(5)\n"
             "h = hashlib.sha256()\n"
             "for _ in range(100):\n"

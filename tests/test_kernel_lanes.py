@@ -1,4 +1,4 @@
-"""The kernel's two instantiations of the one set of equations (``slung_env.lanes``): a
+"""The kernel's two instantiations of the one set of equations (``slung_env.physics.lanes``): a
 block of ``LANES`` systems (SIMD) and a single row give the same bits, so a system's
 trajectory does not depend on the batch size, the chunking or the thread count."""
 
@@ -9,8 +9,8 @@ import pytest
 from numba import njit
 from scipy.spatial.transform import Rotation
 
-from slung_env import dynamics as dyn
-from slung_env import kernel
+from slung_env.physics import dynamics as dyn
+from slung_env.physics import kernel
 from slung_env.params import SystemParams
 from slung_env.tasks.base import measure_rows
 

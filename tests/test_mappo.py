@@ -7,7 +7,7 @@ import torch
 
 from agents.mappo import MAPPOPolicy
 from agents.ppo import PPOPolicy
-from slung_env.vector import SB3MAPPOVecEnv, SB3SharedVecEnv, mappo_observations
+from slung_env.envs.vector import SB3MAPPOVecEnv, SB3SharedVecEnv, mappo_observations
 
 
 def _model(env):

@@ -19,8 +19,8 @@ mujoco = pytest.importorskip("mujoco")
 
 from scipy.spatial.transform import Rotation  # noqa: E402
 
-from slung_env import dynamics as dyn  # noqa: E402
-from slung_env.dynamics import SlungState, rotation_angle, vector_angle  # noqa: E402
+from slung_env.physics import dynamics as dyn
+from slung_env.physics.dynamics import SlungState, rotation_angle, vector_angle  # noqa: E402
 from slung_env.params import SystemParams, box_inertia  # noqa: E402
 from tests import mujoco_model as mm  # noqa: E402  (tests/ helper)
 

@@ -1,4 +1,4 @@
-"""The PettingZoo envs (``slung_env.parallel_env``): API conformance, action checks, reset
+"""The PettingZoo envs (``slung_env.envs.parallel_env``): API conformance, action checks, reset
 options, infos, determinism, the hover baseline, every termination reason, fuzzing.
 
 Conventions: e3 points DOWN; the hover configuration has the quads 1 m above their
@@ -22,8 +22,8 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, see
 
 from agents.constant_thrust import ConstantThrustPolicy
 from slung_env.config import EnvConfig
-from slung_env.dynamics import hover_state
-from slung_env.parallel_env import SlungParallelEnv, env, parallel_env, raw_env
+from slung_env.physics.dynamics import hover_state
+from slung_env.envs.parallel_env import SlungParallelEnv, env, parallel_env, raw_env
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.fields import obs_dim
 from slung_env.tasks.hover import REASONS, HoverTask
@@ -107,9 +107,9 @@ def test_module_conventions():
 
 
 def test_module_is_callable():
-    """``slung_env.parallel_env(**config)`` whether the name resolves to the module or to
+    """``slung_env.envs.parallel_env(**config)`` whether the name resolves to the module or to
     the function (lazy package exports)."""
-    import slung_env.parallel_env as mod
+    import slung_env.envs.parallel_env as mod
 
     e = mod(n=2, episode_seconds=1.0)
     assert isinstance(e, SlungParallelEnv) and e.config.n == 2
@@ -340,7 +340,7 @@ def test_constant_thrust_hover_earns_max_reward(n):
 # ============================================================================ determinism
 _TRAJ = textwrap.dedent("""
     import hashlib, numpy as np
-    from slung_env.parallel_env import parallel_env
+    from slung_env.envs.parallel_env import parallel_env
     def traj(seed=11, steps=150, n=3):
         e = parallel_env(n=n)
         obs, _ = e.reset(seed=seed)

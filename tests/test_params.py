@@ -11,7 +11,7 @@ import math
 import numpy as np
 import pytest
 
-from slung_env import dynamics as dyn
+from slung_env.physics import dynamics as dyn
 from slung_env.params import G, PAPER_DIMS, PayloadParams, QuadParams, SystemParams, box_inertia
 
 

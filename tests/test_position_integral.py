@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from slung_env import EnvConfig, task_names
-from slung_env.gym_env import SlungGymEnv
+from slung_env.envs.gym_env import SlungGymEnv
 from slung_env.tasks import make_task
 
 TASKS = task_names()
@@ -115,14 +115,14 @@ def test_bad_integral_settings_are_refused_by_name(field, value):
 
 
 def test_the_realism_ablation_switches_exactly_one_family():
-    """``benchmarks/realism_ablation.py``'s variants: every preset field is in one family;
+    """``experiments/realism_ablation.py``'s variants: every preset field is in one family;
     "X only" differs from no realism in X's fields alone, "preset without X" from the
     preset in X's fields alone."""
     import dataclasses
     import os
     import sys
 
-    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "benchmarks"))
+    sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(__file__)), "experiments"))
     from realism_ablation import FAMILIES, variants
 
     from slung_env.config import REALISM_PRESETS

@@ -129,7 +129,7 @@ def test_dryden_spectra_match_the_model_psd():
     0.05 s) averaged over 64
     seeded systems, in 8 log-spaced bands from 0.1 to 5 rad/s, within 12 % of the model
     PSD (and the variances within 10 % of sigma^2). Numpy only, no env."""
-    from slung_env.disturbances import Dryden, psd
+    from slung_env.realism.disturbances import Dryden, psd
 
     B, N, dt, V = 64, 32768, 0.05, 3.0
     sigma, L = (1.0, 0.8, 0.5), (36.0, 36.0, 5.0)
@@ -157,7 +157,7 @@ def test_dryden_spectra_match_the_model_psd():
 
 
 def test_payload_drag_against_its_definition():
-    from slung_env.disturbances import face_areas, payload_drag
+    from slung_env.realism.disturbances import face_areas, payload_drag
 
     A = face_areas((1.0, 0.8, 0.2))
     np.testing.assert_allclose(A, [0.16, 0.2, 0.8])
@@ -168,13 +168,13 @@ def test_payload_drag_against_its_definition():
 
 # ----------------------------------------------------------------------------- randomisation
 def test_randomised_values_in_range_and_uniform():
-    from slung_env import randomization
+    from slung_env.realism import randomization
 
     rc = RealismConfig(payload_mass_range=0.2, payload_inertia_range=0.1, com_offset_range=0.02,
                        link_length_range=0.1, quad_mass_range=0.1, thrust_coeff_range=0.05,
                        motor_tau=0.025, motor_tau_range=0.2)
     p = EnvConfig().system_params
-    from slung_env.disturbances import noise
+    from slung_env.realism.disturbances import noise
 
     keys = np.arange(2000, dtype=np.uint64) * np.uint64(0x9E3779B97F4A7C15)
     u = noise.uniforms(keys, np.zeros(2000, np.int64), noise.RESET,
@@ -183,7 +183,7 @@ def test_randomised_values_in_range_and_uniform():
     full = randomization.params_of(p, d, 0).to_system_params()   # valid as a SystemParams
     np.testing.assert_allclose(full.J0inv, np.linalg.inv(full.J0), rtol=1e-12)
     # the packed rows are the packed SystemParams of each system
-    from slung_env.dynamics import packed_params
+    from slung_env.physics.dynamics import packed_params
 
     P = randomization.packed_rows(packed_params(p)[0], p, d)
     for j in (0, 7, 1999):
@@ -209,7 +209,7 @@ def test_randomised_values_in_range_and_uniform():
 
 
 def test_hover_shares_follow_the_true_parameters():
-    from slung_env.dynamics import hover_thrusts
+    from slung_env.physics.dynamics import hover_thrusts
 
     t = make_task(num_envs=3, payload_mass_range=0.2, quad_mass_range=0.1)
     t.reset(seeds=SEEDS[:3])
@@ -247,7 +247,7 @@ def test_observation_latency_shifts_the_stream_by_k(k):
 
 
 def test_sensor_noise_statistics():
-    from slung_env import sensors
+    from slung_env.realism import sensors
 
     rc = RealismConfig(noise_position=0.01, noise_velocity=0.02)
     t = make_task(num_envs=1)
@@ -465,7 +465,7 @@ def test_pushes_are_poisson_with_the_set_impulse():
 def test_compiled_kernels_match_the_numpy_definitions():
     """``realism_kernels``: the sensor measurement equals ``sensors.measure`` and the
     wind/drag/push wrench equals the ``disturbances`` reference, to rounding."""
-    from slung_env import sensors
+    from slung_env.realism import sensors
 
     t = make_task(num_envs=5, preset="realistic", obs_latency=0)
     t.reset(seeds=range(5))
@@ -527,7 +527,7 @@ def test_ziggurat_normals_are_standard_normal():
     N(0, 1); draws of other counters and streams are uncorrelated."""
     from scipy import stats
 
-    from slung_env.disturbances import noise
+    from slung_env.realism.disturbances import noise
 
     keys = np.arange(20000, dtype=np.uint64)
     z = noise.normals(keys, np.zeros(20000, np.int64), noise.SENSOR, 100).ravel()
@@ -546,9 +546,9 @@ def test_ziggurat_normals_are_standard_normal():
 def test_preset_for_other_n_and_adapters(n):
     """The preset resets and steps for n = 2 (collinear attachments: the CoM offset stays
     on their line, so a level hover exists) and n = 4, and through the adapters."""
-    from slung_env.dynamics import hover_thrusts
-    from slung_env.parallel_env import parallel_env
-    from slung_env.vector import SB3SharedVecEnv
+    from slung_env.physics.dynamics import hover_thrusts
+    from slung_env.envs.parallel_env import parallel_env
+    from slung_env.envs.vector import SB3SharedVecEnv
 
     t = make_task(num_envs=8, preset="realistic", n=n)
     t.reset(seeds=range(8))

@@ -13,9 +13,9 @@ import pytest
 
 from agents.constant_thrust import ConstantThrustPolicy
 from slung_env.config import EnvConfig
-from slung_env.dynamics import hover_state, quad_positions
-from slung_env.gym_env import SlungGymEnv
-from slung_env.parallel_env import parallel_env
+from slung_env.physics.dynamics import hover_state, quad_positions
+from slung_env.envs.gym_env import SlungGymEnv
+from slung_env.envs.parallel_env import parallel_env
 from slung_env.rendering import (PAYLOAD_COLOR, QUAD_COLORS, Renderer, plot_episode,
                                  record_episode, render_frame)
 from slung_env.tasks.hover import HoverTask

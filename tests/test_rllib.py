@@ -118,7 +118,7 @@ def test_central_mode_samples_batched_vector_envs_and_evaluates(ray_head):
     from slung_env.evaluation import evaluate
     from slung_env.integrations.rllib import (CENTRAL_MODULE, RLlibPolicy, build, obs_filter,
                                               ppo_config)
-    from slung_env.vector import SlungGymVectorEnv
+    from slung_env.envs.vector import SlungGymVectorEnv
 
     env_config = {"n": 3, "episode_seconds": 1.0}
     cfg = ppo_config(2, env_config, mode="central", num_envs_per_env_runner=8,

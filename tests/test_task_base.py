@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from slung_env import dynamics as dyn
+from slung_env.physics import dynamics as dyn
 from slung_env import fields as F
 from slung_env.config import EnvConfig, ResetConfig
-from slung_env.dynamics import SlungState
+from slung_env.physics.dynamics import SlungState
 from slung_env.params import SystemParams
 from slung_env.tasks import make_task
 
@@ -51,7 +51,7 @@ def test_released_quad_leaves_the_payload_dynamics():
     np.testing.assert_allclose(a.q[:2], b.q, rtol=0, atol=1e-9)
     np.testing.assert_allclose(a.q[2], s3.q[2], rtol=0, atol=1e-15)  # frozen (re-normalised)
     T = np.empty((1, 3))
-    from slung_env import kernel
+    from slung_env.physics import kernel
     h, u = np.empty((3, 3)), np.empty((3, 3))
     kernel.tensions_row(S3[0], U3[0], dyn.packed_params(p3)[0], T[0], h, u, None, att[0])
     assert T[0, 2] == 0.0 and T[0, 0] > 0

@@ -6,7 +6,8 @@ import numba
 import numpy as np
 import pytest
 
-from slung_env import kernel, threads
+from slung_env.physics import kernel
+from slung_env import threads
 from slung_env.config import EnvConfig
 from slung_env.tasks.hover import HoverTask
 

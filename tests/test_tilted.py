@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from agents.constant_thrust import hover_check
-from slung_env import dynamics as dyn
+from slung_env.physics import dynamics as dyn
 from slung_env.design.cli import main as size_cli
 from slung_env.design.engine_out import engine_out
 from slung_env.design.layouts import (attachment_points, fit_tilt, link_directions,
@@ -405,7 +405,7 @@ def test_config_tilt_builds_crowded_swarms():
 
 
 def test_task_starts_around_the_tilted_hover():
-    from slung_env.dynamics import SlungState, vector_angle
+    from slung_env.physics.dynamics import SlungState, vector_angle
     from slung_env.tasks import make_task
 
     n, deg = 10, _sized_tilt_deg(10)
@@ -443,7 +443,7 @@ def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
     # the raw draws from the same seeds: the rows that were too close came back as the
     # same draw with the link-tilt angles times 0.9^k (one k per start, same axes) and every
     # other draw unchanged (payload offset, velocity, rate; quad attitudes and rates)
-    from slung_env.dynamics import SlungState, vector_angle
+    from slung_env.physics.dynamics import SlungState, vector_angle
 
     raw = sample_perturbed(cfg.reset, task.hover_start(np.arange(50)),
                            [np.random.default_rng(s) for s in range(50)])

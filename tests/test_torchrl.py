@@ -10,7 +10,7 @@ pytest.importorskip("torchrl", reason="needs the 'torchrl' extra: pip install -e
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 from slung_env.integrations.torchrl_env import SlungTorchRLEnv  # noqa: E402
-from slung_env.parallel_env import parallel_env  # noqa: E402
+from slung_env.envs.parallel_env import parallel_env  # noqa: E402
 
 from .timing import seconds  # noqa: E402
 

@@ -12,7 +12,7 @@ from agents import GeometricController
 from slung_env import EnvConfig
 from slung_env import fields as F
 from slung_env.evaluation import evaluate
-from slung_env.parallel_env import parallel_env
+from slung_env.envs.parallel_env import parallel_env
 from slung_env.tasks import make_task
 from slung_env.tasks.track import SNAP_A, SNAP_V, _snap
 

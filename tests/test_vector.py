@@ -1,4 +1,4 @@
-"""The batched vector envs (``slung_env.vector``): equivalence with the PettingZoo env system by
+"""The batched vector envs (``slung_env.envs.vector``): equivalence with the PettingZoo env system by
 system (auto-reset included), SB3 semantics (terminal observations, time-limit flags, seeding,
 attribute access, wrappers, PPO determinism) and the Gymnasium ``VectorEnv``."""
 
@@ -10,7 +10,7 @@ import pytest
 from slung_env import EnvConfig, HoverTask
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.fields import obs_dim
-from slung_env.vector import (
+from slung_env.envs.vector import (
     INFO_KEYS,
     SB3CentralVecEnv,
     SB3SharedVecEnv,
@@ -68,7 +68,7 @@ def _actions(rng, B, T):
 
 
 def test_matches_parallel_env_system_by_system():
-    pe = pytest.importorskip("slung_env.parallel_env")
+    pe = pytest.importorskip("slung_env.envs.parallel_env")
     B, T, seed = 6, 160, 2024
     vec = SlungVecEnv(B, **SHORT)
     pars = [pe.parallel_env(**SHORT) for _ in range(B)]
@@ -368,7 +368,7 @@ def test_gym_vector_env_api_autoreset_and_seeding():
     for b in range(B):
         np.testing.assert_array_equal(o1[b], _fresh_obs(env.config, 3 + b, field="global_state"))
     # the single-agent gym env starts alike
-    ge = pytest.importorskip("slung_env.gym_env")
+    ge = pytest.importorskip("slung_env.envs.gym_env")
     g = ge.SlungGymEnv(episode_seconds=seconds(5))
     g.reset(seed=3 + 2)
     env.reset(seed=3)
@@ -437,8 +437,8 @@ def test_make_vec_vector_entry_point():
 
     env_id = "SlungPayloadVectorTest-v0"
     if env_id not in gym.registry:
-        gym.register(id=env_id, entry_point="slung_env.gym_env:SlungGymEnv",
-                     vector_entry_point="slung_env.vector:SlungGymVectorEnv")
+        gym.register(id=env_id, entry_point="slung_env.envs.gym_env:SlungGymEnv",
+                     vector_entry_point="slung_env.envs.vector:SlungGymVectorEnv")
     env = gym.make_vec(env_id, num_envs=4, vectorization_mode="vector_entry_point",
                        episode_seconds=2.0)
     assert isinstance(env.unwrapped, SlungGymVectorEnv) and env.num_envs == 4
@@ -455,7 +455,7 @@ def test_make_vec_registered_id():
 
     import slung_env  # noqa: F401  (registers)
 
-    assert gym.spec("SlungPayload-v0").vector_entry_point == "slung_env.vector:SlungGymVectorEnv"
+    assert gym.spec("SlungPayload-v0").vector_entry_point == "slung_env.envs.vector:SlungGymVectorEnv"
     env = gym.make_vec("SlungPayload-v0", num_envs=3, vectorization_mode="vector_entry_point")
     assert isinstance(env.unwrapped, SlungGymVectorEnv) and env.num_envs == 3
     o, _ = env.reset(seed=0)
@@ -477,7 +477,7 @@ def test_pickled_copies_behave_alike():
         t.reset(seeds=[1, 2])
         t.step(np.full((2, N, 4), 0.3))
     assert np.array_equal(task.obs, twin.obs) and np.array_equal(task.reward, twin.reward)
-    from slung_env.parallel_env import parallel_env
+    from slung_env.envs.parallel_env import parallel_env
 
     pe = parallel_env(n=N)
     pe_twin = pickle.loads(pickle.dumps(pe))

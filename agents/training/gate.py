@@ -55,7 +55,7 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
     Returns the drifts.
     """
     from agents.constant_thrust import HOVER_TOL, ConstantThrustPolicy, hover_check
-    from slung_env.dynamics import SlungState, rotation_angle, vector_angle
+    from slung_env.physics.dynamics import SlungState, rotation_angle, vector_angle
     from slung_env.tasks import make_task
 
     duration = config.episode_seconds if duration is None else float(duration)

@@ -48,7 +48,7 @@ def make_venv(config, mode: str, num_systems: int, seed: int):
     """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv / SB3MAPPOVecEnv -> timing
     -> VecMonitor. Returns ``(venv, timed, env)``: the outermost wrapper, the
     ``TimedVecEnv`` and the slung_env vector env itself."""
-    from slung_env.vector import SB3CentralVecEnv, SB3MAPPOVecEnv, SB3SharedVecEnv
+    from slung_env.envs.vector import SB3CentralVecEnv, SB3MAPPOVecEnv, SB3SharedVecEnv
 
     cls = {"shared": SB3SharedVecEnv, "mappo": SB3MAPPOVecEnv}.get(mode, SB3CentralVecEnv)
     env = cls(num_systems, config)

@@ -20,8 +20,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ..jit import BORROW
-from ..kernel import ri
+from ..physics.jit import BORROW
+from ..physics.kernel import ri
 
 
 class ActionMap:

@@ -42,8 +42,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .. import kernel as K
-from ..jit import BORROW
+from ..physics import kernel as K
+from ..physics.jit import BORROW
 from .ctbr import CTBRActions
 
 

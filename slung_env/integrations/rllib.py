@@ -12,7 +12,7 @@ Two modes (``MODES``):
   clipping) with 4 env copies per runner, fragments of 250 steps and minibatches of 1500
   quad steps (docs/marl.md: 75 % hover in 20 minutes on 2 cores).
 * ``central``: one policy on the global state (``4 n`` actions). Each env runner builds the
-  batched ``slung_env.vector.SlungGymVectorEnv`` of ``num_envs_per_env_runner`` systems
+  batched ``slung_env.envs.vector.SlungGymVectorEnv`` of ``num_envs_per_env_runner`` systems
   through RLlib's ``VECTOR_ENTRY_POINT`` mode (NEXT_STEP autoreset, RLlib's convention):
   one compiled step for all of a runner's systems. Its defaults (``DEFAULTS["central"]``)
   are ``train.py --mode central``'s (docs/training.md): gamma 0.995, learning rate 1e-3,
@@ -88,7 +88,7 @@ def env_creator(env_config: dict | None = None):
     ``env_config`` holds EnvConfig keywords (``n``, ``task``, ``episode_seconds``, ...)."""
     from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
-    from ..parallel_env import parallel_env
+    from ..envs.parallel_env import parallel_env
 
     cfg = {k: v for k, v in dict(env_config or {}).items()}
     return ParallelPettingZooEnv(parallel_env(**cfg))
@@ -99,8 +99,8 @@ def central_env_creator(env_config: dict | None = None):
     calls it with ``env_config["num_envs"]``: then the batched ``SlungGymVectorEnv`` of that
     many systems (NEXT_STEP autoreset); without it, one ``SlungGymEnv``. The other keys are
     EnvConfig keywords."""
-    from ..gym_env import SlungGymEnv
-    from ..vector import SlungGymVectorEnv
+    from ..envs.gym_env import SlungGymEnv
+    from ..envs.vector import SlungGymVectorEnv
 
     cfg = {k: v for k, v in dict(env_config or {}).items() if k != "num_envs"}
     if "num_envs" in dict(env_config or {}):

@@ -69,8 +69,8 @@ class SlungTorchRLEnv(EnvBase):
             require(["tensordict", "torchrl"], _EXTRA, "SlungTorchRLEnv")
             raise MissingExtraError(f"SlungTorchRLEnv needs torchrl ({_MISSING}); install "
                                     f"the '{_EXTRA}' extra: pip install -e \".[{_EXTRA}]\"")
-        from ..spaces import action_box
-        from ..vector import build_task
+        from ..envs.spaces import action_box
+        from ..envs.vector import build_task
 
         self.task = build_task(config, num_envs, config_kwargs, task)
         self.config = self.task.config

@@ -77,7 +77,7 @@ Success (``evaluation.evaluate``): no termination before the time limit, and ove
 statics of a level payload, ``R0 = I``). The tilt bound matters: an LP-infeasible dead
 weight can be carried for seconds with the payload held 19-25 degrees off level (the map's
 n = 5 cells), a different equilibrium from the one the LP rules out; the cells the LP calls
-feasible with margin stay within 2.2 degrees (``benchmarks/engine_out_map.py``, which
+feasible with margin stay within 2.2 degrees (``experiments/engine_out_map.py``, which
 prints each cell's largest tilt). ``evaluate`` also reports ``survival_rate`` (no
 termination) and ``lp_feasible_rate``.
 """
@@ -90,10 +90,10 @@ from typing import Optional
 import numpy as np
 from numba import njit
 
-from .. import kernel as K
-from ..dynamics import advance
+from ..physics import kernel as K
+from ..physics.dynamics import advance
 from ..config import TaskOptions
-from ..jit import BORROW
+from ..physics.jit import BORROW
 from .hover import HoverTask, terminate_rows
 from .. import fields as F
 

@@ -98,8 +98,8 @@ from numba import njit, types
 from numba.extending import overload
 
 from .. import fields as F
-from .. import kernel as K
-from ..jit import BORROW, JIT
+from ..physics import kernel as K
+from ..physics.jit import BORROW, JIT
 from .base import NON_FINITE, OK, Task
 
 #: Termination codes of the hover family, in priority order (0: running).
@@ -459,7 +459,7 @@ class HoverTask(Task):
     #: Tries of ``_keep_quads_apart`` computed together (one batched call per pass).
     START_TRIES_PER_PASS = 8
     #: False: no clearance rule (only starts that are already terminal are redrawn, as
-    #: before issue 16); for comparisons (``benchmarks/eval_tilted.py``).
+    #: before issue 16); for comparisons (``experiments/eval_tilted.py``).
     KEEP_QUADS_APART = True
 
     # --- hooks

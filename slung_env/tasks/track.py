@@ -65,9 +65,9 @@ import numpy as np
 from numba import njit
 
 from .. import fields as F
-from .. import kernel as K
+from ..physics import kernel as K
 from ..config import ResetConfig, TaskOptions
-from ..jit import BORROW
+from ..physics.jit import BORROW
 from .base import NON_FINITE
 from .hover import HoverTask, quad_terms, team_reward
 

@@ -1,6 +1,6 @@
 """SIMD lanes: one float64 of each of ``LANES`` systems in one machine vector.
 
-The kernel's equations (``slung_env.kernel``) are written once, over numbers read with
+The kernel's equations (``slung_env.physics.kernel``) are written once, over numbers read with
 ``ld`` / ``ld2`` and written with ``st`` / ``st2``. Compiled over a packed row (1-D state,
 2-D inputs) those numbers are plain float64 and the code is the scalar per-system kernel.
 Compiled over a *block* (the same arrays with one more, last, axis of ``LANES`` systems:

@@ -15,10 +15,10 @@ import math
 import numpy as np
 from numba import njit
 
-from . import kernel as K
-from .lanes import ld, st, vsqrt, zero_like
+from ..physics import kernel as K
+from ..physics.lanes import ld, st, vsqrt, zero_like
 from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uniform_from
-from .jit import BORROW, JIT
+from ..physics.jit import BORROW, JIT
 
 
 @njit(**BORROW)

@@ -1,9 +1,9 @@
 """The compiled physics kernel: the one implementation of the equations of motion.
 
 Pure functions over packed float64 arrays, compiled with numba. No environment logic.
-``slung_env.dynamics`` wraps them in a friendly API; the environments call the batched
+``slung_env.physics.dynamics`` wraps them in a friendly API; the environments call the batched
 entry points directly. Conventions, equations and state layout are documented in
-``slung_env.dynamics`` (spec: ``shared/spec/physics.md``).
+``slung_env.physics.dynamics`` (spec: ``shared/spec/physics.md``).
 
 Packed state row (length 18 + 18 n)::
 
@@ -50,7 +50,7 @@ import numpy as np
 from numba import njit, prange, types
 from numba.extending import overload
 
-from . import fields as _L
+from .. import fields as _L
 from .jit import BORROW, JIT
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vsqrt, zero_like)
@@ -93,7 +93,7 @@ def pack_params(p) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------- tuples
-# ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.lanes``):
+# ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.physics.lanes``):
 # every function below that reads arrays through them is one source for both.
 @njit(**BORROW)
 def v3(a, o):
@@ -353,7 +353,7 @@ def with_payload_torque(r, e):
 
 
 # ----------------------------------------------------------------------------- equations
-# Written once over ``ld``/``st`` (``slung_env.lanes``): ``s`` is a packed row (D,) or a
+# Written once over ``ld``/``st`` (``slung_env.physics.lanes``): ``s`` is a packed row (D,) or a
 # block (D, LANES), ``U`` (n, 4) or (n, 4, LANES), ``P`` a parameter row or block, ``h``,
 # ``u`` (n, 3) or (n, 3, LANES) scratch, ``e`` / ``att`` a row, a block or None.
 @njit(**BORROW)
@@ -598,7 +598,7 @@ def _row(X, b):
 @njit(**BORROW)
 def ri(X, b):
     """The index of the row of per-system array X (1 or B rows) that system b reads: a
-    ``BORROW`` function (``slung_env.jit``) takes the row as ``X[ri(X, b)]``, since it may
+    ``BORROW`` function (``slung_env.physics.jit``) takes the row as ``X[ri(X, b)]``, since it may
     not take a view from ``row``."""
     return 0 if X.shape[0] == 1 else b
 

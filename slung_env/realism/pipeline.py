@@ -8,12 +8,12 @@ is exactly the plain one. Its three entry points, called by ``Task``:
     each system's episode key from a CHILD of its seed sequence (``rngs[b].bit_generator.
     seed_seq.spawn``: the task's own stream, hence its start states, are untouched), then,
     vectorised over the systems from their keys (``disturbances.noise``): domain
-    randomisation (``slung_env.randomization``, applied with ``Task.set_packed_params``:
+    randomisation (``slung_env.realism.randomization``, applied with ``Task.set_packed_params``:
     hover shares follow), the wind direction, the Dryden start state, the sensor biases;
     actuator states back to the hover input.
 ``physics_job(code, T, X, V)``
     replaces the plain ``kernel.step_measure`` as the first job of ``Task.step``'s one
-    compiled pass (``realism_kernels.physics_rows``): per block of systems the command
+    compiled pass (``kernels.physics_rows``): per block of systems the command
     through the action latency, the push (held over the control period), then per physics
     step the CTBR rate loop, the motor lag and thrust coefficients, the wind (Dryden) and
     the drag from the current state, and one RK4 step; then the measurement. With no
@@ -21,7 +21,7 @@ is exactly the plain one. Its three entry points, called by ``Task``:
     holds the inputs applied in the last physics step. ``advance_reference()`` is the same
     period in numpy with ``dynamics.advance`` (its definition, for the tests).
 ``observe_view(v, rows)``
-    with sensors on: the measured state (``slung_env.sensors``) that the observation is
+    with sensors on: the measured state (``slung_env.realism.sensors``) that the observation is
     built from (also ``task.S_measured``, which the baselines read).
 
 Deterministic and seeded per system: every random number comes from the system's own
@@ -35,13 +35,13 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from . import kernel as K
+from ..physics import kernel as K
 from .actuators import CommandDelay, lag_factor
 from .disturbances import Dryden, face_areas, noise, payload_drag, rotor_drag
-from .dynamics import advance
-from . import fields as F
+from ..physics.dynamics import advance
+from .. import fields as F
 from . import randomization, sensors
-from .realism_kernels import physics_rows, push_batch, sense_rows, wrench_rows
+from .kernels import physics_rows, push_batch, sense_rows, wrench_rows
 
 
 class Realism:
@@ -162,7 +162,7 @@ class Realism:
             for b in idx:
                 self._true[b] = None
             if d["physical"]:
-                from .dynamics import hover_thrusts
+                from ..physics.dynamics import hover_thrusts
 
                 hover = randomization.hover_thrusts_arrays(
                     d["m0"], d["rho"], d["m"], task.params.g,
@@ -223,7 +223,7 @@ class Realism:
         """The wrench of this physics step (compiled: ``realism_kernels.wrench_rows``)."""
         if not (self.drag_on or push is not None):
             return base
-        from .tasks.base import run_rows
+        from ..tasks.base import run_rows
 
         W = np.empty((self.B, F.wrench_dim(self.n)))
         ctr = np.zeros(self.B, dtype=np.int64) if counters is None else counters
@@ -273,7 +273,7 @@ class Realism:
         return cmd.copy() if cmd is task.inputs else cmd
 
     def physics_job(self, code, T, X, V) -> tuple:
-        """The compiled job (``realism_kernels.physics_rows``) that advances every system
+        """The compiled job (``kernels.physics_rows``) that advances every system
         one control period with the models on and measures it into ``code, T, X, V``;
         built before ``task.t`` counts the step. Afterwards ``task.inputs`` holds the
         inputs of the last physics step and ``applied_wrench`` its wrench."""

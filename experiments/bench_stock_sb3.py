@@ -14,7 +14,7 @@ Every ``--eval-every`` timesteps the policy is scored on the evaluation protocol
 training seeds), deterministic actions, the training ``VecNormalize`` statistics frozen.
 Wall time is training time only (the evaluations are excluded).
 
-    python benchmarks/bench_stock_sb3.py --algo ppo --env gym --seeds 0 1 2 \\
+    python experiments/bench_stock_sb3.py --algo ppo --env gym --seeds 0 1 2 \\
         --steps 1000000 --json docs/stock_sb3_ppo_gym.json --plot docs/stock_sb3.png
 
 The acceptance check of issue 13: PPO on ``gym``, 16 envs, median success of seeds 0, 1, 2
@@ -34,8 +34,8 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from machine import machine_info  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 
 def make_env(kind: str, systems: int, seed: int, n: int, sets: dict, box: float = 1.0):
@@ -45,8 +45,8 @@ def make_env(kind: str, systems: int, seed: int, n: int, sets: dict, box: float 
 
     import slung_env  # noqa: F401  (registers SlungPayload-v0)
     from slung_env import EnvConfig
-    from slung_env.gym_env import ENV_ID
-    from slung_env.vector import SB3SharedVecEnv
+    from slung_env.envs.gym_env import ENV_ID
+    from slung_env.envs.vector import SB3SharedVecEnv
 
     if kind == "gym":
         wrap = None

@@ -50,12 +50,12 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from . import fields as F
-from .buffers import Recycler
-from .config import EnvConfig
+from .. import fields as F
+from ..buffers import Recycler
+from ..config import EnvConfig
 from .spaces import action_box, central_action_box, observation_box, state_box
-from .tasks import make_task
-from .tasks.base import NON_FINITE, OK, Task, copy_rows, emit_info_rows
+from ..tasks import make_task
+from ..tasks.base import NON_FINITE, OK, Task, copy_rows, emit_info_rows
 
 #: Info keys (per system), as in the PettingZoo env's per-agent infos.
 INFO_KEYS = ("reason", "tensions", "thrusts", "moments", "quad_positions", "payload_position",
@@ -452,7 +452,7 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
         """One RGB frame (H, W, 3) uint8 per system (``render_mode="rgb_array"``)."""
         if self.render_mode != "rgb_array":
             return None
-        from .rendering import render_frame
+        from ..rendering import render_frame
 
         return tuple(render_frame(self.config, self.task.state(b)) for b in range(self.num_envs))
 
@@ -643,7 +643,7 @@ class _SB3Adapter(VecEnv):
     def get_images(self):
         """One RGB frame per sub-env (``render_mode="rgb_array"``); the sub-envs of one
         system share its frame."""
-        from .rendering import render_frame
+        from ..rendering import render_frame
 
         frames = [render_frame(self.config, self.task.state(b)) for b in range(self.num_systems)]
         return [frames[s // self.per_system] for s in range(self.num_envs)]

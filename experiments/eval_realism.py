@@ -1,7 +1,7 @@
 """The geometric controller under ``preset="realistic"`` (issue 12): success on the
 evaluation protocol per action mode and first seed, as in ``docs/realism.md``.
 
-    python benchmarks/eval_realism.py [--modes normalized,ctbr,physical,rotor_thrusts]
+    python experiments/eval_realism.py [--modes normalized,ctbr,physical,rotor_thrusts]
         [--seeds 10000 20000 30000] [--episodes 100] [--json FILE]
 
 Each cell is ``slung_env.evaluation.evaluate`` of ``agents.registry.make_baseline(
@@ -21,7 +21,8 @@ import time
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
 from agents.registry import make_baseline  # noqa: E402
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py: the script's own folder)
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 from slung_env.config import EnvConfig  # noqa: E402
 from slung_env.evaluation import EVAL_SEED, evaluate  # noqa: E402
 

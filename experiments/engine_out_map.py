@@ -16,7 +16,7 @@ certifies was reached). "no term" is the weaker rate of episodes without any ter
 "max tilt" the largest payload tilt in the last 2 s of the episodes that held the position
 (no termination, within 0.3 m), tilt aside.
 
-    PYTHONPATH=. python benchmarks/engine_out_map.py [--episodes 10] [--out docs]
+    PYTHONPATH=. python experiments/engine_out_map.py [--episodes 10] [--out docs]
 
 writes ``docs/engine_out.md`` (the table) and ``docs/engine_out_map.png`` (the heat map).
 """
@@ -295,8 +295,8 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "",
         "![survival per cell, beside the LP verdict](engine_out_map.png)",
         "",
-        "*(Written by `benchmarks/engine_out_map.py`: `PYTHONPATH=. python "
-        f"benchmarks/engine_out_map.py --episodes {episodes}"
+        "*(Written by `experiments/engine_out_map.py`: `PYTHONPATH=. python "
+        f"experiments/engine_out_map.py --episodes {episodes}"
         + (f" --control-hz {TIMING['control_hz']:g}" if TIMING else "")
         + f"`, {elapsed:.0f} s on one core.)*",
         "",

@@ -11,7 +11,7 @@ from __future__ import annotations
 import gymnasium
 import numpy as np
 
-from .config import EnvConfig
+from ..config import EnvConfig
 from .spaces import central_action_box, state_box
 from .parallel_env import (TaskRendering, TaskRow, _fps, append_task_doc,
                            check_reset_options)

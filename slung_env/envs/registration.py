@@ -8,10 +8,10 @@ def register_envs() -> None:
     """Register ``SlungPayload-v0`` with Gymnasium (idempotent). The time limit is the
     task's (``max_episode_steps=None``: no extra ``TimeLimit`` wrapper);
     ``gymnasium.make_vec(ENV_ID, num_envs=B, vectorization_mode="vector_entry_point")``
-    builds the batched ``slung_env.vector.SlungGymVectorEnv``."""
+    builds the batched ``slung_env.envs.vector.SlungGymVectorEnv``."""
     from gymnasium.envs.registration import register, registry
 
     if ENV_ID not in registry:
-        register(id=ENV_ID, entry_point="slung_env.gym_env:SlungGymEnv",
-                 vector_entry_point="slung_env.vector:SlungGymVectorEnv",
+        register(id=ENV_ID, entry_point="slung_env.envs.gym_env:SlungGymEnv",
+                 vector_entry_point="slung_env.envs.vector:SlungGymVectorEnv",
                  max_episode_steps=None)

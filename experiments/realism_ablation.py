@@ -3,8 +3,8 @@
 Evaluates one policy on the evaluation protocol with the ``realistic`` preset's models
 switched on one family at a time, and with the full preset minus one family:
 
-    python benchmarks/realism_ablation.py --run runs/NAME [--episodes 100] [--json FILE]
-    python benchmarks/realism_ablation.py --geometric [...]
+    python experiments/realism_ablation.py --run runs/NAME [--episodes 100] [--json FILE]
+    python experiments/realism_ablation.py --geometric [...]
 
 ``--run``: a ``train.py`` run directory or an exported policy (``config.json``, ``model.zip``,
 ``vecnormalize.pkl``), evaluated on its own task and options (its own realism is replaced
@@ -26,6 +26,7 @@ import time
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."))
 
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
 from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 from slung_env.config import PRESET_TIMING, REALISM_PRESETS, EnvConfig, RealismConfig  # noqa: E402
 from slung_env.evaluation import EVAL_SEED, evaluate  # noqa: E402

@@ -53,7 +53,7 @@ class DrawnParams:
         self.J, self.Jinv = nominal.J, nominal.Jinv
 
     def to_system_params(self):
-        from .params import SystemParams
+        from ..params import SystemParams
 
         return SystemParams(m0=self.m0, J0=self.J0, rho=self.rho, m=self.m, J=self.J,
                             l=self.l, g=self.g)
@@ -151,7 +151,7 @@ def packed_rows(P0: np.ndarray, nominal, d: dict) -> np.ndarray:
     """The kernel's packed parameter rows (k, LP) of ``draw_batch``'s systems, from the
     nominal row ``P0`` (``kernel.pack_params`` layout: the inertias scale, the rest is
     replaced)."""
-    from . import kernel as K
+    from ..physics import kernel as K
 
     k, n = d["l"].shape
     P = np.repeat(np.asarray(P0, dtype=np.float64)[None], k, axis=0)

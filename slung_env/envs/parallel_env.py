@@ -23,11 +23,11 @@ from pettingzoo import ParallelEnv
 from pettingzoo.utils.conversions import parallel_to_aec_wrapper
 from pettingzoo.utils.wrappers import OrderEnforcingWrapper
 
-from . import fields as F
-from .config import EnvConfig
+from .. import fields as F
+from ..config import EnvConfig
 from .spaces import action_box, observation_box, state_box
-from .tasks import make_task, task_class
-from .tasks.base import Task
+from ..tasks import make_task, task_class
+from ..tasks.base import Task
 
 #: The keys ``reset(options=...)`` understands.
 RESET_OPTIONS = ("state", "perturb")
@@ -132,14 +132,14 @@ class TaskRendering:
                         "'human' when making the env")
             return None
         if self._renderer is None:
-            from .rendering import Renderer
+            from ..rendering import Renderer
 
             self._renderer = Renderer(self.task.config)
         frame = self._renderer.render(self.task.state(0))
         if mode == "rgb_array":
             return frame
         if self._viewer is None:
-            from .rendering import HumanViewer
+            from ..rendering import HumanViewer
 
             self._viewer = HumanViewer(self.metadata.get("name", "slung"))
         self._viewer.show(frame, self.metadata["render_fps"])
@@ -364,9 +364,9 @@ def env(render_mode: str | None = None, config: EnvConfig | dict | None = None,
 
 
 class _CallableModule(types.ModuleType):
-    """``slung_env.parallel_env`` names both this module and its ``parallel_env()``; with
-    lazy package imports either may be what ``slung_env.parallel_env`` resolves to, so the
-    module is callable too: ``slung_env.parallel_env(n=3)`` works either way."""
+    """``slung_env.envs.parallel_env`` names both this module and its ``parallel_env()``; with
+    lazy package imports either may be what ``slung_env.envs.parallel_env`` resolves to, so the
+    module is callable too: ``slung_env.envs.parallel_env(n=3)`` works either way."""
 
     def __call__(self, *args, **kwargs) -> SlungParallelEnv:
         return parallel_env(*args, **kwargs)

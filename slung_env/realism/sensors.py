@@ -36,10 +36,10 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from . import fields as F
-from . import kernel as K
+from .. import fields as F
+from ..physics import kernel as K
 from .disturbances import noise
-from .jit import JIT
+from ..physics.jit import JIT
 
 GROUPS = ("position", "velocity", "attitude", "rate", "link", "link_rate")
 

@@ -1,7 +1,7 @@
 """The geometric controller on crowded swarms with tilted links (issue 16), n = 2..16.
 
-    python benchmarks/eval_tilted.py [--episodes 50] [--ns 2-16] [--d-safe 0.375] [--out FILE]
-    python benchmarks/eval_tilted.py --worked-example [--episodes 50]
+    python experiments/eval_tilted.py [--episodes 50] [--ns 2-16] [--d-safe 0.375] [--out FILE]
+    python experiments/eval_tilted.py --worked-example [--episodes 50]
 
 For each n: the paper's payload (1 x 0.8 x 0.2 m, 1.5 kg) and the env's default quads
 (0.755 kg, rotor-tip radius 0.125 m: collision distance 0.25 m), links of 1 m. The tilt is
@@ -37,13 +37,14 @@ from slung_env.config import EnvConfig  # noqa: E402
 from slung_env.design.layouts import fit_tilt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from slung_env.dynamics import SlungState, vector_angle  # noqa: E402
+from slung_env.physics.dynamics import SlungState, vector_angle  # noqa: E402
 from slung_env.evaluation import EVAL_SEED, evaluate  # noqa: E402
 from slung_env.params import PAPER_DIMS  # noqa: E402
 from slung_env.tasks import make_task  # noqa: E402
 from slung_env.tasks.hover import HoverTask, sample_perturbed  # noqa: E402
 
-from machine import machine_info  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 D_SAFE = 3 * 0.125
 

@@ -13,7 +13,7 @@ runs:
 * ``tilted``: n = 12 at the extended sizing's least tilt for 0.375 m spacing (50 episodes):
   success.
 
-    python benchmarks/geometric_rates.py [--rates 25 50 100] [--json FILE]
+    python experiments/geometric_rates.py [--rates 25 50 100] [--json FILE]
 
 Deterministic: the same command gives the same numbers (no timing is measured).
 """

@@ -2,7 +2,7 @@
 
 The model of Lee, Sreenath & Kumar (CDC 2013) in its corrected form
 (``shared/spec/physics.md``). The equations live once, in the compiled kernel
-``slung_env.kernel``; this module is its user-facing API, batched on an optional leading
+``slung_env.physics.kernel``; this module is its user-facing API, batched on an optional leading
 axis B.
 
 Conventions
@@ -44,8 +44,8 @@ import os
 import numpy as np
 
 from . import kernel
-from . import fields as _L
-from .params import SystemParams
+from .. import fields as _L
+from ..params import SystemParams
 
 #: Default integrator step (s): the env's default physics step (25 Hz control, 8 substeps).
 DEFAULT_DT = 0.005
@@ -500,7 +500,7 @@ def _thrust_vectors(params: SystemParams, q: np.ndarray) -> np.ndarray:
 def _link_directions(params: SystemParams, link_tilt, q):
     """The hover link directions (n, 3), or None for the vertical default (links
     ``e3``: the original, bit-identical code path)."""
-    from .design.layouts import check_link_tilt, link_directions
+    from ..design.layouts import check_link_tilt, link_directions
 
     theta = check_link_tilt(link_tilt)
     if q is not None:

@@ -11,9 +11,9 @@ benchmark must own the machine):
   flags over the defaults), no time cap: steps/s against the samples to 95 % validation
   success, the trade-off curve in ``docs/``.
 
-    python benchmarks/bench_time_to_policy.py check --minutes 1 --seeds 0 1 \\
+    python experiments/bench_time_to_policy.py check --minutes 1 --seeds 0 1 \\
         --json docs/time_to_policy_latest.json
-    python benchmarks/bench_time_to_policy.py sweep --json docs/time_to_policy_sweep.json \\
+    python experiments/bench_time_to_policy.py sweep --json docs/time_to_policy_sweep.json \\
         --plot docs/time_to_policy.png
 """
 
@@ -27,8 +27,8 @@ import sys
 import tempfile
 import time
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from machine import machine_info  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ..jit import JIT
+from ...physics.jit import JIT
 
 #: stream ids of the models
 WIND, PUSH, SENSOR, RESET, BIAS = 1, 2, 3, 4, 5

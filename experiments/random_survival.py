@@ -5,7 +5,7 @@ component and clipped to the box (SB3's Gaussian policy at ``log_std_init`` 0 is
 from the default perturbed starts (seeds 0..B-1). Prints the mean survival time and the
 termination reasons per ``action_mode``.
 
-    python benchmarks/random_survival.py --modes normalized ctbr ctatt --systems 256
+    python experiments/random_survival.py --modes normalized ctbr ctatt --systems 256
 """
 
 from __future__ import annotations
@@ -18,8 +18,8 @@ import sys
 
 import numpy as np
 
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from machine import machine_info  # noqa: E402
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
+from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 
 
 def survival(mode: str, systems: int, std: float, seconds: float, seed: int) -> dict:
