@@ -313,7 +313,7 @@ def tilted_internal_forces(params, link_tilt: float) -> Optional[np.ndarray]:
         return None
     from slung_env.physics.dynamics import hover_state, hover_tensions
 
-    q = hover_state(params, link_tilt=link_tilt).q
+    q = hover_state(params.replace(link_model="rigid"), link_tilt=link_tilt).q
     T = hover_tensions(params, link_tilt=link_tilt)
     return internal_forces(params.rho, -T[:, None] * q)
 
@@ -430,7 +430,7 @@ def _failure_allocation(ctrl, task, c, failure, R0, Fd, Md, al):
     off[rows] = health[rows] <= 0.0
     mu, scale = al.mu.copy(), al.scale.copy()
     mode = getattr(task, "failure_mode", "dead_weight")
-    q = SlungState.from_array(task.S).q
+    q, w_links = _links_seen(task, task.S)
     rho, lmin = c["rho"], c["min_lift"]
     cache = ctrl._cache.setdefault("failure_gains", {})
 
@@ -451,7 +451,8 @@ def _failure_allocation(ctrl, task, c, failure, R0, Fd, Md, al):
                 # the dead link's tension with no thrust, at the desired payload motion:
                 # T_k = m_k q_k . (F_d / m0 + R0 Omega0 x (Omega0 x rho_k)) + m_k l_k |w_k|^2
                 acc = Fd[b] / c["m0"] + R0[b] @ np.cross(st.Omega0, np.cross(st.Omega0, rho[k]))
-                Tk = c["m"][k] * (q[b, k] @ acc) + c["m"][k] * c["l"][k] * (st.omega[k] @ st.omega[k])
+                wk = w_links[b, k]
+                Tk = c["m"][k] * (q[b, k] @ acc) + c["m"][k] * c["l"][k] * (wk @ wk)
                 Fk = -Tk * q[b, k]                                   # on the payload
                 F -= Fk
                 M -= np.cross(rho[k], R0[b].T @ Fk)
@@ -610,7 +611,8 @@ class GeometricController(Policy):
         m0, g, J0, rho = c["m0"], c["g"], c["J0"], c["rho"]
         m, l = c["m"][None, :, None], c["l"][None, :, None]
         x0, v0, R0, Om0 = st.x0, st.v0, st.R0, st.Omega0
-        q, w, R, Om = st.q, st.omega, st.R, st.Omega
+        q, w = _links_seen(task, st.data)
+        R, Om = st.R, st.Omega
 
         # 1. payload loop
         xd, vd, ad = self.reference(task)
@@ -792,6 +794,27 @@ def _state_seen(task) -> np.ndarray:
     (``task.S_measured``, noisy and delayed), else the true state."""
     Sm = getattr(task, "S_measured", None)
     return task.S if Sm is None else Sm
+
+
+def _links_seen(task, S: np.ndarray) -> tuple:
+    """The links of packed states S (B, D) as the controller uses them: unit directions
+    ``q`` (quad to attachment point) and angular velocities ``omega`` (B, n, 3). Rigid
+    links: the state's own fields. Cables: the direction and rate of each cable
+    (``kernel.link_row``), its direction normalised (a cable shorter than 1e-9 of its rest
+    length points along e3)."""
+    if not task.params.cable:
+        st = SlungState.from_array(S)
+        return st.q, st.omega
+    from slung_env.physics import kernel
+
+    q = np.empty((S.shape[0], task.n, 3))
+    w = np.empty_like(q)
+    kernel.links_batch(np.ascontiguousarray(S), task.P, q, w)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    short = norm[..., 0] < 1e-9
+    q = q / np.maximum(norm, 1e-9)
+    q[short] = E3
+    return q, w
 
 
 def realistic_gains() -> GeometricGains:

@@ -35,7 +35,8 @@ from typing import Optional
 
 import numpy as np
 
-from .params import PAPER_DIMS, QuadParams, SystemParams
+from .params import (DEFAULT_CABLE_DAMPING, DEFAULT_CABLE_STIFFNESS, LINK_MODELS, PAPER_DIMS,
+                     QuadParams, SystemParams)
 
 def _require(cond: bool, name: str, rule: str, value) -> None:
     if not cond:
@@ -79,7 +80,11 @@ class SystemConfig:
     ``hover_link_tilt_deg`` in [0, 90): the hover the tasks start from (and perturb
     around) has its links tilted that far outward (``docs/tilted_links.md``; 0: vertical
     links, the original hover). It widens the quads' polygon, so a layout too tight for
-    vertical links can pass ``EnvConfig.check()``; the hover shares follow it."""
+    vertical links can pass ``EnvConfig.check()``; the hover shares follow it.
+    ``link_model``: ``"rigid"`` (massless rigid links, the default) or ``"cable"``
+    (tension-only cables of rest length ``link_length``, stiffness ``cable_stiffness``
+    N/m and damping ``cable_damping`` N s/m; ``docs/cables.md``). With ``params``, its own
+    link model and cable constants rule (``link_model`` follows it)."""
 
     n: int = 3
     dims: tuple = PAPER_DIMS
@@ -90,6 +95,9 @@ class SystemConfig:
     layout: str = "paper"
     params: Optional[SystemParams] = None
     hover_link_tilt_deg: float = 0.0
+    link_model: str = "rigid"
+    cable_stiffness: float = DEFAULT_CABLE_STIFFNESS
+    cable_damping: float = DEFAULT_CABLE_DAMPING
 
     def __post_init__(self):
         n = self.n
@@ -107,11 +115,19 @@ class SystemConfig:
         from .design.layouts import LAYOUTS
 
         _require(self.layout in LAYOUTS, "layout", f"one of {LAYOUTS}", self.layout)
+        _require(self.link_model in LINK_MODELS, "link_model", f"one of {LINK_MODELS}",
+                 self.link_model)
+        _scalar(self, ("cable_stiffness",), "a finite stiffness > 0 (N/m)", lambda v: v > 0)
+        _scalar(self, ("cable_damping",), "a finite damping >= 0 (N s/m)", lambda v: v >= 0)
         if self.params is not None:
             _require(isinstance(self.params, SystemParams), "params", "a SystemParams or None",
                      self.params)
             _require(self.params.n == n, "params", f"a SystemParams with n = {n} (EnvConfig.n)",
                      f"n = {self.params.n}")
+            model = self.params.link_model
+            _require(self.link_model in ("rigid", model), "link_model",
+                     f"{model!r}, the link model of the given params", self.link_model)
+            object.__setattr__(self, "link_model", model)
 
     @property
     def system_params(self) -> SystemParams:
@@ -132,10 +148,15 @@ class SystemConfig:
 
     def _build_params(self) -> SystemParams:
         try:
-            return SystemParams.from_layout(
+            p = SystemParams.from_layout(
                 self.n, self.dims, self.payload_mass,
                 QuadParams(self.quad_mass, np.diag(self.quad_inertia)), self.link_length,
                 self.layout)
+            if self.link_model == "rigid":
+                return p
+            return p.replace(link_model=self.link_model,
+                             cable_stiffness=float(self.cable_stiffness),
+                             cable_damping=float(self.cable_damping))
         except ValueError as exc:
             raise ValueError(f"EnvConfig: {exc}") from exc
 
@@ -490,6 +511,12 @@ class RealismConfig:
             for g in ("position", "velocity", "attitude", "rate", "link", "link_rate"))
 
     @property
+    def sensors_link_on(self) -> bool:
+        """Whether a sensor model of the link direction or rate is on."""
+        return any(getattr(self, f"{k}_{g}") > 0 for k in ("noise", "bias")
+                   for g in ("link", "link_rate"))
+
+    @property
     def active(self) -> bool:
         """Whether any realism model is on (or ``realism_force``)."""
         return bool(self.realism_force or self.drag_on or self.push_on or self.randomization_on
@@ -643,6 +670,11 @@ class EnvConfig:
             _require(float(mt) > float(np.max(f_hover)), "max_thrust",
                      f"a finite thrust (N) above the largest hover share {np.max(f_hover):.4f} N",
                      mt)
+        self._check_step()
+        if self.system_params.cable and self.realism.sensors_link_on:
+            raise ValueError("EnvConfig: the sensor models of the link direction and rate "
+                             "(noise_link, bias_link, noise_link_rate, bias_link_rate) are "
+                             "rigid-link models; with link_model='cable' set them to 0")
         n = self.n
         if n >= 2:
             d = self.hover_spacing
@@ -652,6 +684,24 @@ class EnvConfig:
                      f"at most the closest quad spacing at hover, {d:.4f} m (lower quad_radius, "
                      f"min_quad_distance, or n{hint})", self.collision_distance)
         return self
+
+    def _check_step(self) -> None:
+        """The physics step within RK4's accuracy range for the system's fastest mode
+        (``dynamics.fastest_mode``, ``RK4_MAX_PHASE``), else a ``ValueError`` naming the
+        substeps that would do."""
+        from .physics.dynamics import RK4_MAX_PHASE, fastest_mode
+
+        w, what = fastest_mode(self.system_params, self.thrust_limit)
+        theta = w * self.physics_dt
+        if theta > RK4_MAX_PHASE:
+            hz = self.timing.control_hz
+            need = math.ceil(w / (RK4_MAX_PHASE * hz))
+            raise ValueError(
+                f"EnvConfig.substeps: the physics step 1 / (control_hz {hz:g} x substeps "
+                f"{self.timing.substeps}) = {self.physics_dt * 1e3:.4g} ms is beyond RK4's "
+                f"accuracy range for this system's fastest mode ({what}, {w:.4g} rad/s): "
+                f"omega dt = {theta:.3g} > {RK4_MAX_PHASE}; use substeps >= {need} at "
+                f"control_hz {hz:g} (a physics step <= {RK4_MAX_PHASE / w * 1e3:.4g} ms)")
 
     @property
     def hover_spacing(self) -> float:

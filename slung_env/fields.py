@@ -3,9 +3,18 @@ global state, and the external-wrench input. Everything that reads one of these 
 reads it by name from here (``SlungState``, the kernels, the controllers, evaluation,
 training); nothing else writes a literal slice.
 
-Packed physics state (``SlungState.data``, ``physics_state_dim(n) = 18 + 18 n``)::
+Packed physics state (``SlungState.data``, ``physics_state_dim(n) = 18 + 18 n``), the same
+length for both link models; the per-quad block names its fields by link model
+(``quad_fields(link_model)``)::
 
-    x0 (3) v0 (3) R0 (9, row-major) Omega0 (3) | per quad: q (3) omega (3) R (9) Omega (3)
+    x0 (3) v0 (3) R0 (9, row-major) Omega0 (3) | per quad:
+        rigid links: q (3) omega (3) R (9) Omega (3)
+        cables:      x (3) v (3)     R (9) Omega (3)
+
+Rigid links: ``q`` is the unit link direction from the quad to its attachment point and
+``omega`` its angular velocity (inertial); the quad's position is derived. Cables: the
+quad's position ``x`` and velocity ``v`` (inertial) are states, and the cable's direction
+and stretch are derived. ``R`` and ``Omega`` sit at the same offsets in both.
 
 Hover observation of quad i (``observation_structure(n)``, ``obs_dim(n) = 43 + 6 (n - 1)``)
 and the global state (``global_state_structure(n)``, ``global_state_dim(n) = 18 + 22 n``)
@@ -29,6 +38,12 @@ PAYLOAD_DIM = 18
 #: Per-quad block of the packed state (quad i starts at ``PAYLOAD_DIM + QUAD_DIM i``).
 QUAD_FIELDS = {"q": (0, 3), "omega": (3, 3), "R": (6, 9), "Omega": (15, 3)}
 QUAD_DIM = 18
+#: The per-quad block of the cable model: the quad's position and velocity are states.
+CABLE_QUAD_FIELDS = {"x": (0, 3), "v": (3, 3), "R": (6, 9), "Omega": (15, 3)}
+#: Link model -> its per-quad fields (``SystemParams.link_model``).
+LINK_MODELS = {"rigid": QUAD_FIELDS, "cable": CABLE_QUAD_FIELDS}
+assert all(f["R"] == QUAD_FIELDS["R"] and f["Omega"] == QUAD_FIELDS["Omega"]
+           for f in LINK_MODELS.values()), "the attitude fields are shared by the link models"
 
 #: The hover observation of one quad: shared payload part, own part, then the others.
 OBS_FIELDS = {
@@ -116,12 +131,12 @@ def global_state_structure(n: int) -> dict:
     return out
 
 
-def state_structure(n: int) -> dict:
+def state_structure(n: int, link_model: str = "rigid") -> dict:
     """``name -> slice`` of the packed physics state: payload fields, then
-    ``"quad[i].<field>"``."""
+    ``"quad[i].<field>"`` (the fields of ``link_model``)."""
     out = {k: _sl(*v) for k, v in PAYLOAD_FIELDS.items()}
     for i in range(n):
-        for name, (o, s) in QUAD_FIELDS.items():
+        for name, (o, s) in quad_fields(link_model).items():
             out[f"quad[{i}].{name}"] = _sl(quad_offset(i) + o, s)
     return out
 
@@ -137,10 +152,23 @@ def wrench_structure(n: int) -> dict:
     return out
 
 
-def quad_field(S, name: str, n: int):
-    """View (B, n, size) of per-quad field ``name`` (``QUAD_FIELDS``) of packed states S
-    (B, 18 + 18 n)."""
-    o, s = QUAD_FIELDS[name]
+def quad_fields(link_model: str = "rigid") -> dict:
+    """The per-quad fields of the packed state for ``link_model`` (``LINK_MODELS``)."""
+    try:
+        return LINK_MODELS[link_model]
+    except KeyError:
+        raise ValueError(f"link_model must be one of {tuple(LINK_MODELS)}, "
+                         f"got {link_model!r}") from None
+
+
+def quad_field(S, name: str, n: int, link_model: str = "rigid"):
+    """View (B, n, size) of per-quad field ``name`` (``quad_fields(link_model)``) of packed
+    states S (B, 18 + 18 n)."""
+    fields = quad_fields(link_model)
+    if name not in fields:
+        raise AttributeError(f"the {link_model} link model's state has no per-quad field "
+                             f"{name!r}; its fields are {tuple(fields)}")
+    o, s = fields[name]
     return S[..., PAYLOAD_DIM:].reshape(S.shape[:-1] + (n, QUAD_DIM))[..., o:o + s]
 
 

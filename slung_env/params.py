@@ -20,14 +20,28 @@ from .design.layouts import attachment_points
 
 #: Standard gravity (m/s^2), the paper's value.
 G = 9.81
+#: The link models (``SystemParams.link_model``): rigid massless links (the paper's model)
+#: or tension-only elastic cables (``docs/cables.md``).
+LINK_MODELS = ("rigid", "cable")
+#: Default cable stiffness k (N/m) of a 1 m cable: an axial rigidity EA = k l = 1.5 kN, that
+#: of a 1 mm nylon monofilament (E ~ 2 GPa); at the paper's hover each cable stretches by
+#: 3.3 mm (0.33 %), and the stiffest mode stays well inside RK4's accuracy range at the
+#: default 5 ms step (``docs/cables.md``).
+DEFAULT_CABLE_STIFFNESS = 1500.0
+#: Default cable damping c (N s/m): about 2 % of critical for the paper's cable mode,
+#: within the 1-5 % loss of polymer ropes.
+DEFAULT_CABLE_DAMPING = 0.75
 
 
 # --------------------------------------------------------------------------- validation
 def _finite_array(name: str, value, shape: tuple | None = None) -> np.ndarray:
     try:
-        arr = np.array(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"{name} must be numeric, got {value!r}") from exc
+        kind = np.asarray(value).dtype.kind
+    except (TypeError, ValueError):
+        kind = "O"
+    if kind not in "iuf":                   # no strings, booleans, complex or objects
+        raise ValueError(f"{name} must be numeric (real numbers), got {value!r}")
+    arr = np.array(value, dtype=np.float64)
     if shape is not None and arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got {arr.shape}")
     if not np.all(np.isfinite(arr)):
@@ -47,9 +61,25 @@ def _inertia(name: str, value) -> np.ndarray:
     scale = max(float(np.max(np.abs(J))), 1e-300)
     if not np.allclose(J, J.T, rtol=0.0, atol=1e-12 * scale):
         raise ValueError(f"{name} must be symmetric, got {J.tolist()}")
-    if np.min(np.linalg.eigvalsh(J)) <= 0.0:
+    lam = np.linalg.eigvalsh(J)
+    if np.min(lam) <= 0.0:
         raise ValueError(f"{name} must be positive definite (all eigenvalues > 0), got {J.tolist()}")
+    # a rigid body's principal moments satisfy the triangle inequality (J1 <= J2 + J3, ...)
+    if lam[2] > (lam[0] + lam[1]) * (1.0 + 1e-9):
+        raise ValueError(f"{name} is not the inertia of any rigid body: its principal moments "
+                         f"{lam.round(12).tolist()} break the triangle inequality (the largest, "
+                         f"{lam[2]:.6g}, must be <= the sum of the other two, "
+                         f"{lam[0] + lam[1]:.6g})")
     return J
+
+
+def _per_quad(name: str, value, n: int) -> np.ndarray:
+    """A finite (n,) array from a scalar (broadcast) or n numbers."""
+    arr = _finite_array(name, value)
+    arr = np.full(n, float(arr)) if arr.ndim == 0 else arr
+    if arr.shape != (n,):
+        raise ValueError(f"{name} must be a number or have shape (n,) = ({n},), got {arr.shape}")
+    return arr
 
 
 def _readonly(arr: np.ndarray) -> np.ndarray:
@@ -116,8 +146,12 @@ class SystemParams:
     rho : (n, 3) attachment points (m, payload body frame, e3 down).
     m : (n,) quad masses (kg), > 0. A scalar is broadcast to all quads.
     J : (n, 3, 3) quad inertias (kg m^2, quad body frames). A single (3, 3) is broadcast.
-    l : (n,) link lengths (m), > 0. A scalar is broadcast.
+    l : (n,) link lengths (m), > 0; a cable's rest length. A scalar is broadcast.
     g : gravity (m/s^2), > 0.
+    link_model : ``"rigid"`` (massless rigid links, the default) or ``"cable"``
+        (tension-only elastic cables: ``T = max(0, k (d - l) + c d')`` where stretched).
+    cable_stiffness : (n,) k (N/m), > 0 (used by cables only). A scalar is broadcast.
+    cable_damping : (n,) c (N s/m), >= 0 (used by cables only). A scalar is broadcast.
     """
 
     m0: float
@@ -127,6 +161,9 @@ class SystemParams:
     J: np.ndarray
     l: np.ndarray
     g: float = G
+    link_model: str = "rigid"
+    cable_stiffness: np.ndarray = DEFAULT_CABLE_STIFFNESS
+    cable_damping: np.ndarray = DEFAULT_CABLE_DAMPING
     # derived, read-only; not part of the constructor
     J0inv: np.ndarray = field(init=False, repr=False, compare=False)
     Jinv: np.ndarray = field(init=False, repr=False, compare=False)
@@ -155,6 +192,13 @@ class SystemParams:
         for i in range(n):
             _inertia(f"J[{i}]", J[i])
         g = float(_positive("g", self.g))
+        if not (isinstance(self.link_model, str) and self.link_model in LINK_MODELS):
+            raise ValueError(f"link_model must be one of {LINK_MODELS}, got {self.link_model!r}")
+        k = _per_quad("cable_stiffness", self.cable_stiffness, n)
+        _positive("cable_stiffness", k)
+        c = _per_quad("cable_damping", self.cable_damping, n)
+        if np.any(c < 0.0):
+            raise ValueError(f"cable_damping must be >= 0 (N s/m), got {self.cable_damping!r}")
 
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass)
         set_("m0", payload.m0)
@@ -164,6 +208,8 @@ class SystemParams:
         set_("J", _readonly(J))
         set_("l", _readonly(l))
         set_("g", g)
+        set_("cable_stiffness", _readonly(k))
+        set_("cable_damping", _readonly(c))
         set_("J0inv", _readonly(np.linalg.inv(payload.J0)))
         set_("Jinv", _readonly(np.linalg.inv(J)))
 
@@ -177,6 +223,11 @@ class SystemParams:
     def state_dim(self) -> int:
         """Length of the packed state: 18 + 18 n."""
         return 18 + 18 * self.n
+
+    @property
+    def cable(self) -> bool:
+        """Whether the links are cables (``link_model == "cable"``)."""
+        return self.link_model == "cable"
 
     @property
     def total_mass(self) -> float:
@@ -193,24 +244,36 @@ class SystemParams:
         if not isinstance(other, SystemParams):
             return NotImplemented
         return (self.m0 == other.m0 and self.g == other.g and self.n == other.n
+                and self.link_model == other.link_model
                 and all(np.array_equal(getattr(self, k), getattr(other, k))
-                        for k in ("J0", "rho", "m", "J", "l")))
+                        for k in ("J0", "rho", "m", "J", "l", "cable_stiffness",
+                                  "cable_damping")))
 
     __hash__ = None  # mutable-looking arrays: not hashable
 
     def to_dict(self) -> dict:
         """JSON-friendly dict; ``SystemParams.from_dict`` rebuilds it exactly."""
         return {"m0": self.m0, "J0": self.J0.tolist(), "rho": self.rho.tolist(),
-                "m": self.m.tolist(), "J": self.J.tolist(), "l": self.l.tolist(), "g": self.g}
+                "m": self.m.tolist(), "J": self.J.tolist(), "l": self.l.tolist(), "g": self.g,
+                "link_model": self.link_model, "cable_stiffness": self.cable_stiffness.tolist(),
+                "cable_damping": self.cable_damping.tolist()}
 
     @classmethod
     def from_dict(cls, d: dict) -> "SystemParams":
-        return cls(d["m0"], d["J0"], d["rho"], d["m"], d["J"], d["l"], d.get("g", G))
+        """Rebuild from ``to_dict()`` (the link-model keys may be absent: rigid links)."""
+        return cls(d["m0"], d["J0"], d["rho"], d["m"], d["J"], d["l"], d.get("g", G),
+                   d.get("link_model", "rigid"),
+                   d.get("cable_stiffness", DEFAULT_CABLE_STIFFNESS),
+                   d.get("cable_damping", DEFAULT_CABLE_DAMPING))
 
     def replace(self, **changes) -> "SystemParams":
-        """A copy with some constructor fields changed (validated again)."""
+        """A copy with some constructor fields changed (validated again), e.g.
+        ``p.replace(link_model="cable", cable_stiffness=1500.0)``."""
         d = {"m0": self.m0, "J0": self.J0, "rho": self.rho, "m": self.m,
-             "J": self.J, "l": self.l, "g": self.g}
+             "J": self.J, "l": self.l, "g": self.g, "link_model": self.link_model}
+        for k in ("cable_stiffness", "cable_damping"):      # uniform: follows a new n
+            v = getattr(self, k)
+            d[k] = float(v[0]) if np.all(v == v[0]) else v
         d.update(changes)
         return SystemParams(**d)
 

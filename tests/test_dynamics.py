@@ -54,13 +54,21 @@ def random_state(params: SystemParams, rng, batch: int | None = None, rate: floa
     return st if batch is not None else st[0]
 
 
+def physical(J: np.ndarray) -> np.ndarray:
+    """The nearest inertia (same principal axes) a rigid body can have: the largest
+    principal moment lowered to the sum of the other two where it exceeds it."""
+    lam, Q = np.linalg.eigh(J)
+    lam[..., 2] = np.minimum(lam[..., 2], lam[..., 0] + lam[..., 1])
+    return np.einsum("...ij,...j,...kj->...ik", Q, lam, Q)
+
+
 def random_params(rng, n: int) -> SystemParams:
-    """Unequal masses, lengths, full (non-diagonal, SPD; not necessarily physical) inertias,
-    an arbitrary layout."""
+    """Unequal masses, lengths, full (non-diagonal) physical inertias, an arbitrary
+    layout."""
     A0 = rng.normal(size=(3, 3))
-    J0 = box_inertia(rng.uniform(0.5, 3.0), rng.uniform(0.2, 1.5, 3)) + 0.01 * A0 @ A0.T
+    J0 = physical(box_inertia(rng.uniform(0.5, 3.0), rng.uniform(0.2, 1.5, 3)) + 0.01 * A0 @ A0.T)
     A = rng.normal(size=(n, 3, 3))
-    J = 0.02 * np.eye(3) + 0.02 * np.einsum("nij,nkj->nik", A, A)
+    J = physical(0.02 * np.eye(3) + 0.02 * np.einsum("nij,nkj->nik", A, A))
     return SystemParams(float(rng.uniform(0.5, 3.0)), J0, rng.uniform(-0.6, 0.6, (n, 3)),
                         rng.uniform(0.3, 1.5, n), J, rng.uniform(0.5, 2.0, n), g=9.81)
 

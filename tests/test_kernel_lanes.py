@@ -141,7 +141,7 @@ def test_fused_rk4_stages_are_the_classical_step(n):
     k4 = f(S + dt * k3, 3)
     ref = S + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
     for b in range(B):
-        kernel.project_row(ref[b], n)
+        kernel.project_row(ref[b], kernel.row(P, b))
     got = S.copy()
     kernel.step_serial(got, U, P, dt, 1, E, A)
     np.testing.assert_allclose(got, ref, rtol=0, atol=1e-13)

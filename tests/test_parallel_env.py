@@ -22,7 +22,7 @@ from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, see
 
 from agents.constant_thrust import ConstantThrustPolicy
 from slung_env.config import EnvConfig
-from slung_env.physics.dynamics import hover_state
+from slung_env.physics.dynamics import cable_states, hover_state, hover_tensions, quad_positions
 from slung_env.envs.parallel_env import SlungParallelEnv, env, parallel_env, raw_env
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.fields import obs_dim
@@ -467,9 +467,26 @@ def test_truncation_is_not_termination():
     assert infos["quad_0"]["reason"] == "time_limit" and e.agents == []
 
 
+@pytest.mark.parametrize("link_model", ["rigid", "cable"])
+def test_termination_quad_payload_contact(link_model):
+    """A quad whose sphere (quad_radius) reaches the payload's box ends the episode, for
+    both link models: the link of the quad at the +x vertex swung inward to the level of
+    the top face puts it 0.04 m off the box's -x face."""
+    e = parallel_env(n=3, link_model=link_model)
+    p = e.config.system_params
+    i = int(np.argmax(p.rho[:, 0]))                      # rho_i = (0.4619, 0, -0.1)
+    rigid = hover_state(p.replace(link_model="rigid"))
+    rigid.q[i] = (1.0, 0.0, 0.0)                         # quad i at x0 + rho_i - l e1
+    s = rigid if link_model == "rigid" else cable_states(p, rigid, hover_tensions(p))
+    x = quad_positions(p, s)[i]
+    assert abs(x[0]) - 0.5 < e.config.termination.quad_radius and abs(x[2]) <= 0.1
+    *_, obs, rew, term, trunc, infos = _end_with(e, s)
+    _assert_terminated(e, "quad_payload_contact", obs, term, trunc, infos)
+
+
 def test_every_reason_is_covered():
     covered = {"position_error", "payload_tilt", "quad_tilt", "quad_collision", "link_slack",
-               "non_finite"}
+               "quad_payload_contact", "non_finite"}
     assert covered == set(REASONS) - {""}
 
 

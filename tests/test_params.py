@@ -52,6 +52,16 @@ def p3():
     ("rho", [[0, 0, -0.1], [0, math.nan, -0.1], [0.1, 0, -0.1]], r"rho must be finite"),
     ("m", [0.755, 0.755], r"^m must have shape \(n,\) = \(3,\)"),
     ("l", [1.0, 1.0, 1.0, 1.0], r"^l must have shape \(n,\) = \(3,\)"),
+    ("m0", "1.5", r"m0 must be numeric"),
+    ("m0", True, r"m0 must be numeric"),
+    ("m", [0.755, 1j, 0.755], r"^m must be numeric"),
+    ("J0", np.diag([1.0, 1.0, 10.0]), r"J0 is not the inertia of any rigid body.*triangle"),
+    ("J", np.diag([0.01, 0.01, 0.1]), r"J\[0\] is not the inertia of any rigid body"),
+    ("link_model", "rope", r"link_model must be one of \('rigid', 'cable'\)"),
+    ("cable_stiffness", 0.0, r"cable_stiffness must be > 0"),
+    ("cable_stiffness", [1.0, 2.0], r"cable_stiffness must be a number or have shape"),
+    ("cable_damping", -0.1, r"cable_damping must be >= 0"),
+    ("cable_damping", math.nan, r"cable_damping must be finite"),
 ])
 def test_bad_params_raise_naming_the_field(p3, field, value, match):
     with pytest.raises(ValueError, match=match):
@@ -283,19 +293,23 @@ def test_to_dict_from_dict_round_trip():
     rng = np.random.default_rng(1)
     n = 4
     A = rng.normal(size=(n, 3, 3))
+    J = 0.1 * np.eye(3) + 0.01 * np.einsum("nij,nkj->nik", A, A)   # full, and physical
     p = SystemParams(2.3, box_inertia(2.3, (0.7, 0.5, 0.3)) + 0.001 * np.ones((3, 3)),
-                     rng.normal(size=(n, 3)), rng.uniform(0.5, 1.0, n),
-                     np.einsum("nij,nkj->nik", A, A) + 0.1 * np.eye(3), rng.uniform(0.5, 2.0, n),
-                     g=9.7)
+                     rng.normal(size=(n, 3)), rng.uniform(0.5, 1.0, n), J,
+                     rng.uniform(0.5, 2.0, n), g=9.7, link_model="cable",
+                     cable_stiffness=rng.uniform(500, 2000, n), cable_damping=0.3)
     d = p.to_dict()
     d2 = json.loads(json.dumps(d))           # JSON-friendly
     for dd in (d, d2):
         p2 = SystemParams.from_dict(dd)
         assert p2 == p
-        for k in ("J0", "rho", "m", "J", "l"):
+        for k in ("J0", "rho", "m", "J", "l", "cable_stiffness", "cable_damping"):
             assert np.array_equal(getattr(p2, k), getattr(p, k))
-        assert p2.m0 == p.m0 and p2.g == p.g
+        assert p2.m0 == p.m0 and p2.g == p.g and p2.link_model == "cable"
     assert SystemParams.from_dict({k: v for k, v in d.items() if k != "g"}).g == G
+    old = {k: v for k, v in d.items() if not k.startswith(("link_model", "cable_"))}
+    assert SystemParams.from_dict(old) == p.replace(link_model="rigid", cable_stiffness=1500.0,
+                                                    cable_damping=0.75)
     assert p != p.replace(m0=2.4)
     assert p != p.replace(g=9.81)
     # replace keeps everything else

@@ -1,4 +1,5 @@
-"""Dynamics of n quadrotors carrying a rigid-body payload on rigid massless links.
+"""Dynamics of n quadrotors carrying a rigid-body payload on rigid massless links or on
+tension-only cables (``SystemParams.link_model``).
 
 The model of Lee, Sreenath & Kumar (CDC 2013) in its corrected form
 (``shared/spec/physics.md``). The equations live once, in the compiled kernel
@@ -19,7 +20,12 @@ Conventions
   ``f_i`` (N) along ``-R_i e3`` (thrust force ``u_i = -f_i R_i e3``), body moment ``M_i``
   (N m, quad body frame).
 * Quad positions are derived: ``x_i = x0 + R0 rho_i - l_i q_i``.
-* Tension ``T_i`` (N) is positive when the link pulls; a cable could not push.
+* Tension ``T_i`` (N) is positive when the link pulls; a rigid link may push, a cable
+  cannot.
+* Cables (``link_model="cable"``, ``docs/cables.md``): the quad's position ``x_i`` and
+  velocity ``v_i`` are states; cable i of rest length ``l_i`` joins ``x_i`` to the
+  attachment point ``p_i = x0 + R0 rho_i`` with ``T_i = max(0, k_i (d_i - l_i) + c_i d'_i)``
+  where ``d_i = |x_i - p_i| > l_i``, else 0.
 
 State layout
 ------------
@@ -27,6 +33,8 @@ State layout
 ``(B, 18 + 18 n)``; its fields are views into it::
 
     x0 (3) v0 (3) R0 (3x3) Omega0 (3) | then per quad: q (3) omega (3) R (3x3) Omega (3)
+
+with cables the per-quad block is ``x (3) v (3) R (3x3) Omega (3)`` (``fields.quad_fields``).
 
 Integrator
 ----------
@@ -52,7 +60,12 @@ DEFAULT_DT = 0.005
 #: Batches at least this large run on all cores (``numba.prange``); smaller run serially.
 PARALLEL_MIN_BATCH = int(os.environ.get("SLUNG_PARALLEL_MIN_BATCH", "256"))
 
-_FIELDS = ("x0", "v0", "R0", "Omega0", "q", "omega", "R", "Omega")
+_PAYLOAD_FIELDS = ("x0", "v0", "R0", "Omega0")
+_FIELDS = _PAYLOAD_FIELDS + tuple(_L.QUAD_FIELDS)
+
+
+def _fields(link_model: str) -> tuple:
+    return _PAYLOAD_FIELDS + tuple(_L.quad_fields(link_model))
 
 
 def _n_of(D: int) -> int:
@@ -65,41 +78,62 @@ def _n_of(D: int) -> int:
 class SlungState:
     """State of the whole system (or a batch of B systems) as views on one packed array.
 
-    Build it from fields, ``SlungState(x0, v0, R0, Omega0, q, omega, R, Omega)`` with
+    Build it from fields, ``SlungState(x0, v0, R0, Omega0, q, omega, R, Omega)`` (rigid
+    links) or ``SlungState.cable(x0, v0, R0, Omega0, x, v, R, Omega)`` (cables), with
     unbatched shapes (3,), (3,), (3,3), (3,), (n,3), (n,3), (n,3,3), (n,3) or the same with a
-    leading B, or wrap a packed array with ``SlungState.from_array(data)``. The fields are
-    writable views of ``data``.
+    leading B, or wrap a packed array with ``SlungState.from_array(data, link_model)``. The
+    fields are writable views of ``data``; ``link_model`` names which per-quad fields it
+    has (``fields.quad_fields``).
     """
 
-    __slots__ = ("data",)
+    __slots__ = ("data", "_link")
 
     def __init__(self, x0, v0, R0, Omega0, q, omega, R, Omega):
-        q = np.asarray(q, dtype=np.float64)
-        if q.ndim not in (2, 3) or q.shape[-1] != 3:
-            raise ValueError(f"q must have shape (n, 3) or (B, n, 3), got {q.shape}")
-        batch, n = q.shape[:-2], q.shape[-2]
-        expect = {"x0": (3,), "v0": (3,), "R0": (3, 3), "Omega0": (3,), "q": (n, 3),
-                  "omega": (n, 3), "R": (n, 3, 3), "Omega": (n, 3)}
-        values = dict(zip(_FIELDS, (x0, v0, R0, Omega0, q, omega, R, Omega)))
+        self._build("rigid", (x0, v0, R0, Omega0, q, omega, R, Omega))
+
+    @classmethod
+    def cable(cls, x0, v0, R0, Omega0, x, v, R, Omega) -> "SlungState":
+        """A cable-model state: payload fields, then each quad's position ``x`` (m) and
+        velocity ``v`` (m/s, inertial), attitude ``R`` and body rate ``Omega``."""
+        obj = cls.__new__(cls)
+        obj._build("cable", (x0, v0, R0, Omega0, x, v, R, Omega))
+        return obj
+
+    def _build(self, link_model: str, values: tuple) -> None:
+        names = _fields(link_model)
+        first = np.asarray(values[4], dtype=np.float64)
+        if first.ndim not in (2, 3) or first.shape[-1] != 3:
+            raise ValueError(f"{names[4]} must have shape (n, 3) or (B, n, 3), got {first.shape}")
+        batch, n = first.shape[:-2], first.shape[-2]
+        expect = dict(zip(names, ((3,), (3,), (3, 3), (3,), (n, 3), (n, 3), (n, 3, 3), (n, 3))))
         data = np.empty(batch + (_L.physics_state_dim(n),))
-        state = SlungState.from_array(data)
-        for name in _FIELDS:
-            arr = np.asarray(values[name], dtype=np.float64)
+        state = SlungState.from_array(data, link_model)
+        for name, value in zip(names, values):
+            arr = np.asarray(value, dtype=np.float64)
             if arr.shape != batch + expect[name]:
                 raise ValueError(f"{name} must have shape {batch + expect[name]}, got {arr.shape}")
             getattr(state, name)[...] = arr
         self.data = data
+        self._link = link_model
 
     @classmethod
-    def from_array(cls, data: np.ndarray) -> "SlungState":
-        """Wrap a packed (18 + 18 n,) or (B, 18 + 18 n) float64 array (no copy)."""
+    def from_array(cls, data: np.ndarray, link_model: str = "rigid") -> "SlungState":
+        """Wrap a packed (18 + 18 n,) or (B, 18 + 18 n) float64 array (no copy) of the
+        ``link_model``'s layout."""
         data = np.asarray(data, dtype=np.float64)
         if data.ndim not in (1, 2):
             raise ValueError(f"packed state must be 1-D or 2-D (B, D), got shape {data.shape}")
         _n_of(data.shape[-1])
+        _L.quad_fields(link_model)                  # a known model, else ValueError
         obj = cls.__new__(cls)
         obj.data = data
+        obj._link = link_model
         return obj
+
+    @property
+    def link_model(self) -> str:
+        """``"rigid"`` or ``"cable"``: the layout of the per-quad fields."""
+        return getattr(self, "_link", "rigid")
 
     # ------------------------------------------------------------------ shapes
     @property
@@ -120,6 +154,9 @@ class SlungState:
         o, k = _L.PAYLOAD_FIELDS[name]
         return self.data[..., o:o + k]
 
+    def _quad(self, name: str):
+        return _L.quad_field(self.data, name, self.n, self.link_model)
+
     @property
     def x0(self):
         return self._payload("x0")
@@ -138,29 +175,41 @@ class SlungState:
 
     @property
     def q(self):
-        return _L.quad_field(self.data, "q", self.n)
+        """Rigid links: the unit link directions (n, 3) (quad to attachment point)."""
+        return self._quad("q")
 
     @property
     def omega(self):
-        return _L.quad_field(self.data, "omega", self.n)
+        """Rigid links: the links' angular velocities (n, 3), inertial."""
+        return self._quad("omega")
+
+    @property
+    def x(self):
+        """Cables: the quad positions (n, 3), m, inertial."""
+        return self._quad("x")
+
+    @property
+    def v(self):
+        """Cables: the quad velocities (n, 3), m/s, inertial."""
+        return self._quad("v")
 
     @property
     def R(self):
-        return _L.quad_field(self.data, "R", self.n).reshape(self.batch_shape + (self.n, 3, 3))
+        return self._quad("R").reshape(self.batch_shape + (self.n, 3, 3))
 
     @property
     def Omega(self):
-        return _L.quad_field(self.data, "Omega", self.n)
+        return self._quad("Omega")
 
     # ------------------------------------------------------------------ helpers
     def copy(self) -> "SlungState":
-        return SlungState.from_array(self.data.copy())
+        return SlungState.from_array(self.data.copy(), self.link_model)
 
     def __getitem__(self, idx) -> "SlungState":
         """Index the batch axis (``state[b]`` is system b)."""
         if not self.batched:
             raise IndexError("an unbatched SlungState has no batch axis to index")
-        return SlungState.from_array(self.data[idx])
+        return SlungState.from_array(self.data[idx], self.link_model)
 
     def __len__(self) -> int:
         if not self.batched:
@@ -169,15 +218,29 @@ class SlungState:
 
     @staticmethod
     def stack(states) -> "SlungState":
-        """Stack unbatched states of equal n into a batch."""
-        return SlungState.from_array(np.stack([s.data for s in states]))
+        """Stack unbatched states of equal n (and link model) into a batch."""
+        states = list(states)
+        models = {s.link_model for s in states}
+        if len(models) > 1:
+            raise ValueError(f"cannot stack states of different link models {sorted(models)}")
+        return SlungState.from_array(np.stack([s.data for s in states]), models.pop())
 
     def as_dict(self) -> dict:
         """Field name -> copy of its array."""
-        return {k: np.array(getattr(self, k)) for k in _FIELDS}
+        return {k: np.array(getattr(self, k)) for k in _fields(self.link_model)}
 
     def __repr__(self) -> str:
-        return f"SlungState(n={self.n}, batch_shape={self.batch_shape})"
+        extra = "" if self.link_model == "rigid" else ", link_model='cable'"
+        return f"SlungState(n={self.n}, batch_shape={self.batch_shape}{extra})"
+
+
+def _wrap(data: np.ndarray, params: SystemParams) -> SlungState:
+    """A ``SlungState`` of ``params``' link model around the kernel's fresh array ``data``
+    (no re-validation)."""
+    out = SlungState.__new__(SlungState)
+    out.data = data
+    out._link = params.link_model
+    return out
 
 
 # --------------------------------------------------------------------------- argument checks
@@ -187,6 +250,9 @@ def _rows(state: SlungState, params: SystemParams) -> np.ndarray:
     D = 18 + 18 * params.n                      # params.state_dim, without the property call
     if state.data.shape[-1] != D:
         raise ValueError(f"state has n={state.n} quads but params has n={params.n}")
+    if state.link_model != params.link_model:
+        raise ValueError(f"state is of the {state.link_model!r} link model but params has "
+                         f"link_model={params.link_model!r}")
     return np.ascontiguousarray(state.data.reshape(-1, D))
 
 
@@ -282,7 +348,7 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
         raise ValueError(f"substeps must be an integer >= 1, got {substeps!r}")
     one = params.__dict__.get("_one_system") or _one_system(params)
     data = state.data if isinstance(state, SlungState) else None
-    if data is not None and data.shape == one[1]:
+    if data is not None and data.shape == one[1] and state.link_model == params.link_model:
         # one system: one compiled call on the 1-D arrays (no reshapes, no packing here)
         f = np.asarray(f, dtype=np.float64)
         M = np.asarray(M, dtype=np.float64)
@@ -290,9 +356,7 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
             raise ValueError(f"f must have shape {one[2]}, got {f.shape}")
         if M.shape != one[3]:
             raise ValueError(f"M must have shape {one[3]}, got {M.shape}")
-        out = SlungState.__new__(SlungState)
-        out.data = kernel.step_copy1(data, f, M, one[0], dt, int(substeps))
-        return out
+        return _wrap(kernel.step_copy1(data, f, M, one[0], dt, int(substeps)), params)
     S = _rows(state, params)
     f, M = _checked_inputs(params, state, f, M)
     n = params.n
@@ -304,9 +368,7 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
         S = kernel.step_copy(S, np.ascontiguousarray(f.reshape(B, n)),
                              np.ascontiguousarray(M.reshape(B, n, 3)), packed_params(params),
                              dt, int(substeps))
-    out = SlungState.__new__(SlungState)        # S is the kernel's fresh float64 array:
-    out.data = S.reshape(state.data.shape)      # no re-validation (from_array's checks)
-    return out
+    return _wrap(S.reshape(state.data.shape), params)  # the kernel's fresh float64 array
 
 
 def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:
@@ -316,14 +378,15 @@ def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:
     U = _inputs(params, state, f, M, S.shape[0])
     dS = np.empty_like(S)
     kernel.derivatives_batch(S, U, packed_params(params), dS, None, None)
-    return SlungState.from_array(dS.reshape(state.data.shape))
+    return SlungState.from_array(dS.reshape(state.data.shape), params.link_model)
 
 
 def tensions(params: SystemParams, state: SlungState, f, M=None) -> np.ndarray:
     """Link tensions T (N), shape (n,) or (B, n); positive when the link pulls.
 
     ``M`` does not enter the tensions (moments act on the quad attitudes only); it is
-    accepted so the call mirrors ``derivatives``.
+    accepted so the call mirrors ``derivatives``. A cable's tension depends on the state
+    alone (``f`` is checked, not used).
     """
     S = _rows(state, params)
     if M is None:
@@ -335,7 +398,8 @@ def tensions(params: SystemParams, state: SlungState, f, M=None) -> np.ndarray:
 
 
 def quad_positions(params: SystemParams, state: SlungState) -> np.ndarray:
-    """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` (m, inertial): (n, 3) or (B, n, 3)."""
+    """Quad positions (m, inertial): (n, 3) or (B, n, 3); with rigid links
+    ``x_i = x0 + R0 rho_i - l_i q_i``, with cables the state's ``x``."""
     return quad_positions_velocities(params, state)[0]
 
 
@@ -351,7 +415,8 @@ def quad_positions_velocities(params: SystemParams, state: SlungState):
 
 def energy(params: SystemParams, state: SlungState):
     """Total mechanical energy (J): kinetic energy of payload and quads (translation and
-    rotation) plus gravitational potential ``-g e3 . (m0 x0 + sum m_i x_i)``."""
+    rotation) plus gravitational potential ``-g e3 . (m0 x0 + sum m_i x_i)``, plus, with
+    cables, their elastic energy ``sum k_i max(0, d_i - l_i)^2 / 2``."""
     S = _rows(state, params)
     E = np.empty(S.shape[0])
     kernel.energy_batch(S, packed_params(params), E)
@@ -359,18 +424,69 @@ def energy(params: SystemParams, state: SlungState):
 
 
 def constraint_errors(state: SlungState) -> dict:
-    """Largest violation of each manifold constraint (over the batch and quads)."""
+    """Largest violation of each manifold constraint (over the batch and quads): the
+    rotations, and with rigid links ``|q_i| = 1`` and ``q_i . omega_i = 0``."""
     I = np.eye(3)
     R0, R = state.R0, state.R
     err = lambda X: np.max(np.abs(np.swapaxes(X, -1, -2) @ X - I))  # noqa: E731
-    return {
+    out = {
         "R0_orthogonality": float(err(R0)),
         "R0_det": float(np.max(np.abs(np.linalg.det(R0) - 1.0))),
         "R_orthogonality": float(err(R)),
         "R_det": float(np.max(np.abs(np.linalg.det(R) - 1.0))),
-        "q_norm": float(np.max(np.abs(np.linalg.norm(state.q, axis=-1) - 1.0))),
-        "q_dot_omega": float(np.max(np.abs(np.sum(state.q * state.omega, axis=-1)))),
     }
+    if state.link_model == "rigid":
+        out["q_norm"] = float(np.max(np.abs(np.linalg.norm(state.q, axis=-1) - 1.0)))
+        out["q_dot_omega"] = float(np.max(np.abs(np.sum(state.q * state.omega, axis=-1))))
+    return out
+
+
+#: The largest ``omega dt`` (rad) of a system's fastest mode that ``EnvConfig.check`` takes:
+#: RK4's phase error per step is ``(omega dt)^5 / 120`` (2.6e-4 rad here) and its
+#: amplitude error ``(omega dt)^6 / 144``; its stability limit, ``2 sqrt 2``, is far beyond.
+RK4_MAX_PHASE = 0.5
+
+
+def fastest_mode(params: SystemParams, max_thrust: float) -> tuple:
+    """``(omega, what)``: an upper bound (rad/s) on the frequency of the system's fastest
+    mode near hover, and which mode it is. Each link couples quad i to the payload through
+    the reciprocal mass ``1/m_i + 1/m0 + |rho_i|^2 / min eig J0`` (an upper bound on the
+    reduced mass's reciprocal along any direction at the attachment point). Cables: the
+    axial mode, ``sqrt(k_i / m_eff)``, or ``c_i / m_eff`` if it is overdamped. Rigid links:
+    the link's swing under a thrust of at most ``max_thrust`` (N), ``sqrt(f / (l_i m_eff))``.
+    """
+    J0min = float(np.min(np.linalg.eigvalsh(params.J0)))
+    inv_m = 1.0 / params.m + 1.0 / params.m0 + np.sum(params.rho ** 2, axis=1) / J0min
+    if params.cable:
+        w = np.maximum(np.sqrt(params.cable_stiffness * inv_m), params.cable_damping * inv_m)
+        what = "the cable's axial mode"
+    else:
+        w = np.sqrt(float(max_thrust) * inv_m / params.l)
+        what = "the link's swing under full thrust"
+    return float(np.max(w)), what
+
+
+def links(params: SystemParams, state: SlungState):
+    """Each link as observations and controllers see it, for either model: ``(q, omega)``,
+    each (n, 3) or (B, n, 3), inertial (``kernel.link_row``). Rigid links: the state's
+    unit directions and angular velocities. Cables: ``q_i = (p_i - x_i) / l_i`` (quad to
+    attachment point in units of the rest length: unit when just taut, finite when slack)
+    and ``omega_i = q_i x dq_i/dt``."""
+    S = _rows(state, params)
+    Q = np.empty((S.shape[0], params.n, 3))
+    W = np.empty_like(Q)
+    kernel.links_batch(S, packed_params(params), Q, W)
+    shape = state.batch_shape + (params.n, 3)
+    return Q.reshape(shape), W.reshape(shape)
+
+
+def cable_stretch(params: SystemParams, state: SlungState) -> np.ndarray:
+    """Cables: each cable's length minus its rest length, ``d_i - l_i`` (m; negative when
+    slack), (n,) or (B, n)."""
+    if not params.cable:
+        raise ValueError("cable_stretch needs params with link_model='cable'")
+    q, _ = links(params, state)
+    return (np.linalg.norm(q, axis=-1) - 1.0) * params.l
 
 
 def rotation_angle(Ra: np.ndarray, Rb: np.ndarray) -> np.ndarray:
@@ -410,12 +526,42 @@ def hover_state(params: SystemParams, x0=(0.0, 0.0, 0.0), link_tilt: float = 0.0
     if q_dir is None:
         q = np.zeros((n, 3))
         q[:, 2] = 1.0
-        return SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q, np.zeros((n, 3)),
-                          np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3)))
-    thrust = _thrust_vectors(params, q_dir)
-    R = thrust_attitudes(thrust / np.linalg.norm(thrust, axis=1, keepdims=True))
-    return SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q_dir, np.zeros((n, 3)), R,
-                      np.zeros((n, 3)))
+        s = SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q, np.zeros((n, 3)),
+                       np.broadcast_to(np.eye(3), (n, 3, 3)), np.zeros((n, 3)))
+    else:
+        thrust = _thrust_vectors(params, q_dir)
+        R = thrust_attitudes(thrust / np.linalg.norm(thrust, axis=1, keepdims=True))
+        s = SlungState(x0, np.zeros(3), np.eye(3), np.zeros(3), q_dir, np.zeros((n, 3)), R,
+                       np.zeros((n, 3)))
+    if not params.cable:
+        return s
+    return cable_states(params, s, hover_tensions(params, link_tilt, q))
+
+
+def cable_states(params: SystemParams, rigid: SlungState, T) -> SlungState:
+    """The cable-model states (of ``params``, link_model "cable") that place each quad
+    along the links of the rigid-link states ``rigid`` at the stretched length
+    ``l_i + T_i / k_i``, with the payload, the attitudes and the links' angular velocities
+    of ``rigid`` (each cable turns as the rigid link did, at constant length):
+    ``x_i = p_i - L_i q_i``, ``v_i = p'_i - L_i (omega_i x q_i)``. ``T`` (N; (n,) or
+    (B, n)) are the tensions to stretch by: the static hover tensions give the exact
+    static hover (``hover_state``) and the task resets."""
+    if not params.cable:
+        raise ValueError("cable_states needs params with link_model='cable'")
+    S = np.array(rigid.data, dtype=np.float64).reshape(-1, params.state_dim)
+    r = SlungState.from_array(S)
+    L = params.l + np.asarray(T, dtype=np.float64) / params.cable_stiffness    # (n,) | (B, n)
+    L = np.broadcast_to(L, (S.shape[0], params.n))[..., None]
+    R0 = r.R0
+    Om0 = r.Omega0
+    p = r.x0[:, None] + np.einsum("bij,nj->bni", R0, params.rho)
+    pd = r.v0[:, None] + np.einsum("bij,bnj->bni", R0, np.cross(Om0[:, None], params.rho))
+    x = p - L * r.q
+    v = pd - L * np.cross(r.omega, r.q)
+    out = SlungState.from_array(S.copy(), "cable")
+    out.x[...] = x
+    out.v[...] = v
+    return SlungState.from_array(out.data.reshape(rigid.data.shape), "cable")
 
 
 def hover_tensions(params: SystemParams, link_tilt: float = 0.0, q=None) -> np.ndarray:

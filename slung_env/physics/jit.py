@@ -21,9 +21,56 @@ buffer. The arithmetic, and so every bit, is the same. Rules for a ``BORROW`` fu
 in a process with an empty numba cache: a caller loaded from the cache compiles none of its
 callees) the results of every compiled ``BORROW`` signature.
 
-numba's cache checks only each function's own file: after changing these options, delete
-the caches (``find slung_env -name "*.nb[ic]" -delete``).
+**The cache.** numba's cache checks only each function's own file, so a cached caller keeps
+the code of a callee in another file that has since changed. Every cached function of the
+package therefore lives in a cache directory named by a digest of the whole package's
+sources (``package_digest``): ``$SLUNG_CACHE_DIR/numba/<digest>`` (default
+``~/.cache/slung_env``). An edited or upgraded package compiles afresh; an unchanged one
+starts from its cache. A ``NUMBA_CACHE_DIR`` set by the user is left as it is.
 """
+
+import functools
+import hashlib
+import os
 
 JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
 BORROW = dict(JIT, _nrt=False)
+
+
+@functools.lru_cache(maxsize=None)
+def package_digest() -> bytes:
+    """SHA-1 of every ``slung_env`` source file (names and contents)."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    h = hashlib.sha1()
+    for dirpath, dirnames, files in sorted(os.walk(root)):
+        dirnames.sort()
+        for f in sorted(files):
+            if f.endswith(".py"):
+                with open(os.path.join(dirpath, f), "rb") as fh:
+                    h.update(f.encode() + fh.read())
+    return h.digest()
+
+
+def cache_root() -> str:
+    """The package's cache directory (``SLUNG_CACHE_DIR``, default ``~/.cache/slung_env``)."""
+    return os.environ.get("SLUNG_CACHE_DIR") or os.path.join(os.path.expanduser("~"),
+                                                             ".cache", "slung_env")
+
+
+def _versioned_numba_cache() -> None:
+    """Point numba's cache at ``cache_root()/numba/<digest>`` (see the module docstring),
+    before any function of the package is compiled; a directory that cannot be made
+    leaves numba's default (``__pycache__`` beside each file)."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    d = os.path.join(cache_root(), "numba", package_digest().hex()[:16])
+    try:
+        os.makedirs(d, exist_ok=True)
+    except OSError:
+        return
+    import numba
+
+    numba.config.CACHE_DIR = d
+
+
+_versioned_numba_cache()

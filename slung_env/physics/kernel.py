@@ -11,7 +11,12 @@ Packed state row (length 18 + 18 n)::
 
 Packed parameters (one float64 row per system, see ``pack_params``)::
 
-    [m0, g, J0 (9), J0inv (9) | per quad: rho_i (3), m_i, l_i, J_i (9), J_i^-1 (9)]
+    [m0, g, J0 (9), J0inv (9), link model | per quad: rho_i (3), m_i, l_i, J_i (9), J_i^-1 (9),
+     k_i, c_i]
+
+The link model (``LINK_MODELS``: 0 rigid, 1 cable) picks the equations at run time, one
+branch per call (every system of a batch shares it); ``k_i`` (N/m) and ``c_i`` (N s/m) are
+the cable's stiffness and damping, unused by rigid links.
 
 The batched entry points take ``P`` as (Bp, LP): Bp = 1 (every system shares one row) or
 Bp = B (one row per system, e.g. for domain randomisation).
@@ -53,7 +58,7 @@ from numba.extending import overload
 from .. import fields as _L
 from .jit import BORROW, JIT
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
-                    transposable, vsqrt, zero_like)
+                    transposable, vmax, vsqrt, where_positive, zero_like)
 
 # numba's default OpenMP layer spins its worker threads; on a small shared machine they fight
 # torch and other processes for the cores (measured on the 2-core CI machine under load:
@@ -71,6 +76,8 @@ NS_ITERS = 2
 #: Offsets inside a packed row (from the one table, ``slung_env.fields``).
 X0, V0, R0_, OM0 = (_L.PAYLOAD_FIELDS[k][0] for k in ("x0", "v0", "R0", "Omega0"))
 Q, W, R_, OM = (_L.QUAD_FIELDS[k][0] for k in ("q", "omega", "R", "Omega"))
+#: The cable model's per-quad offsets (its attitude fields are at R_ and OM too).
+QX, QV = (_L.CABLE_QUAD_FIELDS[k][0] for k in ("x", "v"))
 PAYLOAD, QUAD = _L.PAYLOAD_DIM, _L.QUAD_DIM
 #: Offsets inside an external-wrench row.
 EF0, EM0 = _L.WRENCH_PAYLOAD_FIELDS["force"][0], _L.WRENCH_PAYLOAD_FIELDS["torque"][0]
@@ -79,15 +86,20 @@ EF, EM = _L.WRENCH_QUAD_FIELDS["force"][0], _L.WRENCH_QUAD_FIELDS["torque"][0]
 
 
 #: Offsets inside the packed parameters.
-PM0, PG, PJ0, PJ0I, PQUADS = 0, 1, 2, 11, 20
-PRHO, PM, PL, PJ, PJI, PQUAD = 0, 3, 4, 5, 14, 23
+PM0, PG, PJ0, PJ0I, PLINK, PQUADS = 0, 1, 2, 11, 20, 21
+PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = 0, 3, 4, 5, 14, 23, 24, 25
+#: ``P[PLINK]``: the link model (``LINK_MODELS[code]``; one model per batch).
+LINK_MODELS = ("rigid", "cable")
+RIGID, CABLE = 0, 1
 
 
 def pack_params(p) -> np.ndarray:
     """The kernel's packed parameter row (1-D) from a ``SystemParams``."""
     quads = np.concatenate([p.rho, p.m[:, None], p.l[:, None], p.J.reshape(-1, 9),
-                            p.Jinv.reshape(-1, 9)], axis=1)
-    P = np.concatenate([[p.m0, p.g], p.J0.ravel(), p.J0inv.ravel(), quads.ravel()])
+                            p.Jinv.reshape(-1, 9), p.cable_stiffness[:, None],
+                            p.cable_damping[:, None]], axis=1)
+    P = np.concatenate([[p.m0, p.g], p.J0.ravel(), p.J0inv.ravel(),
+                        [LINK_MODELS.index(p.link_model)], quads.ravel()])
     P.setflags(write=False)
     return P
 
@@ -271,6 +283,18 @@ def n_quads(P):
     return (P.shape[0] - PQUADS) // PQUAD
 
 
+def is_cable(P):
+    """Whether the parameter row (or block) ``P`` is of the cable model."""
+    return P[PLINK] == CABLE
+
+
+@overload(is_cable, jit_options=BORROW)
+def _is_cable(P):
+    if P.ndim == 2:                     # a block: every lane has the batch's one model
+        return lambda P: P[PLINK, 0] == CABLE
+    return lambda P: P[PLINK] == CABLE
+
+
 @njit(**BORROW)
 def quad_params(P, i):
     """(rho_i, m_i, l_i) of quad i."""
@@ -413,12 +437,110 @@ def link_accel(s, P, i, a, dOm0, h):
     return add(add(a, v3r(h, i)), scl(-1.0, mv(m9(s, R0_), cross(rh, dOm0))))
 
 
+# ----------------------------------------------------------------------------- cables
+# The cable model: payload and quads are free rigid bodies; cable i joins the attachment
+# point p_i = x0 + R0 rho_i to quad i's centre of mass x_i. With r_i = x_i - p_i, d_i = |r_i|
+# and its rate d'_i = r_i . (v_i - p'_i) / d_i, the tension is
+#     T_i = max(0, k_i (d_i - l_i) + c_i d'_i) where d_i > l_i, else 0,
+# pulling the quad towards p_i (force -T_i r_i / d_i) and the payload towards the quad
+# (+T_i r_i / d_i at p_i). A slack cable (d_i <= l_i) carries nothing, so its direction is
+# never needed: nothing divides by d_i there (the division is by max(d_i, l_i)).
+@njit(**BORROW)
+def attachment(s, P, i):
+    """Attachment point p_i = x0 + R0 rho_i (m, inertial) and its velocity (m/s)."""
+    rh = v3(P, PQUADS + PQUAD * i + PRHO)
+    R0 = m9(s, R0_)
+    return (add(v3(s, X0), mv(R0, rh)),
+            add(v3(s, V0), mv(R0, cross(v3(s, OM0), rh))))
+
+
+@njit(**BORROW)
+def cable_force(s, P, i):
+    """``(T_i, F_i)``: the tension (N, >= 0) of cable i and its force on the payload
+    (N, inertial, at the attachment point; minus it acts on the quad). ``s`` a cable-model
+    state."""
+    o = PAYLOAD + QUAD * i
+    op = PQUADS + PQUAD * i
+    li = ld(P, op + PL)
+    p, pd = attachment(s, P, i)
+    r = sub(v3(s, o + QX), p)
+    rd = sub(v3(s, o + QV), pd)
+    d = vsqrt(dot(r, r))
+    inv = 1.0 / vmax(d, li)                    # = 1 / d wherever the cable is taut
+    stretch = d - li
+    Tk = ld(P, op + PK) * stretch + ld(P, op + PC) * (dot(r, rd) * inv)
+    T = where_positive(stretch, where_positive(Tk, Tk))
+    return T, scl(T * inv, r)
+
+
+@njit(**BORROW)
+def cable_derivatives(s, U, P, ds, e, att):
+    """``derivatives_row`` of the cable model: Newton-Euler for the payload and for each
+    quad under gravity, thrust, the external wrench ``e`` and the cable forces (a released
+    quad's cable carries nothing). Returns (a, dOmega0) as the rigid model does."""
+    g = ld(P, PG)
+    R0 = m9(s, R0_)
+    Om0 = v3(s, OM0)
+    z0 = zero_like(Om0[0])
+    F = (z0, z0, z0)                                   # cable forces on the payload, inertial
+    tau = (z0, z0, z0)                                 # their torque, payload frame
+    for i in range(n_quads(P)):
+        rh, mi, _ = quad_params(P, i)
+        o = PAYLOAD + QUAD * i
+        op = PQUADS + PQUAD * i
+        _, Fi = cable_force(s, P, i)
+        Fi = if_attached3(att, i, Fi, (z0, z0, z0))
+        F = add(F, Fi)
+        tau = add(tau, cross(rh, mtv(R0, Fi)))
+        fi = ld2(U, i, 0)
+        ui = (-fi * ld(s, o + R_ + 2), -fi * ld(s, o + R_ + 5), -fi * ld(s, o + R_ + 8))
+        ui = with_quad_force(ui, e, i)
+        acc = scl(1.0 / mi, sub(ui, Fi))
+        Om = v3(s, o + OM)
+        Mi = with_quad_torque((ld2(U, i, 1), ld2(U, i, 2), ld2(U, i, 3)), e, i)
+        put3(ds, o + QX, v3(s, o + QV))
+        put3(ds, o + QV, (acc[0], acc[1], acc[2] + g))
+        put9(ds, o + R_, mhat(m9(s, o + R_), Om))
+        put3(ds, o + OM, mv(m9(P, op + PJI), sub(Mi, cross(Om, mv(m9(P, op + PJ), Om)))))
+    F = with_payload_force(F, e)
+    tau = with_payload_torque(tau, e)
+    J0 = m9(P, PJ0)
+    a = scl(1.0 / ld(P, PM0), F)
+    dOm0 = mv(m9(P, PJ0I), sub(tau, cross(Om0, mv(J0, Om0))))
+    put3(ds, X0, v3(s, V0))
+    put3(ds, V0, (a[0], a[1], a[2] + g))
+    put9(ds, R0_, mhat(R0, Om0))
+    put3(ds, OM0, dOm0)
+    return a, dOm0
+
+
+@njit(**BORROW)
+def link_row(s, P, i):
+    """Link i as the observations and controllers see it, for either model:
+    ``(q_i, omega_i)`` (inertial). Rigid links: the state's unit direction and angular
+    velocity. Cables: the quad-to-attachment vector in units of the rest length,
+    ``q_i = (p_i - x_i) / l_i`` (unit when the cable is just taut, shorter when slack;
+    finite everywhere, also at ``x_i = p_i``), and ``omega_i = q_i x dq_i/dt`` (the
+    angular velocity of a taut cable)."""
+    o = PAYLOAD + QUAD * i
+    if not is_cable(P):
+        return v3(s, o + Q), v3(s, o + W)
+    il = 1.0 / ld(P, PQUADS + PQUAD * i + PL)
+    p, pd = attachment(s, P, i)
+    q = scl(il, sub(p, v3(s, o + QX)))
+    dq = scl(il, sub(pd, v3(s, o + QV)))
+    return q, cross(q, dq)
+
+
 @njit(**BORROW)
 def derivatives_row(s, U, P, ds, h, u, e, att):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
     ``h`` and ``u`` are (n, 3) scratch arrays; ``e``, ``att`` as in ``payload_accel``.
+    The cable model (``is_cable(P)``): ``cable_derivatives``.
     """
+    if is_cable(P):
+        return cable_derivatives(s, U, P, ds, e, att)
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     put3(ds, X0, v3(s, V0))
     put3(ds, V0, (a[0], a[1], a[2] + ld(P, PG)))
@@ -449,7 +571,12 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
 @njit(**BORROW)
 def tensions_row(s, U, P, T, h, u, e, att):
     """Link tensions T_i (N, positive = pulling) at state s under inputs U (0 for a
-    released quad)."""
+    released quad). A cable's tension is a function of the state alone."""
+    if is_cable(P):
+        for i in range(n_quads(P)):
+            Ti, _ = cable_force(s, P, i)
+            st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
+        return
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     for i in range(n_quads(P)):
         _, mi, li = quad_params(P, i)
@@ -463,7 +590,14 @@ def tensions_row(s, U, P, T, h, u, e, att):
 
 @njit(**BORROW)
 def quad_pos_vel_row(s, P, x, v):
-    """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial)."""
+    """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial); the
+    cable model's are states."""
+    if is_cable(P):
+        for i in range(n_quads(P)):
+            o = PAYLOAD + QUAD * i
+            put3r(x, i, v3(s, o + QX))
+            put3r(v, i, v3(s, o + QV))
+        return
     x0 = v3(s, X0)
     v0 = v3(s, V0)
     R0 = m9(s, R0_)
@@ -479,7 +613,8 @@ def quad_pos_vel_row(s, P, x, v):
 
 @njit(**BORROW)
 def energy_row(s, P, x, v):
-    """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays."""
+    """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays. Cables add their
+    elastic energy ``k_i (d_i - l_i)^2 / 2`` where taut."""
     g = P[PG]
     m0 = P[PM0]
     quad_pos_vel_row(s, P, x, v)
@@ -493,6 +628,13 @@ def energy_row(s, P, x, v):
         vi = v3(v[i], 0)
         Ji = m9(P, PQUADS + PQUAD * i + PJ)
         E += 0.5 * mi * dot(vi, vi) + 0.5 * dot(Om, mv(Ji, Om)) - g * mi * x[i, 2]
+    if is_cable(P):
+        for i in range(n_quads(P)):
+            op = PQUADS + PQUAD * i
+            p, _ = attachment(s, P, i)
+            r = sub(v3(s, PAYLOAD + QUAD * i + QX), p)
+            stretch = max(vsqrt(dot(r, r)) - P[op + PL], 0.0)
+            E += 0.5 * P[op + PK] * stretch * stretch
     return E
 
 
@@ -509,9 +651,15 @@ def project_rotation(s, o):
 
 
 @njit(**BORROW)
-def project_row(s, n):
-    """Put a packed state back on SO(3) x (TS^2 x SO(3))^n."""
+def project_row(s, P):
+    """Put a packed state back on SO(3) x (TS^2 x SO(3))^n (rigid links) or
+    SO(3) x (R^6 x SO(3))^n (cables: only the attitudes)."""
     project_rotation(s, R0_)
+    n = n_quads(P)
+    if is_cable(P):
+        for i in range(n):
+            project_rotation(s, PAYLOAD + QUAD * i + R_)
+        return
     for i in range(n):
         o = PAYLOAD + QUAD * i
         q = v3(s, o + Q)
@@ -573,7 +721,7 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
         fold(stage3, k)
         derivatives_row(y1, U, P, k, h, u, e, att)
         fold(stage4, k)
-    project_row(s, n_quads(P))
+    project_row(s, P)
 
 
 # ----------------------------------------------------------------------------- batched
@@ -882,6 +1030,18 @@ def tensions_batch(S, U, P, T, E, A):
 def quad_pos_vel_batch(S, P, X, V):
     for b in range(S.shape[0]):
         quad_pos_vel_row(S[b], row(P, b), X[b], V[b])
+
+
+@njit(**JIT)
+def links_batch(S, P, Q_, W_):
+    """``link_row`` of every quad of every row: Q_, W_ (B, n, 3)."""
+    for b in range(S.shape[0]):
+        p = row(P, b)
+        for i in range(n_quads(p)):
+            q, w = link_row(S[b], p, i)
+            for k in range(3):
+                Q_[b, i, k] = q[k]
+                W_[b, i, k] = w[k]
 
 
 @njit(**JIT)

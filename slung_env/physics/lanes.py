@@ -10,7 +10,8 @@ instruction over the block's systems. One source, two instantiations, chosen by 
 types.
 
 A ``Lane`` supports ``+ - * /`` and unary ``-`` with Lanes and plain numbers (a number is
-broadcast to every lane), ``vsqrt``, ``zero_like`` and ``pick`` (select by a 0/1 flag).
+broadcast to every lane), ``vsqrt``, ``zero_like``, ``pick`` (select by a 0/1 flag),
+``vmax`` and ``where_positive`` (the cable model's one-sided tension).
 The instructions carry LLVM's ``contract`` flag only (fused multiply-add, the kernel's
 ``fastmath={"contract"}``), so each lane computes exactly what the scalar code computes.
 """
@@ -173,6 +174,49 @@ def _ov_pick(flag, x, y):
     if isinstance(flag, LaneType):
         return lambda flag, x, y: _select(flag, x, y)
     return lambda flag, x, y: x if flag != 0.0 else y
+
+
+@intrinsic
+def _vmax(typingctx, a, b):
+    def codegen(context, builder, sig, args):
+        less = builder.fcmp_ordered("<", args[0], args[1])        # NaN in a: a
+        return builder.select(less, args[1], args[0])
+    return lane(lane, lane), codegen
+
+
+def vmax(a, b):
+    """``b`` where ``a < b``, else ``a`` (lane by lane; a NaN in ``a`` stays)."""
+    return b if a < b else a
+
+
+@overload(vmax, jit_options=JIT)
+def _ov_vmax(a, b):
+    if isinstance(a, LaneType) and isinstance(b, LaneType):
+        return lambda a, b: _vmax(a, b)
+    if isinstance(a, LaneType):
+        return lambda a, b: _vmax(a, splat(b))
+    return lambda a, b: b if a < b else a
+
+
+@intrinsic
+def _where_positive(typingctx, a, x):
+    def codegen(context, builder, sig, args):
+        off = builder.fcmp_ordered("<=", args[0], ir.Constant(_VEC, [0.0] * LANES))
+        return builder.select(off, ir.Constant(_VEC, [0.0] * LANES), args[1])
+    return lane(lane, lane), codegen
+
+
+def where_positive(a, x):
+    """``x`` where ``a > 0``, else 0.0 (lane by lane; a NaN in ``a`` keeps ``x``, so a
+    non-finite state stays visible)."""
+    return 0.0 if a <= 0.0 else x
+
+
+@overload(where_positive, jit_options=JIT)
+def _ov_where_positive(a, x):
+    if isinstance(a, LaneType):
+        return lambda a, x: _where_positive(a, x)
+    return lambda a, x: 0.0 if a <= 0.0 else x
 
 
 # ----------------------------------------------------------------------------- array access

@@ -68,7 +68,6 @@ physics state.
 
 from __future__ import annotations
 
-import functools
 import os
 
 import numpy as np
@@ -79,8 +78,9 @@ from ..physics import kernel as K
 from ..actions import action_map_class
 from ..actions.base import nominal_limits
 from ..config import EnvConfig, RewardConfig, TaskOptions
-from ..physics.dynamics import PARALLEL_MIN_BATCH, SlungState, hover_state, packed_params
-from ..physics.jit import BORROW, JIT
+from ..physics.dynamics import (PARALLEL_MIN_BATCH, SlungState, cable_states, hover_state,
+                                hover_tensions, packed_params)
+from ..physics.jit import BORROW, JIT, cache_root, package_digest
 from ..threads import run_ranges
 
 #: The reasons every task has: running, and a state that is no longer finite.
@@ -104,11 +104,7 @@ MAX_JOBS = 12
 
 
 def _cache_dir() -> str:
-    import os
-
-    d = os.environ.get("SLUNG_CACHE_DIR") or os.path.join(os.path.expanduser("~"), ".cache",
-                                                            "slung_env")
-    return os.path.join(d, "runners")
+    return os.path.join(cache_root(), "runners")
 
 
 #: Rows per pass of a runner's jobs (a multiple of ``kernel.LANES``): every job runs over
@@ -132,25 +128,6 @@ def _runner_source(fns: tuple) -> str:
             f"        e = min(hi, c + {CHUNK_ROWS}){calls}\n")
 
 
-@functools.lru_cache(maxsize=None)
-def _package_digest() -> bytes:
-    """SHA-1 of every ``slung_env`` source file. A runner's numba cache holds its callees'
-    code too (numba re-checks only the runner's own file), so the runner's name must change
-    whenever any kernel it may reach changes, e.g. ``hover.team_reward`` under ``track``'s
-    reward job."""
-    import hashlib
-
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    h = hashlib.sha1()
-    for dirpath, dirnames, files in sorted(os.walk(root)):
-        dirnames.sort()
-        for f in sorted(files):
-            if f.endswith(".py"):
-                with open(os.path.join(dirpath, f), "rb") as fh:
-                    h.update(f.encode() + fh.read())
-    return h.digest()
-
-
 def _make_runner(fns: tuple):
     """The compiled, GIL-free ``run(lo, hi, a0, a1, ...)`` that runs ``fns[j](c, e, a_j)``
     for every chunk [c, e) of ``CHUNK_ROWS`` rows in [lo, hi), from its generated module
@@ -163,7 +140,7 @@ def _make_runner(fns: tuple):
 
     src = _runner_source(fns)
     h = hashlib.sha1(src.encode())
-    h.update(_package_digest())         # a kernel may call helpers anywhere in the package
+    h.update(package_digest())          # a kernel may call helpers anywhere in the package
     for mod in sorted({f.py_func.__module__ for f in fns}):
         path = getattr(sys.modules[mod], "__file__", None)
         if path and os.path.exists(path):
@@ -558,20 +535,49 @@ class Task:
         """Packed start states (len(idx), D) drawn from ``self.rngs[b]`` for b in idx."""
         raise NotImplementedError
 
-    def hover_start(self, idx: np.ndarray) -> np.ndarray:
+    def hover_start(self, idx: np.ndarray, rigid: bool = False) -> np.ndarray:
         """The unperturbed start states (len(idx), D): the hover at each system's target
-        (links tilted by the config's ``hover_link_tilt_deg``, ``hover_equilibrium``)."""
-        S = np.repeat(self.hover_equilibrium().data[None], len(idx), axis=0)
+        (links tilted by the config's ``hover_link_tilt_deg``, ``hover_equilibrium``).
+        ``rigid``: in the rigid-link layout whatever the link model (``rigid_hover``),
+        for perturbations drawn on the links; ``to_link_model`` turns them into starts."""
+        h = self.rigid_hover() if rigid else self.hover_equilibrium()
+        S = np.repeat(h.data[None], len(idx), axis=0)
         S[:, F.PAYLOAD_FIELDS["x0"][0]:F.PAYLOAD_FIELDS["x0"][0] + 3] = self.target[idx]
         return S
 
     def hover_equilibrium(self) -> SlungState:
         """The hover equilibrium at the origin (``dynamics.hover_state`` with the config's
-        link tilt; built once; shared parameters ``self.params``)."""
+        link tilt; built once; shared parameters ``self.params``). With cables, each is
+        stretched by its static tension."""
         h = self.__dict__.get("_hover")
         if h is None:
             h = self._hover = hover_state(self.params, link_tilt=self.config.system.link_tilt)
         return h
+
+    def rigid_hover(self) -> SlungState:
+        """The hover equilibrium of the rigid-link twin of ``self.params`` (the same
+        system on rigid links of the cables' rest lengths; ``hover_equilibrium`` itself for
+        rigid links)."""
+        if not self.params.cable:
+            return self.hover_equilibrium()
+        h = self.__dict__.get("_rigid_hover")
+        if h is None:
+            p = self.params.replace(link_model="rigid")
+            h = self._rigid_hover = hover_state(p, link_tilt=self.config.system.link_tilt)
+        return h
+
+    def to_link_model(self, S: np.ndarray) -> np.ndarray:
+        """Start states of the task's link model from rigid-layout states S (E, D)
+        (perturbed ``rigid_hover`` rows): S itself for rigid links; with cables each quad
+        placed along its drawn link at the static stretch of the hover
+        (``dynamics.cable_states`` with the hover tensions)."""
+        if not self.params.cable:
+            return S
+        T = self.__dict__.get("_hover_T")
+        if T is None:
+            T = self._hover_T = hover_tensions(self.params,
+                                               link_tilt=self.config.system.link_tilt)
+        return cable_states(self.params, SlungState.from_array(S), T).data
 
     def before_physics(self) -> None:
         """Per-step changes before the physics step (default: nothing)."""
@@ -605,8 +611,10 @@ class Task:
                 if sd is not None:
                     self.rngs[b] = np.random.default_rng(sd)
         if state is not None:
-            if not isinstance(state, SlungState) or state.batched or state.n != self.n:
-                raise ValueError(f"options['state'] must be an unbatched SlungState with n={self.n}")
+            if (not isinstance(state, SlungState) or state.batched or state.n != self.n
+                    or state.link_model != self.params.link_model):
+                raise ValueError(f"options['state'] must be an unbatched SlungState with "
+                                 f"n={self.n} and link_model={self.params.link_model!r}")
             if not np.all(np.isfinite(state.data)):
                 raise ValueError("options['state'] must be finite")
         if self.thrust_cap is not None:
@@ -715,7 +723,7 @@ class Task:
     # ------------------------------------------------------------------ views
     def state(self, b: int) -> SlungState:
         """A copy of system b's physical state."""
-        return SlungState.from_array(self.S[b].copy())
+        return SlungState.from_array(self.S[b].copy(), self.params.link_model)
 
     def reason(self, b: int, truncated: bool = False) -> str:
         r = self.REASONS[int(self.code[b])]

@@ -10,19 +10,22 @@ From the step that starts at ``s_f`` on (``before_physics``), quad k has failed:
 ``failure_mode`` what happens to quad k
 =============== ===========================================================================
 ``dead_weight`` the motor is dead: ``f = M = 0`` (``cap_quads(b, k, 0, 0)``, and the inputs
-                of the failure step itself are zeroed). The quad stays on its rigid link as
-                a passive mass: it falls over (a link above the payload is an inverted
-                pendulum) and swings down to hang below the attachment point. **The links
-                and quads do not collide with the payload body** (or with the other
-                links): the dead quad passes through the payload, as in the LP's static
-                picture of a quad hanging from its link. Undamped, a rigid link released
+                of the failure step itself are zeroed). The quad stays on its link as a
+                passive mass. On a rigid link it falls over (a link above the payload is an
+                inverted pendulum held up by the link's compression) and swings down to
+                hang below the attachment point; on a cable (``link_model="cable"``) the
+                cable goes slack, the quad falls freely and the cable snaps taut when it
+                reaches its length. The links do not collide with the payload body (or with
+                the other links); a quad that reaches the payload's box ends the episode
+                (``quad_payload_contact``). Undamped, a rigid link released
                 from the top is a pendulum on its separatrix: it would loop forever,
                 pulling up to ~5 m_k g at the bottom. ``dead_link_damping`` c (1/s) adds
                 joint friction at the dead quad's link, the force ``-m_k c (v_k -
                 v_attach)`` on the dead quad and its opposite on the payload (internal:
                 momentum is kept), through the external-wrench input; the swing then
                 settles to the hanging quad the LP assumes. ``0`` gives the undamped
-                model.
+                model. Rigid links only: a cable has no joint, and its own damping is
+                ``cable_damping``.
 ``release``     the quad and its link leave the system (a cut cable, ``release(b, k)``):
                 its tension is 0 and it no longer enters the payload's equations.
 ``partial``     thrust and moment capability drop to ``partial_fraction`` of nominal
@@ -267,7 +270,8 @@ class EngineOutTask(HoverTask):
         step's compiled pass with its measurement. With the realism pipeline on, the force
         is held over the control period (its pass owns the substeps). Otherwise the plain
         job."""
-        if self.failure_mode != "dead_weight" or self.config.options.dead_link_damping <= 0:
+        if (self.failure_mode != "dead_weight" or self.config.options.dead_link_damping <= 0
+                or self.params.cable):
             return super()._physics_job()
         if not self.failed.any():
             if self.wrench is not None:

@@ -84,8 +84,11 @@ Termination (all quads together), checked after every step, first reason reporte
     ``non_finite`` (state blew up: the step's observation is the last finite one),
     ``position_error`` (|x0 - target| > max_position_error), ``payload_tilt``,
     ``quad_tilt`` (angle of R e3 from e3 above its bound), ``quad_collision`` (two quads
-    closer than ``collision_distance``), ``link_slack`` (a tension below ``min_tension``,
-    if ``terminate_on_slack``). The time limit is ``truncated`` (reason ``time_limit``).
+    closer than ``collision_distance``), ``quad_payload_contact`` (an attached quad's
+    sphere of ``quad_radius`` reaches the payload's box of ``dims``: a contact neither link
+    model resolves), ``link_slack`` (rigid links: a tension below ``min_tension``, if
+    ``terminate_on_slack``; a cable's slack is a state and ends nothing). The time limit is
+    ``truncated`` (reason ``time_limit``).
 """
 
 from __future__ import annotations
@@ -104,8 +107,8 @@ from .base import NON_FINITE, OK, Task
 
 #: Termination codes of the hover family, in priority order (0: running).
 REASONS = ("", "non_finite", "position_error", "payload_tilt", "quad_tilt", "quad_collision",
-           "link_slack")
-POSITION, PAYLOAD_TILT, QUAD_TILT, COLLISION, SLACK = range(2, 7)
+           "quad_payload_contact", "link_slack")
+POSITION, PAYLOAD_TILT, QUAD_TILT, COLLISION, CONTACT, SLACK = range(2, 8)
 #: The reward's cost terms, in the order of ``RewardConfig``'s weights.
 REWARD_TERMS = ("position", "attitude", "velocity", "payload_rate", "link_tilt", "link_rate",
                 "quad_tilt", "quad_rate", "thrust", "moment", "heading", "precision")
@@ -152,8 +155,9 @@ def observe_rows(lo, hi, args):
         for i in range(n):
             o = K.PAYLOAD + K.QUAD * i
             g = G_QUADS + G_QUAD * i
-            _put3(gst, g + G_LINK, K.v3(s, o + K.Q), 1.0)
-            _put3(gst, g + G_LRATE, K.v3(s, o + K.W), 1.0 / RATE0_SCALE)
+            qi, wi = K.link_row(s, p, i)
+            _put3(gst, g + G_LINK, qi, 1.0)
+            _put3(gst, g + G_LRATE, wi, 1.0 / RATE0_SCALE)
             K.put9(gst, g + G_QATT, K.m9(s, o + K.R_))
             _put3(gst, g + G_QRATE, K.v3(s, o + K.OM), 1.0 / QUAD_RATE_SCALE)
             for k in range(4):
@@ -165,8 +169,9 @@ def observe_rows(lo, hi, args):
             _put3(ob, O_VEL, v0, 1.0 / VEL_SCALE)
             K.put9(ob, O_ATT, R0)
             _put3(ob, O_RATE, Om0, 1.0 / RATE0_SCALE)
-            _put3(ob, O_LINK, K.mtv(R0, K.v3(s, o + K.Q)), 1.0)
-            _put3(ob, O_LRATE, K.mtv(R0, K.v3(s, o + K.W)), 1.0 / RATE0_SCALE)
+            qi, wi = K.link_row(s, p, i)
+            _put3(ob, O_LINK, K.mtv(R0, qi), 1.0)
+            _put3(ob, O_LRATE, K.mtv(R0, wi), 1.0 / RATE0_SCALE)
             K.put9(ob, O_QATT, K.mtm(R0, K.m9(s, o + K.R_)))
             _put3(ob, O_QRATE, K.v3(s, o + K.OM), 1.0 / QUAD_RATE_SCALE)
             _put3(ob, O_RHO, K.v3(p, K.PQUADS + K.PQUAD * i + K.PRHO), 1.0 / POS_SCALE)
@@ -185,7 +190,7 @@ def observe_rows(lo, hi, args):
 def reward_rows(lo, hi, args):
     """The team reward and its named terms of rows [lo, hi) (``team_reward``; reward 0
     where NON_FINITE, terms kept)."""
-    S, U, TGT, w, FH, MMAX, code, R, C = args
+    S, P, U, TGT, w, FH, MMAX, code, R, C = args
     n = U.shape[1]
     for b in range(lo, hi):
         if code[b] == NON_FINITE:
@@ -197,7 +202,8 @@ def reward_rows(lo, hi, args):
         c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
         c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
         c[3] = w[3] * K.dot(K.v3(s, K.OM0), K.v3(s, K.OM0))
-        quad_terms(s, U[b], w, FH[K.ri(FH, b)], MMAX[K.ri(MMAX, b)], c, n, 1.0, 0.0)
+        quad_terms(s, P[K.ri(P, b)], U[b], w, FH[K.ri(FH, b)], MMAX[K.ri(MMAX, b)], c, n,
+                   1.0, 0.0)
         R[b] = team_reward(c, w, ex, s[K.R0_ + 8])
 
 
@@ -208,18 +214,19 @@ PRECISION_TILT, SIGMA, SIGMA_TILT = 12, 13, 14         # weights only
 
 
 @njit(**BORROW)
-def quad_terms(s, Ub, w, fhb, mmb, c, n, cy, sy):
+def quad_terms(s, p, Ub, w, fhb, mmb, c, n, cy, sy):
     """The per-quad cost terms ``c[4:11]`` (link tilt and rate, quad tilt and rate, thrust
     and moment effort, heading), each averaged over the n quads. The heading cost of quad
     i is ``1 - h_i``, ``h_i = (tr_2 (Rz(psi)^T R_i)) / 2`` the mean of the first two diagonal
     entries of its attitude relative to the yaw ``psi`` of the target (``cy, sy`` = cos psi,
     sin psi; hover: psi = 0): ``1 - cos(yaw_i - psi)`` for a level quad, 0 at the target
-    heading, 2 (at most) facing the opposite way."""
+    heading, 2 (at most) facing the opposite way. The link terms read ``kernel.link_row``
+    (``p`` the system's parameter row), so cables pay for their direction and swing too."""
     for k in range(4, 11):
         c[k] = 0.0
     for i in range(n):
         o = K.PAYLOAD + K.QUAD * i
-        wi = K.v3(s, o + K.W)
+        qi, wi = K.link_row(s, p, i)
         Om = K.v3(s, o + K.OM)
         fh = fhb[i]
         de = (Ub[i, 0] - fh) / fh
@@ -228,7 +235,7 @@ def quad_terms(s, Ub, w, fhb, mmb, c, n, cy, sy):
             mn += (Ub[i, 1 + k] / mmb[i, k]) ** 2
         r = o + K.R_
         h = 0.5 * (cy * (s[r] + s[r + 4]) + sy * (s[r + 3] - s[r + 1]))
-        c[4] += w[4] * (1.0 - s[o + K.Q + 2]) / n
+        c[4] += w[4] * (1.0 - qi[2]) / n
         c[5] += w[5] * K.dot(wi, wi) / n
         c[6] += w[6] * (1.0 - s[r + 8]) / n
         c[7] += w[7] * K.dot(Om, Om) / n
@@ -270,14 +277,28 @@ def _healthy_impl(H, b, i):
     return lambda H, b, i: H[b, i] > 0.0
 
 
+@njit(**BORROW)
+def box_distance2(R0, r, half):
+    """Squared distance (m^2) from the point at ``r`` (inertial, relative to the payload's
+    centre) to the payload's box of half-sides ``half`` (payload frame); 0 inside."""
+    y = K.mtv(R0, r)
+    d2 = 0.0
+    for k in range(3):
+        e = abs(y[k]) - half[k]
+        if e > 0.0:
+            d2 += e * e
+    return d2
+
+
 @njit(**JIT)
 def terminate_rows(lo, hi, args):
     """Termination codes of rows [lo, hi), first reason in priority order. ``H``: None, or
     per-quad health (B, n): a failed quad (health 0) skips the tilt, collision and slack
-    checks (``engine_out``)."""
+    checks (``engine_out``), not the payload contact. ``lim`` is ``HoverTask._limits``."""
     S, TGT, lim, X, T, A, H, code = args
     n = X.shape[1]
     maxpos, cospt, cosqt, mind, slack, mint = lim[0], lim[1], lim[2], lim[3], lim[4], lim[5]
+    rq, half = lim[6], (lim[7], lim[8], lim[9])
     for b in range(lo, hi):
         if code[b] != OK:
             continue
@@ -302,6 +323,12 @@ def terminate_rows(lo, hi, args):
                         if (K.is_attached(att, i) and K.is_attached(att, j)
                                 and _healthy(H, b, i) and _healthy(H, b, j)):
                             c = COLLISION
+        if c == OK:
+            R0 = K.m9(s, K.R0_)
+            for i in range(n):
+                if K.is_attached(att, i) and box_distance2(R0, K.sub(K.v3(x[i], 0),
+                                                                 K.v3(s, K.X0)), half) < rq * rq:
+                    c = CONTACT
         if c == OK and slack > 0.0:
             for i in range(n):
                 if T[b, i] < mint:
@@ -446,10 +473,12 @@ class HoverTask(Task):
         super().__init__(config, num_envs)
         term = config.termination
         self._weights = config.reward.weights()
+        slack = term.terminate_on_slack and not self.params.cable
         self._limits = np.array([
             term.max_position_error, math.cos(math.radians(term.max_payload_tilt_deg)),
             math.cos(math.radians(term.max_quad_tilt_deg)), term.collision_distance,
-            1.0 if term.terminate_on_slack else 0.0, term.min_tension])
+            1.0 if slack else 0.0, term.min_tension, term.quad_radius,
+            *(0.5 * np.asarray(config.system.dims, dtype=np.float64))])
 
     #: Extra distance (m) over ``collision_distance`` that a perturbed start keeps between
     #: every two quads (at most half the hover's own slack): closer starts are scaled down.
@@ -473,10 +502,10 @@ class HoverTask(Task):
         (``perturbation_draws``; ``sample_perturbed``), about the tilted hover
         (``about_hover``) where the config tilts the links; ``scale`` multiplies the link
         and payload tilt ranges (the only draws that move quads relative to each other)."""
-        S = perturbed_from(self.reset_ranges, self.hover_start(idx), d, scale)
+        S = perturbed_from(self.reset_ranges, self.hover_start(idx, rigid=True), d, scale)
         if self.config.system.link_tilt:
-            about_hover(S, self.hover_equilibrium())
-        return S
+            about_hover(S, self.rigid_hover())
+        return self.to_link_model(S)
 
     def _keep_quads_apart(self, idx, S, d):
         """Scale down the starts in which two quads are closer than ``start_clearance``
@@ -531,7 +560,7 @@ class HoverTask(Task):
         return (math.exp(-cost) + terms["precision"]) / (1.0 + w.w_precision + w.w_precision_tilt)
 
     def compute_reward(self, v):
-        return ((reward_rows, (v.S, v.inputs, v.target, self._weights, v.hover_f, v.M_max,
+        return ((reward_rows, (v.S, v.P, v.inputs, v.target, self._weights, v.hover_f, v.M_max,
                                v.code, v.reward, v.reward_terms)),)
 
     def terminate(self, v):

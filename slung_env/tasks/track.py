@@ -250,7 +250,7 @@ def reference_obs_rows(lo, hi, args):
 def track_reward_rows(lo, hi, args):
     """Hover's reward with the reference: position and velocity errors from the reference,
     attitude from ``R0d = Rz(psi)``; the cost is the sum of the named terms."""
-    S, U, TGT, VREF, YAW, w, FH, MMAX, code, R, C = args
+    S, P, U, TGT, VREF, YAW, w, FH, MMAX, code, R, C = args
     n = U.shape[1]
     for b in range(lo, hi):
         if code[b] == NON_FINITE:
@@ -267,7 +267,7 @@ def track_reward_rows(lo, hi, args):
         c[1] = w[1] * 0.5 * (3.0 - tr)
         c[2] = w[2] * K.dot(ev, ev)
         c[3] = w[3] * K.dot(Om0, Om0)
-        quad_terms(s, U[b], w, fhb, mmb, c, n, cy, sy)
+        quad_terms(s, P[K.ri(P, b)], U[b], w, fhb, mmb, c, n, cy, sy)
         R[b] = team_reward(c, w, ex, s[K.R0_ + 8])
 
 
@@ -416,7 +416,7 @@ class TrackTask(HoverTask):
                                       v.global_state, o_off, g_off)))
 
     def compute_reward(self, v):
-        return ((track_reward_rows, (v.S, v.inputs, v.target, v.ref_vel, v.ref_yaws,
+        return ((track_reward_rows, (v.S, v.P, v.inputs, v.target, v.ref_vel, v.ref_yaws,
                                      self._weights, v.hover_f, v.M_max, v.code, v.reward,
                                      v.reward_terms)),)
 
