@@ -54,6 +54,7 @@ from .. import fields as F
 from ..buffers import Recycler
 from ..config import EnvConfig
 from .spaces import action_box, central_action_box, observation_box, state_box
+from ..seeding import check_base_seed, generators
 from ..tasks import make_task
 from ..tasks.base import NON_FINITE, OK, Task, copy_rows, emit_info_rows
 
@@ -97,17 +98,19 @@ def _reason_table(task: Task) -> np.ndarray:
 # --------------------------------------------------------------------------- spaces
 # --------------------------------------------------------------------------- shared plumbing
 def _seeds_for(seed, B: int) -> list:
-    """Per-system seeds: None -> keep the streams; int s -> s + b; a list -> as given."""
+    """Per-system generators (None: keep that stream) for ``reset(seed)``: None -> keep
+    every stream; an int s >= 0 -> seeds s + b; a sequence -> one seed per system, each
+    what ``numpy.random.default_rng`` takes (``slung_env.seeding``). Every seed is checked
+    here, before any system changes; ``ValueError`` naming ``seed`` (or ``seed[b]``)."""
     if seed is None:
         return [None] * B
-    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
-        return [int(seed) + b for b in range(B)]
-    if isinstance(seed, (str, bytes, bool, float)):
-        raise ValueError(f"seed must be an int, None or a list of {B} seeds, got {seed!r}")
-    seeds = list(seed)
-    if len(seeds) != B:
-        raise ValueError(f"seed must be an int, None or a list of {B} seeds, got {len(seeds)}")
-    return seeds
+    if isinstance(seed, (int, np.integer, bool, np.bool_)):
+        s = check_base_seed(seed)
+        return [np.random.default_rng(s + b) for b in range(B)]
+    if isinstance(seed, (str, bytes, float, np.floating)) or not hasattr(seed, "__len__"):
+        raise ValueError(f"seed must be None, an integer >= 0 or a list of {B} seeds, "
+                         f"got {seed!r}")
+    return generators(list(seed), B, "seed")
 
 
 def _reset_task(task: Task, seed, options: dict | None) -> None:
@@ -275,7 +278,8 @@ class SlungVecEnv(_Batched):
     """B independent slung-payload systems (n quads each) stepped together, multi-agent.
 
     ``task`` names the task (default "hover"); ``config`` (an ``EnvConfig`` or dict) and
-    keyword arguments configure every system.
+    keyword arguments configure every system. ``seed`` (None or an integer s >= 0) seeds
+    system b's stream with ``s + b`` for the first ``reset()`` that gives no seed.
 
     ``info`` (reset and step) holds per-system arrays, the ParallelEnv's per-agent infos
     stacked: ``reason`` (B,) object, ``tensions`` (B, n) N, ``thrusts`` (B, n) N,
@@ -295,8 +299,11 @@ class SlungVecEnv(_Batched):
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(self, num_envs: int, config: EnvConfig | dict | None = None,
-                 task: str | None = None, **config_kwargs):
+                 task: str | None = None, seed=None, **config_kwargs):
+        seed = check_base_seed(seed)
         self.task = build_task(config, num_envs, config_kwargs, task)
+        if seed is not None:            # the streams the first reset() draws from
+            self.task.rngs = _seeds_for(seed, self.task.B)
         self.config = self.task.config
         self.num_envs = self.task.B
         self.n = self.config.n
@@ -407,6 +414,8 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
     def reset(self, *, seed=None, options: dict | None = None):
         """Seed ``s``: system b gets ``s + b`` (a list: one per system). Options: ``state``,
         ``perturb``, ``reset_mask`` (see ``_reset_task``)."""
+        if isinstance(seed, (int, np.integer, bool, np.bool_)):
+            check_base_seed(seed)       # named, before Gymnasium's own seeding sees it
         super().reset(seed=seed if isinstance(seed, (int, np.integer)) else None)
         obs, info = self._reset(seed, options)
         mask = (options or {}).get("reset_mask")
@@ -605,8 +614,9 @@ class _SB3Adapter(VecEnv):
 
     def seed(self, seed: int | None = None) -> Sequence[int | None]:
         """Seeds for the next ``reset``: sub-env k gets ``seed + k`` (SB3's convention);
-        system b uses the seed of its first sub-env, ``b * per_system``."""
-        return super().seed(seed)
+        system b uses the seed of its first sub-env, ``b * per_system``. ``seed``: None (a
+        random one) or an integer >= 0, else ``ValueError`` (and the pending seeds stay)."""
+        return super().seed(check_base_seed(seed))
 
     def state_of(self, b: int):
         """A copy of system b's physical state (``SlungState``)."""

@@ -79,6 +79,7 @@ from ..physics import kernel as K
 from ..actions import action_map_class
 from ..actions.base import nominal_limits
 from ..config import EnvConfig, RewardConfig, TaskOptions
+from ..seeding import generators
 from ..physics.dynamics import PARALLEL_MIN_BATCH, SlungState, hover_state, packed_params
 from ..physics.jit import BORROW, JIT
 from ..threads import run_ranges
@@ -600,15 +601,15 @@ class Task:
         terminal is drawn again from the same stream) or the hover at the target. Limits,
         releases and the wrench return to nominal; the last action is the zero action."""
         idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.int64).ravel()
-        if seeds is not None:
-            for b, sd in zip(idx, seeds):
-                if sd is not None:
-                    self.rngs[b] = np.random.default_rng(sd)
         if state is not None:
             if not isinstance(state, SlungState) or state.batched or state.n != self.n:
                 raise ValueError(f"options['state'] must be an unbatched SlungState with n={self.n}")
             if not np.all(np.isfinite(state.data)):
                 raise ValueError("options['state'] must be finite")
+        if seeds is not None:           # every seed checked before any stream changes
+            for b, rng in zip(idx, generators(seeds, len(idx))):
+                if rng is not None:
+                    self.rngs[b] = rng
         if self.thrust_cap is not None:
             self.thrust_cap[idx] = np.broadcast_to(self.f_max, (self.B, self.n))[idx]
         if self.moment_cap is not None:
