@@ -28,6 +28,37 @@ from .base import Policy
 MODES = ("shared", "central", "mappo")
 
 
+class PolicyDirError(ValueError):
+    """A policy directory lacks a file its policy needs, or holds a malformed one (the
+    message names the file)."""
+
+
+def read_policy_meta(directory: str, model_file: str = "model.zip",
+                     stats_file: str | None = "vecnormalize.pkl") -> dict:
+    """The ``config.json`` record of a run or exported policy ``directory``, once it is
+    known to hold ``model_file``, ``stats_file`` (None: not needed) and a ``config.json``
+    object whose ``mode`` is one of ``MODES``; else ``PolicyDirError`` naming the file."""
+    if not os.path.isdir(directory):
+        raise PolicyDirError(f"{directory}: no such directory")
+    needed = [f for f in (model_file, stats_file, "config.json") if f is not None]
+    for name in needed:
+        if not os.path.isfile(os.path.join(directory, name)):
+            raise PolicyDirError(f"{directory}: no {name} (its policy needs "
+                                 f"{', '.join(needed)})")
+    path = os.path.join(directory, "config.json")
+    try:
+        with open(path) as fh:
+            meta = json.load(fh)
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise PolicyDirError(f"{path}: not a readable JSON file ({exc})") from None
+    if not isinstance(meta, dict):
+        raise PolicyDirError(f"{path}: expected a JSON object, got {type(meta).__name__}")
+    if meta.get("mode") not in MODES:
+        got = f"got {meta['mode']!r}" if "mode" in meta else "it has none"
+        raise PolicyDirError(f"{path}: 'mode' must be one of {MODES}, {got}")
+    return meta
+
+
 class ObsNormalizer:
     """Frozen ``VecNormalize`` observation normalisation: clip((x - mean) / sqrt(var + eps))."""
 
@@ -45,10 +76,14 @@ class ObsNormalizer:
 
     @classmethod
     def load(cls, path: str) -> "ObsNormalizer":
+        """From a ``vecnormalize.pkl``; ``PolicyDirError`` naming it where it is none."""
         # VecNormalize pickles without its venv; unpickling needs no env.
-        with open(path, "rb") as fh:
-            vn = pickle.load(fh)
-        return cls.from_vecnormalize(vn)
+        try:
+            with open(path, "rb") as fh:
+                return cls.from_vecnormalize(pickle.load(fh))
+        except Exception as exc:        # unpickling raises almost anything on a bad file
+            raise PolicyDirError(f"{path}: not VecNormalize statistics "
+                                 f"({type(exc).__name__}: {exc})") from None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         if not self.enabled:
@@ -64,7 +99,13 @@ def load_sb3_policy(path: str, device: str = "cpu"):
     only ``data`` and ``policy.pth``, so shipped policies stay small."""
     from stable_baselines3.common.save_util import load_from_zip_file
 
-    data, params, _ = load_from_zip_file(path, device=device, print_system_info=False)
+    if not os.path.isfile(path):        # SB3 would look for PATH.zip and name that
+        raise PolicyDirError(f"{path}: no such file")
+    try:
+        data, params, _ = load_from_zip_file(path, device=device, print_system_info=False)
+    except Exception as exc:            # a truncated or foreign zip fails in many ways
+        raise PolicyDirError(f"{path}: not an SB3 model zip ({type(exc).__name__}: "
+                             f"{exc})") from None
     if data is None or "policy" not in params:
         raise ValueError(f"{path}: not an SB3 model zip (no data / policy parameters)")
     policy = data["policy_class"](data["observation_space"], data["action_space"],
@@ -82,10 +123,22 @@ _TRAINING_ONLY = ("_last_obs", "_last_original_obs", "_last_episode_starts", "ep
 
 def slim_model_zip(src: str, dst: str) -> str:
     """Copy an SB3 model zip keeping what evaluation needs (``load_sb3_policy``): the
-    optimizer state and the rollout-time buffers are dropped (about 3x smaller)."""
+    optimizer state and the rollout-time buffers are dropped (about 3x smaller). ``dst``
+    is written atomically (a temporary file beside it, then renamed); ``dst`` naming
+    ``src`` itself is refused (``ValueError``), as writing it would destroy the model."""
+    from .training.files import atomic_write
+
+    if os.path.exists(dst) and os.path.samefile(src, dst):
+        raise ValueError(f"{dst}: the slim copy of {src} cannot replace the model itself")
+    atomic_write(dst, lambda fh: _write_slim(src, fh))
+    return dst
+
+
+def _write_slim(src: str, out) -> None:
+    """The slim zip of ``slim_model_zip`` written to the binary file ``out``."""
     import zipfile
 
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w", zipfile.ZIP_DEFLATED) as zout:
+    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(out, "w", zipfile.ZIP_DEFLATED) as zout:
         for name in zin.namelist():
             if name == "policy.optimizer.pth":
                 continue
@@ -96,7 +149,6 @@ def slim_model_zip(src: str, dst: str) -> str:
                     d.pop(k, None)
                 blob = json.dumps(d, indent=1).encode()
             zout.writestr(name, blob)
-    return dst
 
 
 class PPOPolicy(Policy):
@@ -113,17 +165,51 @@ class PPOPolicy(Policy):
         self.normalizer = normalizer
         self.mode = mode
         self.name = name or f"ppo_{mode}"
+        self._checked = None            # id of the last task whose sizes matched
 
     @classmethod
     def load(cls, directory: str, model_file: str = "model.zip",
-             stats_file: str = "vecnormalize.pkl", device: str = "cpu") -> "PPOPolicy":
-        with open(os.path.join(directory, "config.json")) as fh:
-            meta = json.load(fh)
-        mode = meta.get("mode", "shared")
+             stats_file: str | None = "vecnormalize.pkl", device: str = "cpu") -> "PPOPolicy":
+        """The policy of a run or exported policy ``directory`` (``read_policy_meta``:
+        ``PolicyDirError`` naming a missing or malformed file). ``stats_file=None`` loads
+        it without observation normalisation (only right for a policy trained so)."""
+        meta = read_policy_meta(directory, model_file, stats_file)
         policy = load_sb3_policy(os.path.join(directory, model_file), device=device)
-        stats = os.path.join(directory, stats_file)
-        norm = ObsNormalizer.load(stats) if os.path.exists(stats) else None
-        return cls(policy, norm, mode)
+        norm = None
+        if stats_file is not None:
+            stats = os.path.join(directory, stats_file)
+            norm = ObsNormalizer.load(stats)
+            size = int(policy.observation_space.shape[0])
+            if norm.mean.shape != (size,):
+                raise PolicyDirError(f"{stats}: statistics of {norm.mean.shape} observations, "
+                                     f"the model in {model_file} takes {size}")
+        return cls(policy, norm, meta["mode"])
+
+    def sizes(self) -> tuple[int, int]:
+        """(observation size, action size) of the network."""
+        return (int(self.policy.observation_space.shape[0]),
+                int(self.policy.action_space.shape[0]))
+
+    def task_sizes(self, task) -> tuple[int, int]:
+        """(observation size, action size) this policy's mode reads from / gives ``task``."""
+        act = int(task.action_map.action_dim)
+        if self.mode == "shared":
+            return int(task.obs_dim), act
+        if self.mode == "mappo":
+            return int(task.obs_dim + task.state_dim), act
+        return int(task.state_dim), act * int(task.n)
+
+    def check_task(self, task) -> None:
+        """``ValueError`` with both sizes unless the network fits ``task``'s observations
+        and actions (another task, n or action mode gives other sizes)."""
+        mine, theirs = self.sizes(), self.task_sizes(task)
+        if mine != theirs:
+            raise ValueError(
+                f"{self.name}: the policy takes observations of size {mine[0]} and gives "
+                f"actions of size {mine[1]}; task {getattr(task, 'name', '?')!r} (n = "
+                f"{task.n}) has observations of size {theirs[0]} and actions of size "
+                f"{theirs[1]} in {self.mode} mode (another task, n or action mode?)")
+        self._checked = id(task)
 
     def _observations(self, task) -> np.ndarray:
         if self.mode == "shared":
@@ -135,6 +221,8 @@ class PPOPolicy(Policy):
         return task.global_state
 
     def act_task(self, task) -> np.ndarray:
+        if self._checked != id(task):
+            self.check_task(task)
         obs = self._observations(task)
         if self.normalizer is not None:
             obs = self.normalizer(obs)
@@ -142,4 +230,5 @@ class PPOPolicy(Policy):
         return np.asarray(actions, dtype=np.float64).reshape(task.B, task.n, 4)
 
 
-__all__ = ["ObsNormalizer", "PPOPolicy", "load_sb3_policy", "slim_model_zip"]
+__all__ = ["ObsNormalizer", "PPOPolicy", "PolicyDirError", "load_sb3_policy",
+           "read_policy_meta", "slim_model_zip"]

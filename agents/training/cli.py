@@ -22,7 +22,10 @@ def configure_threads() -> None:
 configure_threads()
 
 import argparse  # noqa: E402
+import os.path  # noqa: E402
 import sys  # noqa: E402
+
+from . import flags as F  # noqa: E402
 
 #: The train parser's description (the first line of train.py's usage text).
 DESCRIPTION = "Train and evaluate PPO policies for the slung-payload tasks (default: hover)."
@@ -32,6 +35,13 @@ DESCRIPTION = "Train and evaluate PPO policies for the slung-payload tasks (defa
 #: central policy, the fastest to learn (docs/training.md, "Time to policy"); RLlib's is the
 #: shared policy (it trains ``central`` too, on the batched vector env).
 DEFAULT_MODE = {"sb3": "central", "rllib": "shared"}
+
+
+def _number(group, command: str, flag: str, default=None, text: str | None = None, **kw):
+    """Add the numeric ``flag`` of ``command``: its type and range from ``flags.NUMBERS``,
+    the range appended to ``text`` in the help."""
+    group.add_argument(flag, type=F.number(command, flag), default=default,
+                       help=F.help_text(command, flag, text), **kw)
 
 
 def _train_parser() -> argparse.ArgumentParser:
@@ -50,42 +60,45 @@ def _train_parser() -> argparse.ArgumentParser:
                         "cluster, shared or central (slung_env/integrations/rllib.py, extra rllib)")
     g.add_argument("--task", default=None,
                    help="registered task name (slung_env.task_names(); default hover)")
-    g.add_argument("--n-quads", type=int, default=None, help="number of quads (default 3)")
-    g.add_argument("--total-timesteps", type=int, default=None,
-                   help="SB3 timesteps (shared: n per system step); default per mode")
-    g.add_argument("--num-envs", type=int, default=None, help="number of parallel systems B")
-    g.add_argument("--seed", type=int, default=0)
-    g.add_argument("--out", default=None, help="output directory (default runs/<mode>_n<n>)")
-    g.add_argument("--device", default="cpu", help="torch device: cpu (default) or auto")
+    _number(g, "train", "--n-quads", text="number of quads (default 3)")
+    _number(g, "train", "--total-timesteps",
+            text="SB3 timesteps (shared: n per system step); default per mode")
+    _number(g, "train", "--num-envs", text="number of parallel systems B")
+    _number(g, "train", "--seed", 0)
+    g.add_argument("--out", type=F.out_dir, default=None,
+                   help="output directory (default runs/<mode>_n<n>)")
+    g.add_argument("--device", type=F.device, default="cpu",
+                   help="torch device: cpu (default) or auto")
     g.add_argument("--resume", action="store_true", help="continue from the latest checkpoint in --out")
-    g.add_argument("--init-from", default=None, metavar="DIR",
+    g.add_argument("--init-from", type=F.policy_dir, default=None, metavar="DIR",
                    help="start from a trained run or exported policy DIR (its model.zip "
                         "weights and vecnormalize.pkl statistics; same mode and network), "
                         "e.g. fine-tune a plain policy under --preset realistic")
     g.add_argument("--freeze-obs-norm", action="store_true",
                    help="with --init-from: keep its observation normalisation statistics "
                         "fixed while fine-tuning (the return statistics still adapt)")
-    g.add_argument("--max-minutes", type=float, default=0.0,
-                   help="cap the training wall time (minutes; default 0: no cap): the learning "
-                        "rate anneals over the cap too, and the best-validated model is kept; "
-                        "the final evaluation still runs")
-    g.add_argument("--torch-threads", type=int, default=1,
-                   help="torch threads (default 1: measured faster than 2 on the shared 2-core box)")
+    _number(g, "train", "--max-minutes", 0.0,
+            text="cap the training wall time (default 0: no cap): the learning rate anneals "
+                 "over the cap too, and the best-validated model is kept; the final "
+                 "evaluation still runs")
+    _number(g, "train", "--torch-threads", 1,
+            text="torch threads (default 1: measured faster than 2 on the shared 2-core box)")
     g.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     g.add_argument("--no-gif", action="store_true")
     g = ap.add_argument_group("environment")
-    g.add_argument("--config", default=None, help="JSON of EnvConfig fields (or a run's config.json)")
-    g.add_argument("--control-hz", type=float, default=None,
-                   help="actions per second (default 25), keeping the physics step (5 ms, "
-                        "or --config's): the substeps become 1 / (hz x step), e.g. 2 at "
-                        "100 Hz; a rate that does not divide the physics rate needs --set "
-                        "substeps=K too")
-    g.add_argument("--episode-seconds", type=float, default=None)
-    g.add_argument("--perturb-scale", type=float, default=1.0,
-                   help="scale of the TRAINING reset perturbations (evaluation always uses the "
-                        "config's own); with --curriculum it is the starting scale")
-    g.add_argument("--curriculum", type=float, default=0.0,
-                   help="ramp the perturbation scale linearly to 1 over this fraction of training")
+    g.add_argument("--config", type=F.config_file, default=None,
+                   help="JSON of EnvConfig fields (or a run's config.json)")
+    _number(g, "train", "--control-hz",
+            text="actions per second (default 25), keeping the physics step (5 ms, "
+                 "or --config's): the substeps become 1 / (hz x step), e.g. 2 at "
+                 "100 Hz; a rate that does not divide the physics rate needs --set "
+                 "substeps=K too")
+    _number(g, "train", "--episode-seconds")
+    _number(g, "train", "--perturb-scale", 1.0,
+            text="scale of the TRAINING reset perturbations (evaluation always uses the "
+                 "config's own); with --curriculum it is the starting scale")
+    _number(g, "train", "--curriculum", 0.0,
+            text="ramp the perturbation scale linearly to 1 over this fraction of training")
     g.add_argument("--preset", default=None,
                    help="realism preset for training and evaluation, e.g. realistic "
                         "(slung_env.config.REALISM_PRESETS; docs/realism.md)")
@@ -95,26 +108,37 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--set", action="append", metavar="FIELD=VALUE",
                    help="any EnvConfig field, e.g. --set w_position=4 (repeatable; JSON values)")
     g = ap.add_argument_group("PPO (defaults: agents/training/hyperparams.json)")
-    for name, typ in (("n-steps", int), ("batch-size", int), ("n-epochs", int),
-                      ("learning-rate", float), ("gamma", float), ("gae-lambda", float),
-                      ("clip-range", float), ("ent-coef", float), ("log-std-init", float)):
-        g.add_argument(f"--{name}", type=typ, default=None)
+    for flag in ("--n-steps", "--batch-size", "--n-epochs", "--learning-rate", "--gamma",
+                 "--gae-lambda", "--clip-range", "--ent-coef", "--log-std-init"):
+        _number(g, "train", flag)
     g.add_argument("--lr-schedule", choices=("linear", "constant"), default=None)
-    g.add_argument("--net", default=None, help="hidden sizes, e.g. 128,128")
+    g.add_argument("--net", type=F.net_arch, default=None, help="hidden sizes, e.g. 128,128")
     g.add_argument("--norm-reward", dest="norm_reward", action="store_true", default=None)
     g.add_argument("--no-norm-reward", dest="norm_reward", action="store_false")
     g = ap.add_argument_group("evaluation")
-    g.add_argument("--eval-freq", type=int, default=None,
-                   help="validation every this many timesteps (default total / 10)")
-    g.add_argument("--eval-episodes", type=int, default=50, help="validation episodes (default 50)")
-    g.add_argument("--final-episodes", type=int, default=100, help="final evaluation episodes")
-    g.add_argument("--checkpoint-freq", type=int, default=None,
-                   help="timesteps between crash-safe checkpoints (default total / 10; see "
-                        "agents/training/checkpoints.py)")
+    _number(g, "train", "--eval-freq",
+            text="validation every this many timesteps (default total / 10)")
+    _number(g, "train", "--eval-episodes", 50, text="validation episodes (default 50)")
+    _number(g, "train", "--final-episodes", 100, text="final evaluation episodes (default 100)")
+    _number(g, "train", "--checkpoint-freq",
+            text="timesteps between crash-safe checkpoints (default total / 10; see "
+                 "agents/training/checkpoints.py)")
     from slung_env.integrations.rllib import add_arguments
 
     add_arguments(ap)
+    _checked_from_table(ap, "rllib")
     return ap
+
+
+def _checked_from_table(ap: argparse.ArgumentParser, group: str) -> None:
+    """Give the flags another module added (``group``'s of ``flags.NUMBERS``) the table's
+    checker as ``type`` and its range in the help."""
+    table = F.NUMBERS[group]
+    for action in ap._actions:
+        flag = next((o for o in action.option_strings if o in table), None)
+        if flag is not None:
+            action.type = table[flag]
+            action.help = F.help_text(group, flag, action.help)
 
 
 def _eval_parser() -> argparse.ArgumentParser:
@@ -125,9 +149,11 @@ def _eval_parser() -> argparse.ArgumentParser:
                                              "registered baseline (agents/registry.py), on "
                                              "seeded perturbed hovers.")
     ap.add_argument("dir", help="run directory (model.zip, vecnormalize.pkl, config.json)")
-    ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--seed", type=int, default=EVAL_SEED, help=f"first seed (default {EVAL_SEED})")
-    ap.add_argument("--json", default=None, help="where to write the results (default DIR/eval.json)")
+    _number(ap, "eval", "--episodes", 100, text="default 100")
+    _number(ap, "eval", "--seed", EVAL_SEED, text=f"first seed (default {EVAL_SEED})")
+    ap.add_argument("--json", type=F.json_path, default=None,
+                    help="where to write the results (default DIR/eval.json); an existing "
+                         "file is replaced only if it is an earlier .json result")
     ap.add_argument("--gif", action="store_true", help="also write DIR/episode.gif")
     ap.add_argument("--no-baselines", action="store_true")
     ap.add_argument("--task", default=None,
@@ -146,16 +172,24 @@ def _export_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def _check_train(ap: argparse.ArgumentParser, args) -> None:
+    """The checks between flags (each flag's own range is its ``type=``): refused through
+    ``ap.error`` (exit status 2) before any work."""
+    if args.freeze_obs_norm and not args.init_from:
+        ap.error("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
+    if args.init_from and args.out and \
+            os.path.realpath(args.init_from) == os.path.realpath(args.out):
+        ap.error(f"--out {args.out} is --init-from's directory: training would replace the "
+                 "policy it starts from; give another --out")
+
+
 def main(argv=None) -> int:
     """``train.py [train flags]``, ``train.py eval DIR ...`` or ``train.py export SRC DST``;
-    returns the exit status."""
+    returns the exit status (a bad flag exits with argparse's status 2 and its message)."""
     configure_threads()
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "eval":
         a = _eval_parser().parse_args(argv[1:])
-        if a.episodes < 1:
-            print("--episodes must be >= 1", file=sys.stderr)
-            return 2
         import torch
 
         from .evaluate import run_eval
@@ -168,9 +202,13 @@ def main(argv=None) -> int:
         from .export import export_run
 
         return export_run(a.src, a.dst)
-    args = _train_parser().parse_args(argv)
+    ap = _train_parser()
+    args = ap.parse_args(argv)
     if args.mode is None:
         args.mode = DEFAULT_MODE["rllib" if args.backend == "rllib" else "sb3"]
+    if args.backend == "sb3" and args.out is None:
+        args.out = F.default_out(args.mode, args.n_quads)
+    _check_train(ap, args)
     if args.backend == "rllib":
         from slung_env.integrations import MissingExtraError
         from slung_env.integrations.rllib import main_from_args

@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import os
 
 import numpy as np
 
 from slung_env.config import EnvConfig
 
+from .files import atomic_write
 from .gate import GateError
 
 
@@ -105,13 +105,10 @@ def scaled_perturbations(config: EnvConfig, scale: float) -> EnvConfig:
 
 
 def write_json(path, obj) -> None:
-    """Write ``obj`` as indented JSON (numpy values allowed), atomically; make the folder."""
-    path = str(path)
-    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    tmp = path + ".tmp"
-    with open(tmp, "w") as fh:
-        json.dump(obj, fh, indent=2, default=_json_default)
-    os.replace(tmp, path)
+    """Write ``obj`` as indented JSON (numpy values allowed), atomically; make the folder.
+    A directory at ``path`` is refused (``IsADirectoryError``) before anything is written."""
+    text = json.dumps(obj, indent=2, default=_json_default)
+    atomic_write(str(path), lambda fh: fh.write(text.encode()))
 
 
 def _json_default(o):

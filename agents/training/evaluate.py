@@ -4,7 +4,6 @@ learning-curve plot and the episode GIF."""
 from __future__ import annotations
 
 import importlib
-import json
 import os
 import sys
 import time
@@ -61,36 +60,81 @@ def evaluate_all(ppo_policy, config: EnvConfig, episodes: int, seed: int,
     return results
 
 
+class EvalError(ValueError):
+    """``train.py eval`` is refused (the message names the file or flag); nothing ran."""
+
+
+def eval_config(directory: str, task: str | None = None,
+                preset: str | None = None) -> tuple[dict, EnvConfig]:
+    """(config.json record, the EnvConfig to evaluate on) of a run directory: its own
+    task and realism, or ``task`` / ``preset``. ``EvalError`` naming what is missing or
+    malformed (``agents.ppo.read_policy_meta``: model.zip, vecnormalize.pkl, config.json
+    and its ``mode``; here also its ``env`` record) or the flag that does not apply."""
+    from agents.ppo import PolicyDirError, read_policy_meta
+
+    try:
+        meta = read_policy_meta(directory)
+    except PolicyDirError as exc:
+        raise EvalError(str(exc)) from None
+    cfg_path = os.path.join(directory, "config.json")
+    try:
+        config = EnvConfig.from_dict(meta["env"])
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise EvalError(f"{cfg_path}: no valid 'env' record (EnvConfig.to_dict()): "
+                        f"{type(exc).__name__}: {exc}") from None
+    for flag, key, value in (("--task", "task", task), ("--preset", "preset", preset)):
+        current = config.task if key == "task" else config.realism.preset
+        if value is None or value == current:
+            continue
+        try:
+            config = config.replace(**{key: value}).check()
+        except (ValueError, KeyError, TypeError) as exc:
+            raise EvalError(f"{flag} {value}: {exc}") from None
+    return meta, config
+
+
+def _check_json(path: str) -> None:
+    """``EvalError`` unless ``--json`` may be written (``flags.json_path``)."""
+    import argparse
+
+    from .flags import json_path
+
+    try:
+        json_path(path)
+    except argparse.ArgumentTypeError as exc:
+        raise EvalError(f"--json: {exc}") from None
+
+
+def _load_checked(directory: str, config: EnvConfig):
+    """The directory's ``PPOPolicy``, refused (``EvalError``) unless its observation and
+    action sizes are those of ``config``'s task."""
+    from agents.ppo import PolicyDirError, PPOPolicy
+
+    try:
+        policy = PPOPolicy.load(directory)
+        policy.check_task(make_task(config, 1))
+    except (PolicyDirError, ValueError) as exc:
+        raise EvalError(str(exc)) from None
+    return policy
+
+
 def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_path=None,
              gif: bool = False, baselines: bool = True, task: str | None = None,
              preset: str | None = None) -> int:
     """Evaluate the run directory ``directory`` (on its own task, or on ``task``; with its own
     realism, or under the realism ``preset``, e.g. a policy trained without it); write the
     results (default ``directory/eval.json``) and optionally ``episode.gif``. Returns an
-    exit status."""
-    from agents.ppo import PPOPolicy
-
-    cfg_path = os.path.join(directory, "config.json")
-    if not os.path.exists(cfg_path) or not os.path.exists(os.path.join(directory, "model.zip")):
-        print(f"{directory}: not a run directory (needs config.json and model.zip)", file=sys.stderr)
+    exit status: 2, with the reason, where ``eval_config``, the policy's sizes or the
+    ``json_path`` refuse (checked before any episode runs)."""
+    try:
+        if json_path is not None:
+            _check_json(json_path)
+        meta, config = eval_config(directory, task, preset)
+        policy = _load_checked(directory, config)
+    except EvalError as exc:
+        print(f"train.py eval: error: {exc}", file=sys.stderr)
         return 2
-    with open(cfg_path) as fh:
-        meta = json.load(fh)
-    config = EnvConfig.from_dict(meta["env"])
-    if task is not None and task != config.task:
-        try:
-            config = config.replace(task=task).check()
-        except ValueError as exc:
-            print(f"--task {task}: {exc}", file=sys.stderr)
-            return 2
-    own_preset = config.realism.preset
-    if preset is not None and preset != own_preset:
-        try:
-            config = config.replace(preset=preset).check()
-        except ValueError as exc:
-            print(f"--preset {preset}: {exc}", file=sys.stderr)
-            return 2
-    policy = PPOPolicy.load(directory)
+    own_preset = EnvConfig.from_dict(meta["env"]).realism.preset
     results = evaluate_all(policy, config, episodes, seed, baselines=baselines)
     # the run's recorded eval.json holds the protocol's own evaluation only; any other gets
     # a file of its own (never silently replacing the published numbers)

@@ -19,6 +19,8 @@ from . import checkpoints
 from .callbacks import CheckpointSaver
 from .config_io import build_config, load_config_file, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
+from .files import atomic_copy
+from .flags import default_out
 from .gate import GateError, equilibrium_gate
 from .hyperparams import hyperparams
 
@@ -162,10 +164,9 @@ def train(args) -> int:
         hp["norm_reward"] = args.norm_reward
     args.total_timesteps = int(hp["total_timesteps"])
     args.num_envs = int(hp["num_envs"])
-    out = args.out or os.path.join("runs", f"{mode}_n{args.n_quads or 3}")
-    os.makedirs(out, exist_ok=True)
+    out = args.out or default_out(mode, args.n_quads)
 
-    # --- configuration and the equilibrium gate
+    # --- configuration and the equilibrium gate (before anything is written)
     try:
         if args.resume and not args.config and os.path.exists(os.path.join(out, "config.json")):
             args.config = os.path.join(out, "config.json")
@@ -180,6 +181,7 @@ def train(args) -> int:
     except GateError as exc:
         print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
         return 2
+    os.makedirs(out, exist_ok=True)
     # training-only change: smaller perturbations (curriculum). The reward is the env's own;
     # the evaluation config (config.json "env") keeps the protocol's perturbations.
     train_config = config
@@ -297,8 +299,8 @@ def train(args) -> int:
         and best["timesteps"] != int(model.num_timesteps)
     src = (os.path.join(out, "best", "model.zip"), os.path.join(out, "best", "vecnormalize.pkl")) \
         if use_best else (os.path.join(out, "last_model.zip"), os.path.join(out, "last_vecnormalize.pkl"))
-    shutil.copyfile(src[0], os.path.join(out, "model.zip"))
-    shutil.copyfile(src[1], os.path.join(out, "vecnormalize.pkl"))
+    atomic_copy(src[0], os.path.join(out, "model.zip"))
+    atomic_copy(src[1], os.path.join(out, "vecnormalize.pkl"))
     meta["selected"] = {"from": "best" if use_best else "last",
                         "timesteps": best["timesteps"] if use_best else int(model.num_timesteps),
                         "validation": best["key"] if use_best else history["evals"][-1]["success_rate"]}

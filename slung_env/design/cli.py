@@ -43,21 +43,40 @@ def _table_row(r: SizingResult, tilt: bool = False) -> str:
             f"{fmt(r.min_thrust, '10.2f')} {ok:>12}  {eo}")
 
 
+#: The optional header row of a ``--table`` CSV: its two cells start with these words.
+_TABLE_HEADER = ("thrust", "radius")
+
+
+def _is_header(rec: list[str]) -> bool:
+    """Whether ``rec`` names the two columns (``thrust...``, ``radius...``, any case)."""
+    return len(rec) == 2 and all(c.lower().startswith(w) for c, w in zip(rec, _TABLE_HEADER))
+
+
+def _csv_row(path: str, line: int, rec: list[str]) -> tuple[float, float, int]:
+    """(thrust, radius, line) of one CSV record: exactly two numbers, else ``ValueError``
+    naming ``path:line`` (their ranges are ``size_swarm``'s, checked per row)."""
+    try:
+        if len(rec) != 2:
+            raise ValueError
+        return float(rec[0]), float(rec[1]), line
+    except ValueError:
+        raise ValueError(f"{path}:{line}: expected two numbers 'thrust (N), radius (m)', got "
+                         f"{','.join(rec)!r}") from None
+
+
 def _read_table(path: str) -> list[tuple[float, float, int]]:
-    """(thrust, radius, line) rows of a CSV; '#' comments, blank lines and a header allowed."""
-    rows, header_seen = [], False
+    """(thrust, radius, line) rows of a CSV: two numbers a row; '#' comments, blank lines
+    and, before the first row, a header naming the columns (``thrust, radius``) allowed.
+    Any other row is refused (``ValueError``) with its line."""
+    rows = []
     with open(path, newline="") as fh:
         for line, rec in enumerate(csv.reader(fh), start=1):
             rec = [c.strip() for c in rec]
             if not any(rec) or rec[0].startswith("#"):
                 continue
-            try:
-                rows.append((float(rec[0]), float(rec[1]), line))
-            except (ValueError, IndexError):
-                if rows or header_seen or len(rec) < 2:
-                    raise ValueError(f"{path}:{line}: expected 'thrust (N), radius (m)', got "
-                                     f"{','.join(rec)!r}") from None
-                header_seen = True
+            if not rows and _is_header(rec):
+                continue
+            rows.append(_csv_row(path, line, rec))
     if not rows:
         raise ValueError(f"{path}: no (thrust, radius) rows")
     return rows
@@ -98,8 +117,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--plot", metavar="FILE",
                    help="save the layout figure (PNG) for the single --thrust/--radius case")
     p.add_argument("--table", metavar="CSV",
-                   help="CSV of 'thrust (N), radius (m)' rows (header, '#' lines allowed): "
-                        "print a paper-style table instead of a single case")
+                   help="CSV of 'thrust (N), radius (m)' rows, two numbers each ('#' "
+                        "lines and a first row 'thrust,radius' allowed): print a "
+                        "paper-style table instead of a single case")
     return p
 
 

@@ -159,6 +159,20 @@ class EngineOutOptions(TaskOptions):
                              f"(degrees), got {t!r}")
 
 
+def check_window_in_episode(config) -> None:
+    """``ValueError`` unless the failure window starts within the episode: the failure
+    happens at the control step ``round(t_f control_hz)``, and the last one an episode runs
+    is ``max_steps - 1``. (A window that ends after the episode is allowed: the episodes
+    whose draw falls after their end run without a failure.)"""
+    t0, t1 = config.options.failure_window
+    last = (config.max_steps - 1) / config.control_hz
+    if round(t0 * config.control_hz) > config.max_steps - 1:
+        raise ValueError(f"EnvConfig.failure_window ({t0:g}, {t1:g}) s starts after the "
+                         f"episode (episode_seconds {config.episode_seconds:g}: the last "
+                         f"control step starts at {last:g} s): no episode would see the "
+                         f"failure; give t_min <= {last:g} s")
+
+
 # ----------------------------------------------------------------------------- kernels
 @njit(**BORROW)
 def health_rows(lo, hi, args):
@@ -215,6 +229,7 @@ class EngineOutTask(HoverTask):
         if o.failure_quad is not None and o.failure_quad >= n:
             raise ValueError(f"EnvConfig.failure_quad must be None or a quad index in "
                              f"[0, {n - 1}], got {o.failure_quad!r}")
+        check_window_in_episode(config)
         hold = config.control_dt if config.realism.active else config.physics_dt
         c_max = MAX_DAMPING_PER_STEP / hold
         if o.failure_mode == "dead_weight" and o.dead_link_damping > c_max:

@@ -115,6 +115,49 @@ class TrackOptions(TaskOptions):
                              f"got {h!r}")
 
 
+# ----------------------------------------------------------------------------- flyability
+def peak_reference_accel(config) -> float:
+    """The largest reference acceleration (m/s^2) over an episode (and the reference
+    horizon after it): sampled at the control rate for the periodic references; for
+    ``random`` its bound ``reference_max_accel`` (every segment's peak is at most that)."""
+    o = config.options
+    if o.reference == "random":
+        return float(o.reference_max_accel)
+    span = config.episode_seconds + o.reference_spacing * o.reference_horizon
+    t = np.linspace(0.0, span, int(math.ceil(span * config.control_hz * 4)) + 2)
+    _, _, a, _, _ = periodic_reference(o.reference, t, o.reference_size, o.reference_speed,
+                                       o.reference_ramp, 0.0)
+    return float(np.max(np.linalg.norm(a, axis=-1)))
+
+
+def check_flyable(config) -> None:
+    """``ValueError`` where the reference asks for more than the system can give: a peak
+    horizontal acceleration a needs the total thrust ``W sqrt(1 + (a / g)^2)`` (W the total
+    weight, the sum of the hover thrusts) tilted ``atan(a / g)`` from vertical; both must
+    stay within the quads' capability ``n max_thrust`` and ``max_quad_tilt_deg``. A
+    necessary condition only (the swing of the links needs more)."""
+    a = peak_reference_accel(config)
+    g = float(config.system_params.g)
+    weight = float(np.sum(config.hover_thrusts))
+    need = weight * math.sqrt(1.0 + (a / g) ** 2)
+    have = config.n * float(config.thrust_limit)
+    tilt = math.degrees(math.atan2(a, g))
+    limit = float(config.termination.max_quad_tilt_deg)
+    o = config.options
+    what = (f"the {o.reference} reference (size {o.reference_size:g} m, speed "
+            f"{o.reference_speed:g} m/s) peaks at {a:.3g} m/s^2")
+    hint = ("lower reference_max_accel" if o.reference == "random"
+            else "lower reference_speed or raise reference_size")
+    if need > have:
+        raise ValueError(f"EnvConfig.reference cannot be flown: {what}, which needs a total "
+                         f"thrust of {need:.4g} N; the {config.n} quads give at most "
+                         f"{have:.4g} N (max_thrust): {hint}")
+    if tilt >= limit:
+        raise ValueError(f"EnvConfig.reference cannot be flown: {what}, which tilts the "
+                         f"thrust {tilt:.3g} deg from vertical, beyond max_quad_tilt_deg "
+                         f"{limit:g}")
+
+
 # ----------------------------------------------------------------------------- references
 def _smooth(t, T):
     """Quintic smoothstep ramp r(t) from 0 to 1 over [0, T] and its first two derivatives."""
@@ -315,6 +358,7 @@ class TrackTask(HoverTask):
         return out
 
     def __init__(self, config, num_envs: int = 1):
+        check_flyable(config)
         self._horizon = int(config.options.reference_horizon)
         super().__init__(config, num_envs)
         B, Kh = self.B, self._horizon
