@@ -25,10 +25,8 @@ CENTRAL = os.path.join(ROOT, "agents", "pretrained", "central_n3")
 
 
 def _refusal(capsys, argv) -> str:
-    """stderr of ``main(argv)``, which must exit with status 2 (argparse's refusal)."""
-    with pytest.raises(SystemExit) as exc:
-        main(argv)
-    assert exc.value.code == 2
+    """stderr of ``main(argv)``, which must return status 2 (argparse's refusal)."""
+    assert main(argv) == 2
     return capsys.readouterr().err
 
 
@@ -63,7 +61,7 @@ def run_dir(tmp_path):
     (["--control-hz", "0"], "argument --control-hz: must be a number > 0"),
     (["--n-epochs", "0"], "argument --n-epochs: must be an integer >= 1"),
     (["--num-envs", "0"], "argument --num-envs: must be an integer >= 1"),
-    (["--learning-rate", "nan"], "argument --learning-rate: must be a number in (0, 1]"),
+    (["--learning-rate", "nan"], "argument --learning-rate: must be a number in [0, 1]"),
     (["--net", "abc"], "argument --net: must be hidden layer sizes"),
     (["--net", "128,0"], "argument --net: must be hidden layer sizes"),
     (["--config", "/nonexistent/c.json"], "argument --config: no such file"),
@@ -257,10 +255,7 @@ def test_eval_of_an_incomplete_run_dir_is_refused_by_name(run_dir, capsys, edit,
 def test_eval_flag_refusals_come_before_the_evaluation(run_dir, capsys, argv, message):
     before = _digest(run_dir)
     argv = [a.format(d=run_dir) for a in argv]
-    with pytest.raises(SystemExit) as exc:
-        code = main(["eval", str(run_dir), "--no-baselines", *argv])
-        raise SystemExit(code)
-    assert exc.value.code == 2
+    assert main(["eval", str(run_dir), "--no-baselines", *argv]) == 2
     out = capsys.readouterr()
     assert message.format(d=run_dir) in out.err and "wrote" not in out.out
     assert _digest(run_dir) == before

@@ -185,7 +185,16 @@ def _check_train(ap: argparse.ArgumentParser, args) -> None:
 
 def main(argv=None) -> int:
     """``train.py [train flags]``, ``train.py eval DIR ...`` or ``train.py export SRC DST``;
-    returns the exit status (a bad flag exits with argparse's status 2 and its message)."""
+    returns the exit status: 2 with argparse's message for a refused flag (0 for
+    ``--help``), also when called in-process."""
+    try:
+        return _dispatch(argv)
+    except SystemExit as exc:           # argparse's refusal or --help
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+
+
+def _dispatch(argv=None) -> int:
+    """``main``'s work: parse, check, run the command."""
     configure_threads()
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "eval":

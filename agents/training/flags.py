@@ -104,7 +104,7 @@ NUMBERS = {
         "--n-steps": _int(1, "steps per sub-env and update"),
         "--batch-size": _int(2, "minibatch size; SB3 needs > 1"),
         "--n-epochs": _int(1, "passes per update"),
-        "--learning-rate": _float(0, "Adam step size", 1, low_open=True),
+        "--learning-rate": _float(0, "Adam step size; 0 keeps the weights", 1),
         "--gamma": _float(0, "discount factor", 1),
         "--gae-lambda": _float(0, "GAE lambda", 1),
         "--clip-range": _float(0, "PPO ratio clip", low_open=True),
