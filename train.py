@@ -18,6 +18,11 @@ Ship a run's policy (slim model.zip without optimizer, stats, config, eval)::
 
     python train.py export RUN_DIR agents/pretrained/<name>
 
+Every flag is checked against its documented range before any work starts
+(``agents/training/flags.py``, one table; ``--help`` shows the ranges): a bad value exits
+with status 2 and a message naming the flag. ``export`` never writes over its source,
+and ``eval`` refuses a run directory that lacks a file its policy needs.
+
 Before training, the constant-thrust hover equilibrium of the configured system is checked
 (``agents.constant_thrust.hover_check`` on the physics, and a ``ConstantThrustPolicy``
 rollout in a ``HoverTask`` from ``reset(perturb=False)``, which checks the action mapping

@@ -13,6 +13,8 @@ settings table is ``agents.training.hyperparams.hyperparams(mode)``.
 * ``run``          ``train(args)``;
 * ``evaluate``     ``evaluate_all`` (PPO + ``agents.registry`` baselines), ``run_eval``, plots, GIF;
 * ``export``       ``export_run``: ship a run's policy;
+* ``flags``        the table of the command line's flags (kind, range, meaning) and their checks;
+* ``files``        atomic writes (temporary file, then rename);
 * ``cli``          ``main(argv)``: the ``train.py`` command line.
 """
 

@@ -86,7 +86,7 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     g.add_argument("--no-gif", action="store_true")
     g = ap.add_argument_group("environment")
-    g.add_argument("--config", type=F.config_file, default=None,
+    g.add_argument("--config", default=None,
                    help="JSON of EnvConfig fields (or a run's config.json)")
     _number(g, "train", "--control-hz",
             text="actions per second (default 25), keeping the physics step (5 ms, "
@@ -175,6 +175,11 @@ def _export_parser() -> argparse.ArgumentParser:
 def _check_train(ap: argparse.ArgumentParser, args) -> None:
     """The checks between flags (each flag's own range is its ``type=``): refused through
     ``ap.error`` (exit status 2) before any work."""
+    if args.config and args.backend == "sb3":   # (rllib refuses --config: see main)
+        try:
+            F.config_file(args.config)
+        except argparse.ArgumentTypeError as exc:
+            ap.error(f"argument --config: {exc}")
     if args.freeze_obs_norm and not args.init_from:
         ap.error("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
     if args.init_from and args.out and \

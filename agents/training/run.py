@@ -101,6 +101,16 @@ def _check_same_timing(directory: str, config) -> None:
             f"--set substeps={int(sub)} to train at its rate")
 
 
+def _check_rollout(hp: dict, sub_envs: int) -> None:
+    """``GateError`` unless a rollout holds at least 2 samples (``n_steps`` x the SB3
+    sub-envs ``sub_envs``): PPO needs more than one to normalise its advantages."""
+    samples = int(hp["n_steps"]) * int(sub_envs)
+    if samples < 2:
+        raise GateError(f"a rollout of --n-steps {hp['n_steps']} x {sub_envs} sub-env(s) holds "
+                        f"{samples} sample; PPO needs at least 2 (raise --n-steps or "
+                        "--num-envs)")
+
+
 def warm_start(model, venv, directory: str, config=None) -> None:
     """Load the policy weights (``model.zip``: networks, log-std; the optimizer state where
     the file has it, else the optimizer starts fresh) and the
@@ -175,6 +185,7 @@ def train(args) -> int:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
         if getattr(args, "freeze_obs_norm", False) and not getattr(args, "init_from", None):
             raise GateError("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
+        _check_rollout(hp, args.num_envs * (1 if mode == "central" else config.n))
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
         drift = equilibrium_gate(config)
