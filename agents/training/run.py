@@ -19,6 +19,8 @@ from . import checkpoints
 from .callbacks import CheckpointSaver
 from .config_io import build_config, load_config_file, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
+from .files import atomic_copy
+from .flags import default_out
 from .gate import GateError, equilibrium_gate
 from .hyperparams import hyperparams
 
@@ -99,6 +101,16 @@ def _check_same_timing(directory: str, config) -> None:
             f"--set substeps={int(sub)} to train at its rate")
 
 
+def _check_rollout(hp: dict, sub_envs: int) -> None:
+    """``GateError`` unless a rollout holds at least 2 samples (``n_steps`` x the SB3
+    sub-envs ``sub_envs``): PPO needs more than one to normalise its advantages."""
+    samples = int(hp["n_steps"]) * int(sub_envs)
+    if samples < 2:
+        raise GateError(f"a rollout of --n-steps {hp['n_steps']} x {sub_envs} sub-env(s) holds "
+                        f"{samples} sample; PPO needs at least 2 (raise --n-steps or "
+                        "--num-envs)")
+
+
 def warm_start(model, venv, directory: str, config=None) -> None:
     """Load the policy weights (``model.zip``: networks, log-std; the optimizer state where
     the file has it, else the optimizer starts fresh) and the
@@ -162,10 +174,9 @@ def train(args) -> int:
         hp["norm_reward"] = args.norm_reward
     args.total_timesteps = int(hp["total_timesteps"])
     args.num_envs = int(hp["num_envs"])
-    out = args.out or os.path.join("runs", f"{mode}_n{args.n_quads or 3}")
-    os.makedirs(out, exist_ok=True)
+    out = args.out or default_out(mode, args.n_quads)
 
-    # --- configuration and the equilibrium gate
+    # --- configuration and the equilibrium gate (before anything is written)
     try:
         if args.resume and not args.config and os.path.exists(os.path.join(out, "config.json")):
             args.config = os.path.join(out, "config.json")
@@ -174,12 +185,14 @@ def train(args) -> int:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
         if getattr(args, "freeze_obs_norm", False) and not getattr(args, "init_from", None):
             raise GateError("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
+        _check_rollout(hp, args.num_envs * (1 if mode == "central" else config.n))
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
         drift = equilibrium_gate(config)
     except GateError as exc:
         print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
         return 2
+    os.makedirs(out, exist_ok=True)
     # training-only change: smaller perturbations (curriculum). The reward is the env's own;
     # the evaluation config (config.json "env") keeps the protocol's perturbations.
     train_config = config
@@ -297,8 +310,8 @@ def train(args) -> int:
         and best["timesteps"] != int(model.num_timesteps)
     src = (os.path.join(out, "best", "model.zip"), os.path.join(out, "best", "vecnormalize.pkl")) \
         if use_best else (os.path.join(out, "last_model.zip"), os.path.join(out, "last_vecnormalize.pkl"))
-    shutil.copyfile(src[0], os.path.join(out, "model.zip"))
-    shutil.copyfile(src[1], os.path.join(out, "vecnormalize.pkl"))
+    atomic_copy(src[0], os.path.join(out, "model.zip"))
+    atomic_copy(src[1], os.path.join(out, "vecnormalize.pkl"))
     meta["selected"] = {"from": "best" if use_best else "last",
                         "timesteps": best["timesteps"] if use_best else int(model.num_timesteps),
                         "validation": best["key"] if use_best else history["evals"][-1]["success_rate"]}

@@ -81,6 +81,7 @@ from ..config import EnvConfig, RewardConfig, TaskOptions
 from ..physics.dynamics import (PARALLEL_MIN_BATCH, SlungState, cable_states, hover_state,
                                 hover_tensions, packed_params)
 from ..physics.jit import BORROW, JIT, cache_root, package_digest
+from ..seeding import generators
 from ..threads import run_ranges
 
 #: The reasons every task has: running, and a state that is no longer finite.
@@ -606,10 +607,6 @@ class Task:
         terminal is drawn again from the same stream) or the hover at the target. Limits,
         releases and the wrench return to nominal; the last action is the zero action."""
         idx = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.int64).ravel()
-        if seeds is not None:
-            for b, sd in zip(idx, seeds):
-                if sd is not None:
-                    self.rngs[b] = np.random.default_rng(sd)
         if state is not None:
             if (not isinstance(state, SlungState) or state.batched or state.n != self.n
                     or state.link_model != self.params.link_model):
@@ -617,6 +614,10 @@ class Task:
                                  f"n={self.n} and link_model={self.params.link_model!r}")
             if not np.all(np.isfinite(state.data)):
                 raise ValueError("options['state'] must be finite")
+        if seeds is not None:           # every seed checked before any stream changes
+            for b, rng in zip(idx, generators(seeds, len(idx))):
+                if rng is not None:
+                    self.rngs[b] = rng
         if self.thrust_cap is not None:
             self.thrust_cap[idx] = np.broadcast_to(self.f_max, (self.B, self.n))[idx]
         if self.moment_cap is not None:
