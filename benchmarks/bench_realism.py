@@ -43,12 +43,13 @@ def loop(task, steps: int) -> float:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--B", type=int, default=4096)
     ap.add_argument("--steps", type=int, default=100)
     ap.add_argument("--rounds", type=int, default=5)
     ap.add_argument("--modes", default="normalized,ctbr")
-    ap.add_argument("--json")
+    ap.add_argument("--json", default=os.path.join(results, "realism_cost_latest.json"))
     args = ap.parse_args(argv)
     variants = {}
     for mode in args.modes.split(","):

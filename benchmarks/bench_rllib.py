@@ -45,11 +45,12 @@ def measure(address, runners, iterations, fragment):
 
 
 def main() -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--address", default="auto")
     ap.add_argument("--iterations", type=int, default=5)
     ap.add_argument("--fragment", type=int, default=1000, help="env steps per runner per iteration")
-    ap.add_argument("--json", default="docs/bench_rllib_latest.json")
+    ap.add_argument("--json", default=os.path.join(results, "bench_rllib_latest.json"))
     a = ap.parse_args()
     import sys
 

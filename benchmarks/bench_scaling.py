@@ -1,7 +1,7 @@
 """Cost per step against the number of quads, n = 2..16 (issue 16's scaling figure).
 
     python benchmarks/bench_scaling.py [--ns 2-16] [--rounds 7] [--fig docs/scaling.png]
-                                       [--out docs/bench_scaling_latest.txt]
+                                       [--out benchmarks/results/bench_scaling_latest.txt]
 
 Protocol, per n: the default config at the speed protocol's timing (``benchmarks/protocol.py``:
 paper payload, default quads, 100 Hz control, 2 RK4 substeps of 5 ms), with the links tilted by the extended sizing's least tilt for 0.375 m
@@ -103,11 +103,13 @@ def setup(n: int) -> tuple[float, dict]:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ns", type=_ns, default=list(range(2, 17)))
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--fig", default=None, help="write the figure (PNG) here")
-    ap.add_argument("--out", default=None, help="also write the report here")
+    ap.add_argument("--out", default=os.path.join(results, "bench_scaling_latest.txt"),
+                    help="also write the report here")
     a = ap.parse_args(argv)
     info = machine_info()
     head = [f"bench_scaling: cost per step against n ({a.rounds} interleaved rounds, best "

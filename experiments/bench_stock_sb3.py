@@ -15,7 +15,7 @@ training seeds), deterministic actions, the training ``VecNormalize`` statistics
 Wall time is training time only (the evaluations are excluded).
 
     python experiments/bench_stock_sb3.py --algo ppo --env gym --seeds 0 1 2 \\
-        --steps 1000000 --json docs/stock_sb3_ppo_gym.json --plot docs/stock_sb3.png
+        --steps 1000000 --json experiments/results/stock_sb3_ppo_gym.json --plot docs/stock_sb3.png
 
 The acceptance check of issue 13: PPO on ``gym``, 16 envs, median success of seeds 0, 1, 2
 at 1M steps >= 90 %.
@@ -148,6 +148,7 @@ def plot(results: list, path: str) -> None:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--algo", choices=("ppo", "sac"), default="ppo")
     ap.add_argument("--env", choices=("gym", "shared"), default="gym")
@@ -166,7 +167,8 @@ def main(argv=None) -> int:
                     help="gym only: train on the action box [-K, K], mapped linearly onto "
                          "the env's [-1, 1] (a smaller initial exploration std for stock "
                          "PPO; the issue's check uses 1)")
-    ap.add_argument("--json", default=None, help="append the results to this JSON file")
+    ap.add_argument("--json", default=os.path.join(results, "stock_sb3_ppo_gym.json"),
+                    help="append the results to this JSON file")
     ap.add_argument("--plot", default=None, help="figure of every run in the JSON file")
     a = ap.parse_args(argv)
     if a.steps < 1 or a.eval_every < 1 or a.systems < 1:

@@ -9,11 +9,11 @@ benchmark must own the machine):
   first reached 95 %, throughput. The acceptance check of issue 13 is M = 1 on seeds 0, 1.
 * ``sweep``: variants of the PPO settings (``VARIANTS``, each a list of ``train.py``
   flags over the defaults), no time cap: steps/s against the samples to 95 % validation
-  success, the trade-off curve in ``docs/``.
+  success, the trade-off curve.
 
     python experiments/bench_time_to_policy.py check --minutes 1 --seeds 0 1 \\
-        --json docs/time_to_policy_latest.json
-    python experiments/bench_time_to_policy.py sweep --json docs/time_to_policy_sweep.json \\
+        --json experiments/results/time_to_policy_latest.json
+    python experiments/bench_time_to_policy.py sweep --json experiments/results/time_to_policy_sweep.json \\
         --plot docs/time_to_policy.png
 """
 
@@ -101,13 +101,14 @@ def plot(rows: list, path: str) -> None:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("part", choices=("check", "sweep"))
     ap.add_argument("--minutes", type=float, default=1.0, help="check: --max-minutes")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1])
     ap.add_argument("--variants", nargs="+", default=list(VARIANTS),
                     help=f"sweep: which of {list(VARIANTS)}")
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", default=os.path.join(results, "time_to_policy_latest.json"))
     ap.add_argument("--plot", default=None)
     a = ap.parse_args(argv)
     unknown = [v for v in a.variants if v not in VARIANTS]

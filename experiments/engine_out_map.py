@@ -16,9 +16,10 @@ certifies was reached). "no term" is the weaker rate of episodes without any ter
 "max tilt" the largest payload tilt in the last 2 s of the episodes that held the position
 (no termination, within 0.3 m), tilt aside.
 
-    PYTHONPATH=. python experiments/engine_out_map.py [--episodes 10] [--out docs]
+    PYTHONPATH=. python experiments/engine_out_map.py [--episodes 10] \
+        [--out experiments/results/engine_out_map]
 
-writes ``docs/engine_out.md`` (the table) and ``docs/engine_out_map.png`` (the heat map).
+writes ``engine_out.md`` (the table) and ``engine_out_map.png`` (the heat map) there.
 """
 
 from __future__ import annotations
@@ -190,9 +191,10 @@ def figure(rows: list, path: str) -> None:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "..", "docs"))
+    ap.add_argument("--out", default=os.path.join(results, "engine_out_map"))
     ap.add_argument("--n", type=int, nargs="*", default=list(NS))
     ap.add_argument("--control-hz", type=float, default=None,
                     help="the cells' control rate (a divisor of 200 Hz: 5 ms physics steps); "
@@ -337,8 +339,8 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "",
         *([] if TIMING else [
             "The same map with the controller at 100 Hz (2 substeps of the same 5 ms; "
-            "`--control-hz 100 --out docs/engine_out_100hz`): "
-            "[engine_out_100hz/engine_out.md](engine_out_100hz/engine_out.md).", ""]),
+            "`--control-hz 100 --out experiments/results/engine_out_map_100hz`): "
+            "[../engine_out_map_100hz/engine_out.md](../engine_out_map_100hz/engine_out.md).", ""]),
         "## The cells that need a word",
         "",
     ]

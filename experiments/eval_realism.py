@@ -28,11 +28,12 @@ from slung_env.evaluation import EVAL_SEED, evaluate  # noqa: E402
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--modes", default="normalized,ctbr,physical,rotor_thrusts")
     ap.add_argument("--seeds", type=int, nargs="+", default=[EVAL_SEED])
     ap.add_argument("--episodes", type=int, default=100)
-    ap.add_argument("--json")
+    ap.add_argument("--json", default=os.path.join(results, "realism_geometric_latest.json"))
     args = ap.parse_args(argv)
     rows = []
     for seed in args.seeds:

@@ -102,12 +102,14 @@ def worked_example(episodes: int) -> str:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--episodes", type=int, default=50)
     ap.add_argument("--ns", type=_ns, default=list(range(2, 17)), help="e.g. 2-16 or 8,10,12")
     ap.add_argument("--d-safe", type=float, default=D_SAFE,
                     help="quad spacing (m) the tilt is sized for; default %(default)s")
-    ap.add_argument("--out", help="also write the report here")
+    ap.add_argument("--out", default=os.path.join(results, "tilted_eval_latest.txt"),
+                    help="also write the report here")
     ap.add_argument("--worked-example", action="store_true",
                     help="evaluate the README's small-payload example instead")
     a = ap.parse_args(argv)

@@ -63,9 +63,10 @@ def row(hz: float, gains: dict) -> dict:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--rates", type=float, nargs="+", default=[20.0, 25.0, 40.0, 50.0, 100.0])
-    ap.add_argument("--json", default=None)
+    ap.add_argument("--json", default=os.path.join(results, "geometric_rates.json"))
     a = ap.parse_args(argv)
     for hz in a.rates:
         if not (hz > 0 and (200 / hz).is_integer()):

@@ -64,13 +64,14 @@ def variants(base: EnvConfig) -> dict:
 
 
 def main(argv=None) -> int:
+    results = os.path.join(os.path.dirname(os.path.abspath(__file__)), "results")
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     who = ap.add_mutually_exclusive_group(required=True)
     who.add_argument("--run", help="a train.py run directory or exported policy")
     who.add_argument("--geometric", action="store_true")
     ap.add_argument("--episodes", type=int, default=100)
     ap.add_argument("--seed", type=int, default=EVAL_SEED)
-    ap.add_argument("--json")
+    ap.add_argument("--json", default=os.path.join(results, "realism_ablation_latest.json"))
     args = ap.parse_args(argv)
     if args.run:
         from agents.ppo import PPOPolicy
