@@ -1,0 +1,329 @@
+"""The docs' tables of observations, actions, rewards, terminations and options, generated
+from the code's own tables so they cannot drift from it.
+
+Sources: ``slung_env.fields`` (the array layouts and, for the observation, the comments
+beside ``OBS_FIELDS``), each task class (``observation_structure``,
+``global_state_structure``, ``REWARD_TERMS``, ``REASONS``, ``Reward``, ``Options``), the
+hover module's reward table (its docstring; the build fails if its terms and
+``REWARD_TERMS`` disagree) and the action maps (``bounds()`` at the default config).
+
+Used two ways:
+
+* as an MkDocs hook (``hooks:`` in ``mkdocs.yml``): a page line ``<!-- gen:KIND TASK -->``
+  is replaced by the table, KIND one of ``obs``, ``global``, ``actions``, ``reward``,
+  ``reasons``, ``options``, ``dims``, ``reset``, ``termination``, ``failure_modes``; ``<!-- gen:record PATH -->`` includes a run record
+  (a Markdown report under ``experiments/results/``) with its headings demoted;
+* from the command line, ``python docs/gen_tables.py hover`` prints a task's tables.
+
+Importing a task module is cheap: numba compiles lazily, and nothing here runs a kernel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import os
+import re
+import sys
+import tokenize
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+if ROOT not in sys.path:
+    sys.path.insert(0, ROOT)
+
+N_EXAMPLE = 3  # the layouts are shown for n = 3 quads, with the length formulas for any n
+
+# Words for the names that have no comment in slung_env/fields.py (the task extras and
+# the global state's per-quad block). A name missing here gets an empty description.
+NOTES = {
+    "relative_position": "other quad's position relative to own, `R0^T (x_j - x_i)`, m",
+    "relative_velocity": "other quad's velocity relative to own, `R0^T (v_j - v_i)`, m/s",
+    "reference.yaw": "current yaw reference `psi(t)`, rad",
+    "reference[k].position": "future reference point `x_ref(t + k dt_ref) - x0`, inertial, m",
+    "reference[k].yaw": "future yaw reference `psi(t + k dt_ref)`, rad",
+    "own_health": "own health flag (1 healthy, 0 failed)",
+    "others[k].health": "health flag of the k-th other quad",
+    "health": "health flag per quad (1 healthy, 0 failed)",
+    "reference": "the reference block, as in the observation",
+    "quad[i].link": "link direction `q_i`, inertial",
+    "quad[i].link_rate": "link angular velocity `omega_i`, inertial, rad/s",
+    "quad[i].attitude": "attitude `R_i`, row-major",
+    "quad[i].rate": "body rate `Omega_i`, quad body frame, rad/s",
+    "quad[i].last_action": "last action, normalized",
+}
+
+
+def _task(name):
+    from slung_env.tasks import task_class
+
+    return task_class(name)
+
+
+def field_comments() -> dict:
+    """``name -> comment`` for the entries of ``fields.OBS_FIELDS`` (read from the source)."""
+    import slung_env.fields as F
+
+    out, current = {}, None
+    with open(F.__file__) as fh:
+        src = fh.read()
+    toks = list(tokenize.generate_tokens(io.StringIO(src).readline))
+    for tok in toks:
+        if tok.type == tokenize.NAME and tok.string == "OBS_FIELDS" and tok.start[1] == 0:
+            current = {}
+        elif current is not None and tok.type == tokenize.STRING:
+            key = tok.string.strip("\"'")
+        elif current is not None and tok.type == tokenize.COMMENT:
+            current[key] = tok.string.lstrip("# ").strip()
+        elif current is not None and tok.type == tokenize.OP and tok.string == "}":
+            out = current
+            break
+    return out
+
+
+def _generic(name: str) -> str:
+    return re.sub(r"\[\d+\]", lambda m: "[k]" if not name.startswith("quad") else "[i]", name)
+
+
+def _leaves(structure: dict) -> list:
+    """Entries that are not a union of others (``others``, ``reference``, ``health``)."""
+    items = [(k, s.start, s.stop) for k, s in structure.items()]
+    out = []
+    for k, a, b in items:
+        inner = [j for j, c, d in items if j != k and a <= c and d <= b and (c, d) != (a, b)]
+        if not inner:
+            out.append((k, a, b))
+    return sorted(out, key=lambda r: r[1])
+
+
+def _md(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _describe(name: str, comments: dict) -> str:
+    g = _generic(name)
+    base = g.split(".", 1)[1] if g.startswith("others[k].") and g != "others[k].health" else g
+    text = comments.get(base) or NOTES.get(g) or NOTES.get(base, "")
+    return text
+
+
+def obs_table(task: str, n: int = N_EXAMPLE) -> str:
+    C = _task(task)
+    comments = field_comments()
+    rows = [(f"`{k}`", f"{a}:{b}", b - a, _describe(k, comments))
+            for k, a, b in _leaves(C.observation_structure(n))]
+    return _md(["name", f"index (n = {n})", "size", "quantity"], rows)
+
+
+def global_table(task: str, n: int = N_EXAMPLE) -> str:
+    C = _task(task)
+    comments = field_comments()
+    rows = []
+    for k, a, b in _leaves(C.global_state_structure(n)):
+        if k.startswith("quad[") and not k.startswith("quad[0]"):
+            continue
+        desc = _describe(k, comments) if not k.startswith("quad[") else \
+            NOTES.get(_generic(k), "") + " (then quad 1, 2, ...)"
+        rows.append((f"`{_generic(k) if k.startswith('quad[') else k}`", f"{a}:{b}", b - a,
+                     desc))
+    return _md(["name", f"index (n = {n})", "size", "quantity"], rows)
+
+
+def dims(task: str) -> str:
+    C = _task(task)
+    rows = [(n, C.observation_dim(n), C.global_state_dim(n)) for n in (2, 3, 4, 6, 8)]
+    return _md(["n", "observation (per quad)", "global state"], rows)
+
+
+def rst_table(doc: str, first: str) -> list:
+    """Rows of the RST simple table in ``doc`` whose header's first cell is ``first``: a
+    list of lists of cell texts (continuation lines joined)."""
+    lines = doc.splitlines()
+    for i, line in enumerate(lines):
+        cells = line.split()
+        if cells and cells[0] == first and i > 0 and set(lines[i - 1].strip()) <= {"=", " "} \
+                and lines[i - 1].strip():
+            rule = lines[i - 1]
+            break
+    else:
+        raise ValueError(f"no RST table headed {first!r}")
+    spans = [(m.start(), m.end()) for m in re.finditer(r"=+", rule)]
+    spans[-1] = (spans[-1][0], 10_000)
+    rows, j = [], i + 2
+    while j < len(lines) and not lines[j].strip().startswith("="):
+        line = lines[j]
+        cells = [line[a:b].strip() for a, b in spans]
+        cut = spans[1][0]
+        if len(line) > cut and line[cut - 1] != " " and line[:cut].strip():  # a wide first cell
+            first, rest = line.strip().split(None, 1)
+            last = line[spans[-1][0]:].strip() if len(spans) > 2 else ""
+            middle = rest[: len(rest) - len(last)] if last and rest.endswith(last) else rest
+            cells = [first, middle.strip()] + [""] * (len(spans) - 3) + ([last] if last else [])
+            cells = cells[: len(spans)] + [""] * (len(spans) - len(cells))
+        if cells[0]:
+            rows.append(cells)
+        elif rows:
+            rows[-1] = [f"{x} {y}".strip() for x, y in zip(rows[-1], cells)]
+        j += 1
+    return rows
+
+
+def _rst_inline(text: str) -> str:
+    return text.replace("``", "`")
+
+
+def reward_table(task: str) -> str:
+    import slung_env.tasks.hover as H
+
+    C = _task(task)
+    doc = {r[0]: r[1] for r in rst_table(H.__doc__, "term")}
+    if set(doc) != set(C.REWARD_TERMS):
+        raise ValueError(f"slung_env.tasks.hover's reward table lists {sorted(doc)}, "
+                         f"REWARD_TERMS of {task!r} are {sorted(C.REWARD_TERMS)}")
+    defaults = {f.name: f.default for f in dataclasses.fields(C.Reward)}
+    rows = []
+    for i, term in enumerate(C.REWARD_TERMS):
+        w = f"`w_{term}` = {defaults[f'w_{term}']:g}" if f"w_{term}" in defaults else "-"
+        rows.append((i, f"`{term}`", _rst_inline(doc[term]), w))
+    return _md(["column", "term", "cost (hover; the task's variant in the text)",
+                "weight (default)"], rows)
+
+
+def reasons_table(task: str) -> str:
+    C = _task(task)
+    rows = [(i, f"`{r}`") for i, r in enumerate(C.REASONS) if r]
+    rows.append(("-", "`time_limit` (truncation, not termination)"))
+    return _md(["code", "`info[\"reason\"]`"], rows)
+
+
+def options_table(task: str) -> str:
+    C = _task(task)
+    rows = []
+    for f in dataclasses.fields(C.Options):
+        d = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+        rows.append((f"`{f.name}`", f"`{d!r}`"))
+    return _md(["option (flat keyword)", "default"], rows)
+
+
+def actions_table(task: str | None = None) -> str:
+    import slung_env.actions as A
+    from slung_env.config import EnvConfig
+
+    doc = {r[0].strip("`"): r[1] for r in rst_table(A.__doc__, "name")}
+    cfg = EnvConfig()
+    rows = []
+    for name in A.action_map_names():
+        lo, hi = A.action_map_class(name)(cfg).bounds()
+        box = ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(lo, hi))
+        rows.append((f"`{name}`", _rst_inline(doc.get(name, "")), box))
+    return _md(["`action_mode`", "action of one quad", "bounds per component (default "
+                "config: n = 3, the paper's quads)"], rows)
+
+
+def _config_table(cls) -> str:
+    rows = [(f"`{f.name}`", f"`{f.default!r}`") for f in dataclasses.fields(cls)]
+    return _md(["setting (flat keyword)", "default"], rows)
+
+
+def reset_table(task: str | None = None) -> str:
+    from slung_env.config import ResetConfig
+
+    return _config_table(ResetConfig)
+
+
+def termination_table(task: str | None = None) -> str:
+    from slung_env.config import TerminationConfig
+
+    return _config_table(TerminationConfig)
+
+
+def failure_modes(task: str | None = None) -> str:
+    import slung_env.tasks.engine_out as E
+
+    rows = [(f"`{r[0].strip('`')}`", _rst_inline(r[1]))
+            for r in rst_table(E.__doc__, "``failure_mode``")]
+    return _md(["`failure_mode`", "what happens to the failed quad k"], rows)
+
+
+KINDS = {"obs": obs_table, "global": global_table, "reward": reward_table,
+         "reasons": reasons_table, "options": options_table, "actions": actions_table,
+         "dims": dims, "reset": reset_table, "termination": termination_table,
+         "failure_modes": failure_modes}
+
+
+def include_record(path: str, page_uri: str = "index.md") -> str:
+    """A Markdown run record, its title dropped and its other headings demoted by one
+    level. Its figures (served under ``results/`` by ``on_files``) are linked from the
+    page; its links to other records become their repository paths."""
+    with open(os.path.join(ROOT, path)) as fh:
+        lines = fh.read().splitlines()
+    base = os.path.dirname(path)
+    up = "../" * page_uri.count("/")
+
+    def link(m):
+        text, target = m.group(1), m.group(2)
+        if re.match(r"[a-z]+://", target) or target.startswith("#"):
+            return m.group(0)
+        repo = os.path.normpath(os.path.join(base, target))
+        if repo.startswith("experiments/results/") and repo.endswith(".png"):
+            return f"{text}]({up}results/{repo[len('experiments/results/'):]})"
+        return f"`{repo}`"
+
+    out = []
+    for line in lines:
+        if line.startswith("# "):
+            continue
+        line = "#" + line if line.startswith("#") else line
+        out.append(re.sub(r"(!?\[[^\]]*)\]\(([^)\s]+)\)", link, line))
+    return "\n".join(out)
+
+
+_MARK = re.compile(r"^<!-- gen:(\w+) ?(\S*) -->$", re.M)
+
+
+def expand(markdown: str, page_uri: str = "index.md") -> str:
+    if ROOT not in sys.path:  # (mkdocstrings restores sys.path after collecting)
+        sys.path.insert(0, ROOT)
+    def sub(m):
+        kind, arg = m.group(1), m.group(2)
+        if kind == "record":
+            return include_record(arg, page_uri)
+        if kind not in KINDS:
+            raise ValueError(f"unknown table kind {kind!r}")
+        return KINDS[kind](arg or None)
+
+    return _MARK.sub(sub, markdown)
+
+
+# ------------------------------------------------------------------ the MkDocs hook
+def on_page_markdown(markdown, page, config, files):
+    return expand(markdown, page.file.src_uri)
+
+
+def on_files(files, config):
+    """Serve the run records' figures that pages include (``experiments/results/*/*.png``)
+    under ``results/``."""
+    from mkdocs.structure.files import File
+
+    base = os.path.join(ROOT, "experiments", "results")
+    for sub in sorted(os.listdir(base)):
+        d = os.path.join(base, sub)
+        if os.path.isdir(d):
+            for name in sorted(os.listdir(d)):
+                if name.endswith(".png"):
+                    files.append(File.generated(config, f"results/{sub}/{name}",
+                                                abs_src_path=os.path.join(d, name)))
+    return files
+
+
+def main(argv=None) -> int:
+    args = sys.argv[1:] if argv is None else argv
+    for task in args or ["hover", "track", "engine_out"]:
+        for kind, fn in KINDS.items():
+            print(f"## {task}: {kind}\n\n{fn(task)}\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
