@@ -5,7 +5,7 @@ PY      = $(VENV)/bin/python
 OUT    ?= out
 PRETRAINED ?= agents/pretrained/shared_n3
 
-.PHONY: setup run hover train eval eval-pretrained test bench clean
+.PHONY: setup run hover train eval eval-pretrained test bench docs clean
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -37,10 +37,18 @@ eval-pretrained: setup
 test: setup
 	$(PY) -m pytest -n 2 -q
 
+# The docs site (mkdocs.yml): tables generated from the code, warnings are errors.
+$(VENV)/.docs-installed: $(VENV)/.installed pyproject.toml constraints.txt
+	$(PY) -m pip install -q -c constraints.txt -e ".[docs]"
+	touch $@
+
+docs: $(VENV)/.docs-installed
+	$(VENV)/bin/mkdocs build --strict
+
 bench: setup
 	$(PY) benchmarks/bench_physics.py
 	$(PY) benchmarks/bench_env.py
 	$(PY) benchmarks/bench_vector.py
 
 clean:
-	rm -rf $(VENV) $(OUT) .pytest_cache
+	rm -rf $(VENV) $(OUT) .pytest_cache site

@@ -167,7 +167,7 @@ def main(argv=None) -> int:
                     help="gym only: train on the action box [-K, K], mapped linearly onto "
                          "the env's [-1, 1] (a smaller initial exploration std for stock "
                          "PPO; the issue's check uses 1)")
-    ap.add_argument("--json", default=os.path.join(results, "stock_sb3_ppo_gym.json"),
+    ap.add_argument("--json", default=os.path.join(results, "stock_sb3_latest.json"),
                     help="append the results to this JSON file")
     ap.add_argument("--plot", default=None, help="figure of every run in the JSON file")
     a = ap.parse_args(argv)
