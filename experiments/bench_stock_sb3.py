@@ -15,7 +15,11 @@ training seeds), deterministic actions, the training ``VecNormalize`` statistics
 Wall time is training time only (the evaluations are excluded).
 
     python experiments/bench_stock_sb3.py --algo ppo --env gym --seeds 0 1 2 \\
-        --steps 1000000 --json experiments/results/stock_sb3_ppo_gym.json --plot docs/stock_sb3.png
+        --steps 1000000 --set control_hz=100 --set substeps=2 \\
+        --json experiments/results/stock_sb3_ppo_gym.json --plot docs/stock_sb3.png
+
+(the record of that run, at 100 Hz; without ``--json`` a run appends to
+``experiments/results/stock_sb3_latest.json``).
 
 The acceptance check of issue 13: PPO on ``gym``, 16 envs, median success of seeds 0, 1, 2
 at 1M steps >= 90 %.
