@@ -518,7 +518,9 @@ class GeometricController(Policy):
     """Hierarchical geometric controller for the hover family of tasks (see the module
     docstring).
 
-    ``GeometricController(config, gains=None, setpoint=None, trajectory=None)``:
+    ``GeometricController(config, gains=None, setpoint=None, trajectory=None)``: ``gains``
+    None picks the gains that fit ``config`` (``realistic_gains()`` where a realism model is
+    on, else the defaults), sized for its control rate;
     ``setpoint`` (3,) or (B, 3) payload position (m, inertial; default: the task's
     per-system ``task.target``, which a task may draw or move),
     ``trajectory(t) -> (x_d, v_d, a_d)`` overrides it (t in s since reset).
@@ -531,7 +533,11 @@ class GeometricController(Policy):
     def __init__(self, config, gains: Optional[GeometricGains] = None, setpoint=None,
                  trajectory: Optional[Callable] = None):
         self.config = config
-        given = GeometricGains() if gains is None else gains
+        if gains is None:           # the gains that fit the config: with realism, the tuned set
+            realism = getattr(config, "realism", None)
+            tuned = realism is not None and realism.active
+            gains = realistic_gains() if tuned else GeometricGains()
+        given = gains
         if not isinstance(given, GeometricGains):
             raise TypeError(f"gains must be a GeometricGains, got {type(given).__name__}")
         self._given = given

@@ -15,11 +15,9 @@ def _constant_thrust(config):
 
 
 def _geometric(config):
-    from .geometric import GeometricController, realistic_gains
+    from .geometric import GeometricController
 
-    # with the realism models on (issue 12): the integral term and the slower attitude loop
-    gains = realistic_gains() if config.realism.active else None
-    return GeometricController(config, gains=gains)
+    return GeometricController(config)     # picks the gains that fit the config (realism)
 
 
 #: name -> factory(config) -> Policy

@@ -246,7 +246,8 @@ class Renderer:
     # ------------------------------------------------------------------ frame
     def render(self, state, target=None) -> np.ndarray:
         """The frame (H, W, 3) uint8 of one unbatched ``SlungState`` (or packed array)."""
-        st = state if isinstance(state, SlungState) else SlungState.from_array(np.asarray(state))
+        st = state if isinstance(state, SlungState) else SlungState.from_array(
+            np.asarray(state), self.params.link_model)
         if st.batched or st.n != self.params.n:
             raise ValueError(f"state must be an unbatched SlungState with n={self.params.n}")
         tgt = self.target if target is None else np.asarray(target, dtype=np.float64).reshape(3)
@@ -305,18 +306,20 @@ _CACHE: list = [None]
 
 
 def render_frame(config_or_params, state, width: int = 480, height: int = 480,
-                 target=None) -> np.ndarray:
+                 target=None, marker=None) -> np.ndarray:
     """One frame (height, width, 3) uint8 of ``state`` (an unbatched ``SlungState`` or its
     packed array). ``config_or_params``: an ``EnvConfig`` or a ``SystemParams``. ``target``
-    (m, inertial) overrides the config's target (the marker and the camera centre). The
-    last camera is cached and reused for the same arguments."""
+    (m, inertial) overrides the config's target (the marker and the camera centre);
+    ``marker`` (m, inertial) draws the target cross there without moving the camera (a
+    system's own target, e.g. a task that draws or moves it). The last camera is cached and
+    reused for the same arguments."""
     key = (config_or_params, int(width), int(height),
            None if target is None else tuple(np.asarray(target, dtype=float).ravel()))
     hit = _CACHE[0]
     if hit is None or hit[0][0] is not key[0] or hit[0][1:] != key[1:]:
         hit = (key, Renderer(config_or_params, width, height, target))
         _CACHE[0] = hit
-    return hit[1].render(state)
+    return hit[1].render(state, target=marker)
 
 
 # ----------------------------------------------------------------------------- human window

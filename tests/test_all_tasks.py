@@ -52,6 +52,25 @@ def test_bad_task_names_are_refused():
         register_task("not_a_task", dict)
 
 
+def test_bad_action_maps_are_refused_like_tasks():
+    """``register_action_map`` type-checks as ``register_task`` does: an identifier name, an
+    ``ActionMap`` subclass or a ``"module:Class"`` string (checked when first used)."""
+    from slung_env.actions import _REGISTRY, action_map_class, register_action_map
+
+    with pytest.raises(ValueError, match="identifier"):
+        register_action_map("not an identifier", "x:Y")
+    with pytest.raises(ValueError, match="ActionMap subclass"):
+        register_action_map("not_a_map", dict)
+    with pytest.raises(ValueError, match="'module:Class'"):
+        register_action_map("no_class", "slung_env.actions.normalized")
+    register_action_map("late_dict", "collections:OrderedDict")
+    try:
+        with pytest.raises(ValueError, match="ActionMap subclass"):
+            action_map_class("late_dict")
+    finally:
+        _REGISTRY.pop("late_dict")
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_pettingzoo_api_and_seed_tests(task):
     run_checked(parallel_api_test, parallel_env(task=task, n=3), num_cycles=200)

@@ -154,3 +154,19 @@ def test_plot_episode(tmp_path):
     assert (tmp_path / "ep.png").stat().st_size > 1000
     assert ro.reason == "time_limit" and np.all(ro.rewards == 1.0)
     assert math.isclose(ro.times[-1], 0.2)
+
+
+def test_each_system_draws_its_own_target():
+    """A vector env's frames mark each system's own target (``task.target[b]``, which a
+    task may draw per system), with the camera of the config; cable states render too."""
+    from slung_env.envs.vector import SlungGymVectorEnv
+    from slung_env.rendering import TARGET_COLOR
+
+    env = SlungGymVectorEnv(2, render_mode="rgb_array", link_model="cable")
+    env.reset(seed=0)
+    env.task.target[1] = env.task.target[0] + (0.6, 0.0, 0.0)
+    f0, f1 = env.render()
+    px = [np.argwhere(color_mask(f, TARGET_COLOR)) for f in (f0, f1)]
+    assert px[0].size and px[1].size
+    shift = np.linalg.norm(px[1].mean(axis=0) - px[0].mean(axis=0))
+    assert shift > 10, shift                # the marker moved with system 1's target

@@ -37,10 +37,25 @@ _REGISTRY = {
 
 
 def register_action_map(name: str, entry) -> None:
-    """Register an ``ActionMap`` class (or a ``"module:Class"`` string) under ``name``."""
-    if not isinstance(name, str) or not name:
-        raise ValueError(f"action map name must be a non-empty string, got {name!r}")
+    """Register an ``ActionMap`` subclass (or a ``"module:Class"`` string, checked when first
+    used) under ``name``, an identifier; anything else is refused by name."""
+    if not isinstance(name, str) or not name.isidentifier():
+        raise ValueError(f"action map name must be an identifier string, got {name!r}")
+    if isinstance(entry, str):
+        module, sep, attr = entry.partition(":")
+        if not (sep and module and attr.isidentifier()):
+            raise ValueError(f"action map {name!r}: a string entry must be 'module:Class', "
+                             f"got {entry!r}")
+    else:
+        _check(name, entry)
     _REGISTRY[name] = entry
+
+
+def _check(name: str, cls) -> None:
+    from .base import ActionMap
+
+    if not (isinstance(cls, type) and issubclass(cls, ActionMap)):
+        raise ValueError(f"action map {name!r} must be an ActionMap subclass, got {cls!r}")
 
 
 def action_map_names() -> tuple:
@@ -57,6 +72,7 @@ def action_map_class(name: str):
     if isinstance(entry, str):
         module, _, attr = entry.partition(":")
         entry = getattr(importlib.import_module(module), attr)
+        _check(name, entry)
         _REGISTRY[name] = entry
     return entry
 

@@ -135,7 +135,7 @@ class TaskRendering:
             from ..rendering import Renderer
 
             self._renderer = Renderer(self.task.config)
-        frame = self._renderer.render(self.task.state(0))
+        frame = self._renderer.render(self.task.state(0), target=self.task.target[0])
         if mode == "rgb_array":
             return frame
         if self._viewer is None:

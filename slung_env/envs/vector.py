@@ -463,7 +463,8 @@ class SlungGymVectorEnv(_Batched, VectorEnv):
             return None
         from ..rendering import render_frame
 
-        return tuple(render_frame(self.config, self.task.state(b)) for b in range(self.num_envs))
+        return tuple(render_frame(self.config, self.task.state(b), marker=self.task.target[b])
+                     for b in range(self.num_envs))
 
     def close_extras(self, **kwargs) -> None:
         pass
@@ -655,7 +656,8 @@ class _SB3Adapter(VecEnv):
         system share its frame."""
         from ..rendering import render_frame
 
-        frames = [render_frame(self.config, self.task.state(b)) for b in range(self.num_systems)]
+        frames = [render_frame(self.config, self.task.state(b), marker=self.task.target[b])
+                  for b in range(self.num_systems)]
         return [frames[s // self.per_system] for s in range(self.num_envs)]
 
 
