@@ -5,7 +5,7 @@ PY      = $(VENV)/bin/python
 OUT    ?= out
 PRETRAINED ?= agents/pretrained/shared_n3
 
-.PHONY: setup run hover train eval eval-pretrained test bench docs clean
+.PHONY: setup run hover train eval eval-pretrained test test-all bench docs clean
 
 $(VENV)/.installed: pyproject.toml constraints.txt
 	$(PYTHON) -m venv $(VENV)
@@ -33,9 +33,12 @@ eval: setup
 eval-pretrained: setup
 	$(PY) train.py eval $(PRETRAINED) --json $(OUT)/pretrained_eval.json
 
-# The unit suite (slow checks are excluded and live in benchmarks/).
+# The unit suite (the slow checks are excluded: `make test-all` runs them too).
 test: setup
 	$(PY) -m pytest -n 2 -q
+
+test-all: setup
+	$(PY) -m pytest -n 2 -q -m ""
 
 # The docs site (mkdocs.yml): tables generated from the code, warnings are errors.
 $(VENV)/.docs-installed: $(VENV)/.installed pyproject.toml constraints.txt

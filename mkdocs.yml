@@ -61,7 +61,7 @@ nav:
       - Vector envs: vector.md
       - Architecture and extending: architecture.md
   - Physics and its verification: physics.md
-  # Link models: a cables.md page goes here when the cable model lands.
+  - Cables that go slack: cables.md
   - Design:
       - Sizing a swarm: sizing.md
       - Tilted links: tilted_links.md

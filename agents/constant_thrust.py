@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from slung_env.physics.dynamics import (DEFAULT_DT, SlungState, hover_state, hover_thrusts,
-                                rotation_angle, step_packed, vector_angle)
+                                link_directions, rotation_angle, step_packed, vector_angle)
 from slung_env.params import SystemParams
 
 from .base import Policy
@@ -122,11 +122,12 @@ def hover_check(params: SystemParams, duration: float = 10.0, dt: float = DEFAUL
     for k in range(steps):
         step_packed(params, S, U, dt)
         states[k + 1] = S[0]
-    st = SlungState.from_array(states)
+    st = SlungState.from_array(states, params.link_model)
+    q, q0 = link_directions(params, st), link_directions(params, start)
     drift = {
         "payload_position": float(np.max(np.linalg.norm(st.x0 - start.x0, axis=-1))),
         "payload_attitude": float(np.max(rotation_angle(st.R0, start.R0))),
-        "link_direction": float(np.max(vector_angle(st.q, start.q))),
+        "link_direction": float(np.max(vector_angle(q, q0))),
         "quad_attitude": float(np.max(rotation_angle(st.R, start.R))),
     }
     passed = bool(all(np.isfinite(v) and v < tol for v in drift.values()))

@@ -353,10 +353,11 @@ def report(rows, und, lon, episodes, elapsed) -> str:
         "## The undamped dead weight (`dead_link_damping = 0`): a transient kills the statics",
         "",
         "With rigid links and no joint friction, a dead quad sitting on top of its link is an "
-        "inverted pendulum released from its unstable equilibrium: it falls, swings through "
-        "the payload (bodies do not collide in this model) and, with no dissipation, loops "
-        "round its attachment point for ever, pulling up to about 5 m_k g at the bottom of "
-        "each loop and sweeping through the formation. The LP's static picture (the quad "
+        "inverted pendulum released from its unstable equilibrium: it falls, swings down "
+        "(through the payload's box where its arc crosses it: `quad_payload_contact` ends "
+        "the episode there) and, with no dissipation, loops round its attachment point for "
+        "ever, pulling up to about 5 m_k g at the bottom of each loop and sweeping through "
+        "the formation. The LP's static picture (the quad "
         "hanging still below its attachment point) is never reached:",
         "",
         "| n | thrust | survived | terminations |",

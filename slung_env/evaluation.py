@@ -31,7 +31,9 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     Metrics: ``success_rate`` in [0, 1], ``mean_return`` / ``std_return`` (sum of rewards),
     ``mean_final_position_error`` (m), ``mean_final_tilt_deg``, ``mean_final_yaw_deg``
     (the quads' mean |yaw - target heading|, ``quad_yaw_deviation_deg``), ``mean_survival_time`` (s),
-    ``terminations`` (reason -> count), and the protocol's settings. A task may define
+    ``terminations`` (reason -> count), ``peak_tension`` (N, the largest link tension of any
+    episode before it ended), ``max_tilt_deg`` (the largest payload tilt), and the protocol's
+    settings. A task may define
     its own success and add metrics (``evaluation_metrics``, see ``_task_metrics``):
     ``engine_out`` (``survival_rate``, ``lp_feasible_rate``, ``held_rate``,
     ``max_settled_tilt_deg``), ``track``
@@ -57,8 +59,11 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
     task_metrics = getattr(task, "evaluation_metrics", None)
     err_hist = np.full((T, B), np.nan) if task_metrics is not None else None
     tilt_hist = np.full((T, B), np.nan) if task_metrics is not None else None
+    peak_T = np.zeros(B)
+    max_tilt = tilt.copy()
     for t in range(T):
         terminated, _ = task.step(policy.act_task(task))
+        peak_T[alive] = np.maximum(peak_T[alive], np.max(task.tensions[alive], axis=1))
         ret[alive] += task.reward[alive]
         steps[alive] += 1
         finite = (np.isfinite(st.x0).all(axis=1) & np.isfinite(st.v0).all(axis=1)
@@ -67,6 +72,7 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         now_tilt = np.degrees(np.arccos(np.clip(st.R0[:, 2, 2], -1.0, 1.0)))
         upd = alive & finite
         pos_err[upd], tilt[upd] = now_err[upd], now_tilt[upd]
+        max_tilt[upd] = np.maximum(max_tilt[upd], tilt[upd])
         if upd.any():
             yaw[upd] = quad_yaw_deviation_deg(st.R[upd], _target_yaw(task)[upd])
         if err_hist is not None:
@@ -88,6 +94,8 @@ def evaluate(policy, config: EnvConfig, episodes: int = 100, seed: int = EVAL_SE
         "episodes": B,
         "seed": seed,
         "success_rate": float(np.mean(success)),
+        "peak_tension": float(np.max(peak_T)),
+        "max_tilt_deg": float(np.max(max_tilt)),
         "mean_return": float(np.mean(ret)),
         "std_return": float(np.std(ret)),
         "mean_final_position_error": float(np.mean(pos_err)),

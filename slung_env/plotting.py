@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .physics.dynamics import SlungState, quad_positions_velocities
+from .physics.dynamics import SlungState, link_directions, quad_positions_velocities
 from .params import SystemParams
 
 _AX = ("x", "y", "z")
@@ -29,15 +29,17 @@ def plot_timeseries(params: SystemParams, times: np.ndarray, states: SlungState 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    st = states if isinstance(states, SlungState) else SlungState.from_array(np.asarray(states))
+    st = states if isinstance(states, SlungState) else SlungState.from_array(
+        np.asarray(states), params.link_model)
     t = np.asarray(times)
     X, V = quad_positions_velocities(params, st)
+    q = link_directions(params, st)
     n = params.n
     panels = [
         ("payload position x0 (m)", [st.x0[:, k] for k in range(3)], _AX),
         ("payload velocity v0 (m/s)", [st.v0[:, k] for k in range(3)], _AX),
         ("payload angular velocity Omega0 (rad/s, body)", [st.Omega0[:, k] for k in range(3)], _AX),
-        ("link directions q_i (components)", [st.q[:, i, k] for i in range(n) for k in range(3)],
+        ("link directions q_i (components)", [q[:, i, k] for i in range(n) for k in range(3)],
          [f"q{i+1}{_AX[k]}" for i in range(n) for k in range(3)]),
         ("quad positions x_i (m)", [X[:, i, k] for i in range(n) for k in range(3)],
          [f"x{i+1}{_AX[k]}" for i in range(n) for k in range(3)]),

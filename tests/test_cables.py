@@ -277,9 +277,14 @@ def test_batched_core_on_cables():
 
 
 def test_stiffness_beyond_the_step_is_refused():
-    with pytest.raises(ValueError, match=r"cable's axial mode.*use substeps >= \d+"):
+    """A physics step beyond RK4's accuracy range for the fastest mode is refused when the
+    task is built, naming the substeps that would do; that many are then accepted."""
+    with pytest.raises(ValueError, match=r"cable's axial mode.*use substeps >= 86 "):
         EnvConfig(link_model="cable", cable_stiffness=1e6).check()
-    EnvConfig(link_model="cable", cable_stiffness=1e6, substeps=200).check()
+    EnvConfig(link_model="cable", cable_stiffness=1e6, substeps=86).check()
+    with pytest.raises(ValueError, match=r"link's swing.*use substeps >= 11 at control_hz 1"):
+        EnvConfig(control_hz=1.0, substeps=1).check()          # a 1 s RK4 step, rigid links
+    EnvConfig(control_hz=1.0, substeps=11).check()
     with pytest.raises(ValueError, match="link_model"):
         EnvConfig(link_model="rope")
     with pytest.raises(ValueError, match="cable_damping"):
@@ -323,3 +328,35 @@ def test_geometric_controller_holds_hover_on_cables(n):
     cfg = EnvConfig.make(link_model="cable", n=n)
     r = evaluate(GeometricController(cfg), cfg, episodes=20, seed=123)
     assert r["success_rate"] >= 0.95, r
+
+
+@pytest.mark.parametrize("link_model", ["rigid", "cable"])
+def test_low_level_api_refuses_non_finite_and_complex_inputs(link_model):
+    """``step``, ``derivatives`` and ``tensions`` refuse a non-finite or complex input by
+    name, unbatched (the compiled one-system path) and batched, before any step."""
+    p = SystemParams.paper_example(3).replace(link_model=link_model)
+    s = hover_state(p)
+    f, M = hover_thrusts(p), np.zeros((3, 3))
+    sb = dyn.SlungState.from_array(np.repeat(s.data[None], 4, axis=0), link_model)
+    fb, Mb = np.tile(f, (4, 1)), np.zeros((4, 3, 3))
+    bad_f = f.copy()
+    bad_f[1] = np.nan
+    bad_M = M.copy()
+    bad_M[2, 0] = np.inf
+    bad_s = s.copy()
+    bad_s.data[0] = np.nan
+    for st, ff, MM in ((s, f, M), (sb, fb, Mb)):
+        batch = st.data.shape[:-1]
+        with pytest.raises(ValueError, match=r"f \(thrusts, N\) must be finite"):
+            step(p, st, np.broadcast_to(bad_f, batch + (3,)), MM)
+        with pytest.raises(ValueError, match=r"M \(body moments, N m\) must be finite"):
+            step(p, st, ff, np.broadcast_to(bad_M, batch + (3, 3)))
+        with pytest.raises(ValueError, match="f must be real numbers"):
+            step(p, st, ff + 1j, MM)
+        with pytest.raises(ValueError, match=r"f \(thrusts, N\) must be finite"):
+            dyn.derivatives(p, st, np.broadcast_to(bad_f, batch + (3,)), MM)
+        with pytest.raises(ValueError, match=r"M \(body moments, N m\) must be finite"):
+            tensions(p, st, ff, np.broadcast_to(bad_M, batch + (3, 3)))
+    with pytest.raises(ValueError, match="state must be finite"):
+        step(p, bad_s, f, M)
+    assert np.all(np.isfinite(step(p, s, f, M).data))

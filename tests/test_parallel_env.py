@@ -521,7 +521,11 @@ _component = st.one_of(st.floats(-2.0, 2.0), st.floats(-1e6, 1e6),
 @given(cfg=configs(), seed=st.integers(0, 2**31 - 1),
        actions=st.lists(st.lists(_component, min_size=4, max_size=4), min_size=1, max_size=40))
 def test_fuzz_never_nan(cfg, seed, actions):
-    e = parallel_env(config=cfg)
+    try:
+        e = parallel_env(config=cfg)
+    except ValueError as exc:       # a physics step beyond RK4's range: a named refusal
+        assert "EnvConfig.substeps" in str(exc) and "accuracy range" in str(exc), exc
+        return
     obs, _ = e.reset(seed=seed)
     assert finite_obs(obs)
     for k, a in enumerate(actions):

@@ -55,7 +55,8 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
     Returns the drifts.
     """
     from agents.constant_thrust import HOVER_TOL, ConstantThrustPolicy, hover_check
-    from slung_env.physics.dynamics import SlungState, rotation_angle, vector_angle
+    from slung_env.physics.dynamics import (SlungState, link_directions, rotation_angle,
+                                            vector_angle)
     from slung_env.tasks import make_task
 
     duration = config.episode_seconds if duration is None else float(duration)
@@ -87,12 +88,13 @@ def equilibrium_gate(config, duration: float | None = None, tol: float | None = 
         if term[0]:
             reason = task.reason(0)
             break
-    st = SlungState.from_array(np.array(states))
+    st = SlungState.from_array(np.array(states), task.params.link_model)
     s0 = st[0]
+    q = link_directions(task.params, st)
     drift = {
         "payload_position": float(np.max(np.linalg.norm(st.x0 - s0.x0, axis=-1))),
         "payload_attitude": float(np.max(rotation_angle(st.R0, s0.R0))),
-        "link_direction": float(np.max(vector_angle(st.q, s0.q))),
+        "link_direction": float(np.max(vector_angle(q, q[0]))),
         "quad_attitude": float(np.max(rotation_angle(st.R, s0.R))),
     }
     passed = not reason and all(np.isfinite(v) and v < task_tol for v in drift.values())

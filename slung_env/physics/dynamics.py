@@ -261,13 +261,27 @@ def _checked_inputs(params: SystemParams, state: SlungState, f, M):
     batch shape (else ``ValueError`` naming the one that is wrong)."""
     n = params.n
     batch = state.data.shape[:-1]
-    f = np.asarray(f, dtype=np.float64)
-    M = np.asarray(M, dtype=np.float64)
+    f, M = _real("f", f), _real("M", M)
     if f.shape != batch + (n,):
         raise ValueError(f"f must have shape {batch + (n,)}, got {f.shape}")
     if M.shape != batch + (n, 3):
         raise ValueError(f"M must have shape {batch + (n, 3)}, got {M.shape}")
     return f, M
+
+
+def _real(name: str, x) -> np.ndarray:
+    """``x`` as float64, refusing complex, string or object values by name (numpy would
+    drop an imaginary part with a warning)."""
+    if np.iscomplexobj(x) or np.asarray(x).dtype.kind not in "biuf":
+        raise ValueError(f"{name} must be real numbers, got {x!r}")
+    return np.asarray(x, dtype=np.float64)
+
+
+def _finite_inputs(S: np.ndarray, f: np.ndarray, M: np.ndarray) -> None:
+    """``ValueError`` naming the first of the state, ``f`` and ``M`` that is not finite."""
+    for name, a in (("state", S), ("f (thrusts, N)", f), ("M (body moments, N m)", M)):
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be finite")
 
 
 def _inputs(params: SystemParams, state: SlungState, f, M, B: int) -> np.ndarray:
@@ -349,9 +363,9 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
     one = params.__dict__.get("_one_system") or _one_system(params)
     data = state.data if isinstance(state, SlungState) else None
     if data is not None and data.shape == one[1] and state.link_model == params.link_model:
-        # one system: one compiled call on the 1-D arrays (no reshapes, no packing here)
-        f = np.asarray(f, dtype=np.float64)
-        M = np.asarray(M, dtype=np.float64)
+        # one system: one compiled call on the 1-D arrays (no reshapes, no packing here);
+        # the compiled step checks that they are finite
+        f, M = _real("f", f), _real("M", M)
         if f.shape != one[2]:
             raise ValueError(f"f must have shape {one[2]}, got {f.shape}")
         if M.shape != one[3]:
@@ -362,6 +376,7 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
     n = params.n
     B = S.shape[0]
     if B >= PARALLEL_MIN_BATCH:                 # big batches: the parallel path
+        _finite_inputs(S, f, M)
         S = S.copy()
         step_packed(params, S, _inputs(params, state, f, M, B), dt, int(substeps))
     else:                                       # one compiled call: copy, pack, step
@@ -376,6 +391,7 @@ def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:
     (``.x0`` holds dx0/dt, ``.R0`` holds dR0/dt, and so on)."""
     S = _rows(state, params)
     U = _inputs(params, state, f, M, S.shape[0])
+    _finite_inputs(S, U[..., 0], U[..., 1:])
     dS = np.empty_like(S)
     kernel.derivatives_batch(S, U, packed_params(params), dS, None, None)
     return SlungState.from_array(dS.reshape(state.data.shape), params.link_model)
@@ -392,6 +408,7 @@ def tensions(params: SystemParams, state: SlungState, f, M=None) -> np.ndarray:
     if M is None:
         M = np.zeros(state.batch_shape + (params.n, 3))
     U = _inputs(params, state, f, M, S.shape[0])
+    _finite_inputs(S, U[..., 0], U[..., 1:])
     T = np.empty((S.shape[0], params.n))
     kernel.tensions_batch(S, U, packed_params(params), T, None, None)
     return T.reshape(state.batch_shape + (params.n,))
@@ -441,10 +458,11 @@ def constraint_errors(state: SlungState) -> dict:
     return out
 
 
-#: The largest ``omega dt`` (rad) of a system's fastest mode that ``EnvConfig.check`` takes:
-#: RK4's phase error per step is ``(omega dt)^5 / 120`` (2.6e-4 rad here) and its
-#: amplitude error ``(omega dt)^6 / 144``; its stability limit, ``2 sqrt 2``, is far beyond.
-RK4_MAX_PHASE = 0.5
+#: The largest ``omega dt`` (rad) of a system's fastest mode that ``EnvConfig.check`` takes
+#: (``omega`` an upper bound, ``fastest_mode``): RK4's phase error per step is about
+#: ``(omega dt)^5 / 120`` (8e-3 rad here) and its amplitude loss ``(omega dt)^6 / 144``
+#: (0.7 %); its stability limit, ``2 sqrt 2``, is far beyond.
+RK4_MAX_PHASE = 1.0
 
 
 def fastest_mode(params: SystemParams, max_thrust: float) -> tuple:
@@ -478,6 +496,17 @@ def links(params: SystemParams, state: SlungState):
     kernel.links_batch(S, packed_params(params), Q, W)
     shape = state.batch_shape + (params.n, 3)
     return Q.reshape(shape), W.reshape(shape)
+
+
+def link_directions(params: SystemParams, state: SlungState) -> np.ndarray:
+    """Unit link directions (quad to attachment point), (n, 3) or (B, n, 3), inertial, for
+    either model: rigid links' ``q``, cables' ``links`` direction normalised (e3 for a
+    quad within 1e-12 l of its attachment point)."""
+    q, _ = links(params, state)
+    norm = np.linalg.norm(q, axis=-1, keepdims=True)
+    out = q / np.maximum(norm, 1e-12)
+    out[norm[..., 0] < 1e-12] = (0.0, 0.0, 1.0)
+    return out
 
 
 def cable_stretch(params: SystemParams, state: SlungState) -> np.ndarray:

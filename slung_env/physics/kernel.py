@@ -969,9 +969,32 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None):
 
 
 @njit(**JIT)
+def all_finite(a):
+    """Whether every entry of the array ``a`` (any shape) is finite."""
+    for x in np.nditer(a):
+        if not np.isfinite(x.item()):
+            return False
+    return True
+
+
+@njit(**JIT)
+def check_step_inputs(s0, f, M):
+    """``ValueError`` where the state, the thrusts or the moments of a public ``step`` are
+    not finite (one pass over them per call, before any step)."""
+    if not all_finite(s0):
+        raise ValueError("step: the state must be finite")
+    if not all_finite(f):
+        raise ValueError("step: f (thrusts, N) must be finite")
+    if not all_finite(M):
+        raise ValueError("step: M (body moments, N m) must be finite")
+
+
+@njit(**JIT)
 def step_copy1(s0, f, M, P, dt, substeps):
     """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
-    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``)."""
+    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
+    inputs raise ``ValueError`` (``check_step_inputs``)."""
+    check_step_inputs(s0, f, M)
     S = np.empty((1, s0.shape[0]))
     S[0, :] = s0
     U = np.empty((1, f.shape[0], 4))
@@ -984,7 +1007,9 @@ def step_copy1(s0, f, M, P, dt, substeps):
 @njit(**JIT)
 def step_copy(S0, f, M, P, dt, substeps):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
-    moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy."""
+    moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy.
+    Non-finite inputs raise ``ValueError`` (``check_step_inputs``)."""
+    check_step_inputs(S0, f, M)
     B, n = f.shape
     S = S0.copy()
     U = np.empty((B, n, 4))

@@ -56,7 +56,9 @@ Termination: hover's reasons, adjusted for a failed quad k (documented unfairnes
   a ``partial`` quad still flies and is checked.
 * ``quad_collision``: pairs with a released quad are skipped (the hover kernel's
   ``is_attached``), and so are pairs with a dead quad (it swings through the formation
-  on its link; bodies do not collide in this model).
+  on its link; quads do not collide with each other in this model).
+* ``quad_payload_contact``: checked for every attached quad, a dead one too (it falls
+  onto the payload's box with vertical cables, or swings through it on a rigid link).
 * ``link_slack``: not checked for a released quad (tension 0) or a dead one (its rigid
   link is in compression while the dead quad sits above the payload).
 
