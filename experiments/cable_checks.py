@@ -29,7 +29,7 @@ sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
 from slung_env import SystemParams, hover_state, hover_thrusts, step  # noqa: E402
 from slung_env.physics import dynamics as dyn  # noqa: E402
-from tests.test_cables import agreement, perturbed  # noqa: E402
+from tests.test_cables import agreement, perturbed, rigid_limit_errors  # noqa: E402
 
 
 def mujoco_rows() -> list:
@@ -66,20 +66,8 @@ def energy_rows() -> list:
 
 
 def rigid_limit_rows() -> list:
-    rigid = SystemParams.paper_example(3)
-    rng = np.random.default_rng(5)
-    r = hover_state(rigid).copy()
-    r.omega[...] = rng.normal(0, 0.3, (3, 3))
-    r.omega[...] -= np.sum(r.omega * r.q, axis=1, keepdims=True) * r.q
-    r.Omega0[...] = rng.normal(0, 0.2, 3)
-    f, M, dt = hover_thrusts(rigid), np.zeros((3, 3)), 2e-4
-    ref = step(rigid, r, f, M, dt, 5000)
-    rows = []
-    for k in (3e2, 1e3, 3e3, 1e4, 3e4, 1e5):
-        p = rigid.replace(link_model="cable", cable_stiffness=k, cable_damping=0.0)
-        s1 = step(p, dyn.cable_states(p, r, dyn.hover_tensions(p)), f, M, dt, 5000)
-        rows.append(f"| {k:g} | {np.abs(s1.x0 - ref.x0).max():.2e} |")
-    return rows
+    ks = (3e2, 1e3, 3e3, 1e4, 3e4, 1e5)
+    return [f"| {k:g} | {e:.2e} |" for k, e in zip(ks, rigid_limit_errors(ks))]
 
 
 def speed_rows(B: int = 4096, steps: int = 60, rounds: int = 3) -> list:

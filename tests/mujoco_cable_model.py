@@ -30,7 +30,7 @@ import numpy as np
 from slung_env.params import SystemParams
 from slung_env.physics.dynamics import SlungState
 
-from .mujoco_model import _fmt, _fullinertia, mat2quat, quat2mat
+from .mujoco_model import _fmt, _fullinertia, header, mat2quat, motors, quat2mat
 
 TIMESTEP = 1e-4
 
@@ -55,22 +55,8 @@ def mjcf(params: SystemParams, timestep: float = TIMESTEP) -> str:
       <site site="att{i}"/>
       <site site="quad{i}"/>
     </spatial>""")
-        acts.append(f"""
-    <motor name="f{i}" site="quad{i}" gear="0 0 -1 0 0 0"/>
-    <motor name="M{i}x" site="quad{i}" gear="0 0 0 1 0 0"/>
-    <motor name="M{i}y" site="quad{i}" gear="0 0 0 0 1 0"/>
-    <motor name="M{i}z" site="quad{i}" gear="0 0 0 0 0 1"/>""")
-    return f"""<mujoco model="slung_payload_cable_reference">
-  <compiler angle="radian" inertiafromgeom="false" boundmass="0" boundinertia="0"
-            balanceinertia="false" autolimits="true"/>
-  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {params.g!r}">
-    <flag contact="disable" constraint="disable" equality="disable" limit="disable"
-          frictionloss="disable" spring="enable" damper="disable" clampctrl="disable"/>
-  </option>
-  <default>
-    <joint damping="0" armature="0" frictionloss="0" stiffness="0"/>
-    <motor ctrllimited="false" forcelimited="false"/>
-  </default>
+        acts.append(motors(i))
+    return f"""{header("slung_payload_cable_reference", params, timestep, 'spring="enable"')}
   <worldbody>
     <body name="payload" pos="0 0 0">
       <freejoint name="payload"/>

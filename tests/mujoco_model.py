@@ -52,6 +52,33 @@ def _fullinertia(J: np.ndarray) -> str:
     return _fmt([J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]])
 
 
+def header(name: str, params: SystemParams, timestep: float, flags: str) -> str:
+    """The MJCF model's opening: compiler, options (RK4, gravity ``+g`` along z = our e3,
+    contacts, constraints, limits, damping and ctrl clamping off; ``flags`` adds the
+    ``<flag>`` attributes a model sets itself) and defaults (an ideal multibody)."""
+    return f"""<mujoco model="{name}">
+  <compiler angle="radian" inertiafromgeom="false" boundmass="0" boundinertia="0"
+            balanceinertia="false" autolimits="true"/>
+  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {params.g!r}">
+    <flag contact="disable" constraint="disable" equality="disable" limit="disable"
+          frictionloss="disable" damper="disable" clampctrl="disable" {flags}/>
+  </option>
+  <default>
+    <joint damping="0" armature="0" frictionloss="0" stiffness="0"/>
+    <motor ctrllimited="false" forcelimited="false"/>
+  </default>"""
+
+
+def motors(i: int) -> str:
+    """Quad i's four motors on its site, gears in the quad BODY frame: the thrust along -e3
+    and the three body moments."""
+    return f"""
+    <motor name="f{i}" site="quad{i}" gear="0 0 -1 0 0 0"/>
+    <motor name="M{i}x" site="quad{i}" gear="0 0 0 1 0 0"/>
+    <motor name="M{i}y" site="quad{i}" gear="0 0 0 0 1 0"/>
+    <motor name="M{i}z" site="quad{i}" gear="0 0 0 0 0 1"/>"""
+
+
 def mjcf(params: SystemParams, link_mass: float = LINK_MASS, link_inertia: float = LINK_INERTIA,
          timestep: float = TIMESTEP) -> str:
     """The MJCF text of the reference model."""
@@ -67,23 +94,8 @@ def mjcf(params: SystemParams, link_mass: float = LINK_MASS, link_inertia: float
           <site name="quad{i}" pos="0 0 0"/>
         </body>
       </body>""")
-        acts.append(f"""
-    <motor name="f{i}" site="quad{i}" gear="0 0 -1 0 0 0"/>
-    <motor name="M{i}x" site="quad{i}" gear="0 0 0 1 0 0"/>
-    <motor name="M{i}y" site="quad{i}" gear="0 0 0 0 1 0"/>
-    <motor name="M{i}z" site="quad{i}" gear="0 0 0 0 0 1"/>""")
-    return f"""<mujoco model="slung_payload_reference">
-  <compiler angle="radian" inertiafromgeom="false" boundmass="0" boundinertia="0"
-            balanceinertia="false" autolimits="true"/>
-  <option timestep="{timestep!r}" integrator="RK4" gravity="0 0 {params.g!r}">
-    <flag contact="disable" constraint="disable" equality="disable" limit="disable"
-          frictionloss="disable" spring="disable" damper="disable" clampctrl="disable"
-          energy="enable"/>
-  </option>
-  <default>
-    <joint damping="0" armature="0" frictionloss="0" stiffness="0"/>
-    <motor ctrllimited="false" forcelimited="false"/>
-  </default>
+        acts.append(motors(i))
+    return f"""{header("slung_payload_reference", params, timestep, 'spring="disable" energy="enable"')}
   <worldbody>
     <body name="payload" pos="0 0 0">
       <freejoint name="payload"/>

@@ -182,25 +182,31 @@ def test_energy_is_conserved_without_damping_and_thrust():
     assert drift[5e-4] < drift[1e-3] < drift[2e-3] and drift[5e-4] < 1e-6, drift
 
 
-def test_stiff_cables_converge_to_rigid_links():
-    """As k grows, a taut cable trajectory converges to the rigid model's from the same
-    start: the payload's position error after 1 s falls roughly as 1 / k."""
+def rigid_limit_errors(ks, dt: float = 2e-4) -> list:
+    """The payload's largest distance (m) after 1 s from the rigid model's trajectory, for
+    cables of each stiffness in ``ks`` (no damping) started on the same links: the rigid
+    hover with random link rates and payload rate, each cable at its static stretch."""
     rigid = SystemParams.paper_example(3)
     rng = np.random.default_rng(5)
     r = hover_state(rigid).copy()
     r.omega[...] = rng.normal(0, 0.3, (3, 3))
     r.omega[...] -= np.sum(r.omega * r.q, axis=1, keepdims=True) * r.q
     r.Omega0[...] = rng.normal(0, 0.2, 3)
-    f = hover_thrusts(rigid)
-    M = np.zeros((3, 3))
-    dt = 2e-4
-    ref = step(rigid, r, f, M, dt, 5000)
+    f, M = hover_thrusts(rigid), np.zeros((3, 3))
+    steps = int(round(1.0 / dt))
+    ref = step(rigid, r, f, M, dt, steps)
     err = []
-    for k in (1e3, 1e4, 1e5):
+    for k in ks:
         p = rigid.replace(link_model="cable", cable_stiffness=k, cable_damping=0.0)
-        s = dyn.cable_states(p, r, dyn.hover_tensions(p))
-        s1 = step(p, s, f, M, dt, 5000)
+        s1 = step(p, dyn.cable_states(p, r, dyn.hover_tensions(p)), f, M, dt, steps)
         err.append(float(np.abs(s1.x0 - ref.x0).max()))
+    return err
+
+
+def test_stiff_cables_converge_to_rigid_links():
+    """As k grows, a taut cable trajectory converges to the rigid model's from the same
+    start: the payload's position error after 1 s falls roughly as 1 / k."""
+    err = rigid_limit_errors((1e3, 1e4, 1e5))
     assert err[0] > err[1] > err[2], err
     assert err[2] < 1e-3 and err[0] / err[2] > 20, err
 
