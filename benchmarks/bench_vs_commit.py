@@ -50,10 +50,12 @@ import numpy as np
 B, n, steps, extra = int(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3]), sys.argv[4] == "1"
 threads = [int(t) for t in sys.argv[5].split(",")]
 import numba
-try:
+import os
+if os.path.isdir(os.path.join("slung_env", "physics")):     # the tree's own layout (cwd)
     from slung_env.physics import dynamics as dyn, kernel
     from slung_env.envs.vector import SB3SharedVecEnv, SlungVecEnv
-except ImportError:  # a tree from before the physics and envs packages
+else:  # a tree from before the physics and envs packages (an import attempt could reach
+    # the installed package's modules through its editable finder)
     from slung_env import dynamics as dyn, kernel
     from slung_env.vector import SB3SharedVecEnv, SlungVecEnv
 from slung_env.params import SystemParams
@@ -123,9 +125,10 @@ AGREE = r"""
 import sys
 import numpy as np
 from scipy.spatial.transform import Rotation
-try:
+import os
+if os.path.isdir(os.path.join("slung_env", "physics")):     # the tree's own layout (cwd)
     from slung_env.physics import dynamics as dyn, kernel
-except ImportError:  # a tree from before the physics package
+else:  # a tree from before the physics package
     from slung_env import dynamics as dyn, kernel
 from slung_env.params import SystemParams
 n, scale, path, steps = int(sys.argv[1]), float(sys.argv[2]), sys.argv[3], int(sys.argv[4])

@@ -21,10 +21,11 @@ from slung_env.tasks import make_task
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-MODULES = ("kernel", "realism_kernels", "tasks.base", "tasks.hover", "tasks.track",
+MODULES = ("physics.kernel", "realism.kernels", "tasks.base", "tasks.hover", "tasks.track",
            "tasks.engine_out", "actions.base", "actions.ctatt")
 CASES = ([{"task": t} for t in task_names()] + [{"action_mode": a} for a in action_map_names()]
-         + [{"preset": "realistic"}, {"preset": "realistic", "position_integral": True}])
+         + [{"preset": "realistic"}, {"preset": "realistic", "position_integral": True}]
+         + [{"link_model": "cable"}, {"task": "engine_out", "link_model": "cable"}])
 
 
 def _borrowed() -> dict:
@@ -83,9 +84,10 @@ def check_return_types() -> int:
             task.reset(seeds=np.arange(B))
             _steps(task, np.random.default_rng(1), 2)
     borrowed = _borrowed()
-    for name in ("kernel.payload_accel", "kernel.derivatives_row", "kernel.rk4_row",
+    for name in ("physics.kernel.payload_accel", "physics.kernel.derivatives_row",
+                 "physics.kernel.rk4_row", "physics.kernel.cable_derivatives",
                  "tasks.hover.observe_rows", "actions.base.map_ctbm",
-                 "realism_kernels.drag_wrench"):
+                 "realism.kernels.drag_wrench"):
         assert borrowed[name].overloads, name                # compiled: the check is not vacuous
     checked = 0
     for name, fn in borrowed.items():
