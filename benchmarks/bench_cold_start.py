@@ -26,7 +26,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
 sys.path.insert(0, HERE)
 
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
+from machine import machine_info, write_record  # noqa: E402  (benchmarks/machine.py)
 
 PROBES = {
     "physics": (
@@ -74,10 +74,7 @@ def main(argv=None) -> int:
         "Wall time of a fresh `python -c` (import included), from an empty compile cache and "
         "then from the cache that run left:", "",
         "| probe | cold (s) | warm (s) |", "|---|---|---|", *rows, ""])
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out + ".tmp", "w") as fh:
-        fh.write(text)
-    os.replace(args.out + ".tmp", args.out)
+    write_record(args.out, text)
     print(text)
     return 0
 

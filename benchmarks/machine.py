@@ -45,3 +45,13 @@ def machine_info(modules=("numpy", "numba", "scipy")) -> dict:
         except Exception:  # noqa: BLE001  (absent or broken: report, do not fail)
             info[name] = "not installed"
     return info
+
+
+def write_record(path: str, text: str) -> None:
+    """Write a run record atomically (a temporary file beside it, then a rename; its
+    folder made if missing): a failed run leaves the last record as it was."""
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    tmp = f"{path}.{os.getpid()}.tmp"
+    with open(tmp, "w") as fh:
+        fh.write(text)
+    os.replace(tmp, path)

@@ -26,7 +26,7 @@ ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 sys.path.insert(0, ROOT)
 sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
 
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
+from machine import machine_info, write_record  # noqa: E402  (benchmarks/machine.py)
 from slung_env import SystemParams, hover_state, hover_thrusts, step  # noqa: E402
 from slung_env.physics import dynamics as dyn  # noqa: E402
 from tests.test_cables import agreement, perturbed, rigid_limit_errors  # noqa: E402
@@ -119,11 +119,7 @@ def main(argv=None) -> int:
                   "", "| link model | env steps/s | simulated s per s |", "|---|---|---|",
                   *speed_rows(), ""]
     text = "\n".join(parts)
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    tmp = args.out + ".tmp"
-    with open(tmp, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, args.out)
+    write_record(args.out, text)
     print(text)
     return 0
 

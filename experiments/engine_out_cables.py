@@ -31,7 +31,7 @@ sys.path.insert(0, HERE)
 sys.path.insert(0, os.path.join(HERE, "..", "benchmarks"))
 
 from engine_out_map import MODES, NS, SEED, thrusts, verdict_class  # noqa: E402
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
+from machine import machine_info, write_record  # noqa: E402  (benchmarks/machine.py)
 
 MODELS = ("rigid", "cable")
 SECONDS = (6.0, 14.0)
@@ -153,15 +153,9 @@ def main(argv=None) -> int:
     for tilt in (0.0, args.tilt_deg):
         for mode in MODES:
             lines += [f"## {mode}, links tilted {tilt:g}°", "", *table(rows, mode, tilt), ""]
-    os.makedirs(args.out, exist_ok=True)
-    for name, text in (("engine_out_cables.md", "\n".join(lines)),
-                       ("engine_out_cables.json", json.dumps(
-                           {"machine": info, "episodes": args.episodes, "rows": rows},
-                           indent=1, default=float))):
-        path = os.path.join(args.out, name)
-        with open(path + ".tmp", "w") as fh:
-            fh.write(text)
-        os.replace(path + ".tmp", path)
+    write_record(os.path.join(args.out, "engine_out_cables.md"), "\n".join(lines))
+    write_record(os.path.join(args.out, "engine_out_cables.json"), json.dumps(
+        {"machine": info, "episodes": args.episodes, "rows": rows}, indent=1, default=float))
     print("\n".join(lines))
     return 0
 

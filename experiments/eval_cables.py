@@ -21,7 +21,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path.insert(0, os.path.join(HERE, ".."))
 sys.path.insert(0, os.path.join(HERE, "..", "benchmarks"))
 
-from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
+from machine import machine_info, write_record  # noqa: E402  (benchmarks/machine.py)
 
 ROWS = (
     ("hover", "hover, n = 3", {"n": 3}),
@@ -71,10 +71,7 @@ def main(argv=None) -> int:
         "10000), `GeometricController(config)`, the env's defaults otherwise (25 Hz; cables "
         "at k = 1500 N/m, c = 0.75 N s/m); the terminations other than the time limit.", "",
         *lines, ""])
-    os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
-    with open(args.out + ".tmp", "w") as fh:
-        fh.write(text)
-    os.replace(args.out + ".tmp", args.out)
+    write_record(args.out, text)
     print(text)
     return 0
 
