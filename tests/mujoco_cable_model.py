@@ -30,7 +30,8 @@ import numpy as np
 from slung_env.params import SystemParams
 from slung_env.physics.dynamics import SlungState
 
-from .mujoco_model import _fmt, _fullinertia, header, mat2quat, motors, quat2mat
+from .mujoco_model import (_fmt, _fullinertia, header, mat2quat, motors, quat2mat, sampling,
+                           set_inputs)
 
 TIMESTEP = 1e-4
 
@@ -132,18 +133,12 @@ def simulate(ref: CableReference, state: SlungState, schedule, duration: float,
     """Run from ``state`` under ``schedule(t) -> (f (n,), M (n, 3))`` (held over each
     ``sample_dt``, read at its start); returns the packed states (K + 1, D) at t = 0,
     sample_dt, ..."""
-    h = ref.model.opt.timestep
-    sub = int(round(sample_dt / h))
-    if abs(sub * h - sample_dt) > 1e-12 * sample_dt:
-        raise ValueError("sample_dt must be a multiple of the MuJoCo timestep")
-    K = int(round(duration / sample_dt))
+    sub, K = sampling(ref.model, duration, sample_dt)
     set_state(ref, state)
     out = np.empty((K + 1, ref.params.state_dim))
     out[0] = get_state(ref).data
     for k in range(K):
-        f, M = schedule(k * sample_dt)
-        ref.data.ctrl[:] = np.concatenate([np.asarray(f, dtype=np.float64)[:, None],
-                                           np.asarray(M, dtype=np.float64)], axis=1).ravel()
+        set_inputs(ref, *schedule(k * sample_dt))
         mujoco.mj_step(ref.model, ref.data, nstep=sub)
         out[k + 1] = get_state(ref).data
     return out

@@ -232,16 +232,22 @@ def energy(ref: Reference) -> float:
     return float(ref.data.energy[0] + ref.data.energy[1])
 
 
+def sampling(model: mujoco.MjModel, duration: float, sample_dt: float) -> tuple:
+    """``(MuJoCo steps per sample, samples)`` of a run of ``duration`` (s) sampled every
+    ``sample_dt`` (s), a multiple of the model's timestep (else ``ValueError``)."""
+    h = model.opt.timestep
+    sub = int(round(sample_dt / h))
+    if abs(sub * h - sample_dt) > 1e-12 * sample_dt:
+        raise ValueError("sample_dt must be a multiple of the MuJoCo timestep")
+    return sub, int(round(duration / sample_dt))
+
+
 def simulate(ref: Reference, state: SlungState, f, M, duration: float, sample_dt: float):
     """Run from ``state`` with constant inputs; sample every ``sample_dt`` (s).
 
     Returns ``(packed states (K+1, D), link spins (K+1, n))`` at t = 0, sample_dt, ...
     """
-    h = ref.model.opt.timestep
-    sub = int(round(sample_dt / h))
-    if abs(sub * h - sample_dt) > 1e-12 * sample_dt:
-        raise ValueError("sample_dt must be a multiple of the MuJoCo timestep")
-    K = int(round(duration / sample_dt))
+    sub, K = sampling(ref.model, duration, sample_dt)
     set_state(ref, state)
     set_inputs(ref, f, M)
     out = np.empty((K + 1, ref.params.state_dim))
