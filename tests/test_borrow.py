@@ -85,7 +85,7 @@ def check_return_types() -> int:
             _steps(task, np.random.default_rng(1), 2)
     borrowed = _borrowed()
     for name in ("physics.kernel.payload_accel", "physics.kernel.derivatives_row",
-                 "physics.kernel.rk4_row", "physics.kernel.cable_derivatives",
+                 "physics.kernel.project_row", "physics.kernel.cable_derivatives",
                  "tasks.hover.observe_rows", "actions.base.map_ctbm",
                  "realism.kernels.drag_wrench"):
         assert borrowed[name].overloads, name                # compiled: the check is not vacuous

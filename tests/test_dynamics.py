@@ -563,18 +563,18 @@ def test_step_packed_serial_and_parallel_paths_bitwise(which, monkeypatch):
     f, M = random_inputs(p, rng, batch=B)
     U = packed_inputs(f, M)
     calls = {"serial": 0, "parallel": 0}
-    real_serial, real_parallel = kernel.step_serial, kernel.step_parallel
 
-    def spy_serial(*a):
-        calls["serial"] += 1
-        return real_serial(*a)
+    def spy(name, path):
+        real = getattr(kernel, name)
 
-    def spy_parallel(*a):
-        calls["parallel"] += 1
-        return real_parallel(*a)
+        def counted(*a):
+            calls[path] += 1
+            return real(*a)
+        monkeypatch.setattr(kernel, name, counted)
 
-    monkeypatch.setattr(kernel, "step_serial", spy_serial)
-    monkeypatch.setattr(kernel, "step_parallel", spy_parallel)
+    spy("step_serial", "serial")
+    spy("step_serial_rows", "serial")                      # B <= ROW_TAIL: rows only
+    spy("step_parallel", "parallel")
     S = st.data.copy()
     dyn.step_packed(p, S, U, 0.005, substeps=4)
     assert calls[which] == 1 and calls["serial" if which == "parallel" else "parallel"] == 0

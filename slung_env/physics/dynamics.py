@@ -330,6 +330,8 @@ def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: in
     B = S.shape[0]
     if B >= PARALLEL_MIN_BATCH:
         kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached)
+    elif kernel.rows_only(B):
+        kernel.step_serial_rows(S, U, P, dt, substeps, wrench, attached)
     else:
         kernel.step_serial(S, U, P, dt, substeps, wrench, attached)
 

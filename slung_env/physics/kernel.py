@@ -671,20 +671,6 @@ def project_row(s, P):
         project_rotation(s, o + R_)
 
 
-def fuses_stages(s):
-    """Whether ``rk4_row`` folds each stage's derivative into the step as it is written
-    (``emit``), for state ``s``: for a block, where it saves storing and reloading k. A row
-    stores k and folds it in a loop, which LLVM vectorises over the entries. The same
-    arithmetic either way, so the same bits."""
-    return s.ndim == 2
-
-
-@overload(fuses_stages, jit_options=BORROW)
-def _fuses_stages(s):
-    block = s.ndim == 2
-    return lambda s: block
-
-
 @njit(**BORROW)
 def fold(stage, k):
     """``emit`` every entry of a stored derivative ``k`` into an RK4 stage."""
@@ -692,7 +678,6 @@ def fold(stage, k):
         emit(stage, j, ld(k, j))
 
 
-@njit(**BORROW)
 def rk4_row(s, U, P, dt, work, h, u, e, att):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
@@ -700,28 +685,42 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
     (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). The stages
     (``emit``) alternate y between two rows and sum acc = k1 + 2 k2 + 2 k3; the last one
     writes s + dt/6 (acc + k4).
+
+    A block (``s`` 2-D) folds each stage's derivative into the step as it is written
+    (``emit``), which saves storing and reloading k; a row stores k in ``work[3]`` and folds
+    it in a loop (``fold``), which LLVM vectorises over the entries. The same arithmetic
+    either way, so the same bits. The choice is made by type at compile time (a constant
+    branch, pruned before typing), so a row never compiles the block's version.
     """
-    y1, y2, acc = work[0], work[1], work[2]
-    stage1 = (STAGE_FIRST, y1, acc, s, 0.5 * dt)   # acc = k1, y1 = s + dt/2 k1
-    stage2 = (STAGE_MID, y2, acc, s, 0.5 * dt)     # acc += 2 k2, y2 = s + dt/2 k2
-    stage3 = (STAGE_MID, y1, acc, s, dt)           # acc += 2 k3, y1 = s + dt k3
-    stage4 = (STAGE_LAST, y1, acc, s, dt / 6.0)    # s += dt/6 (acc + k4)
-    if fuses_stages(s):
-        derivatives_row(s, U, P, stage1, h, u, e, att)
-        derivatives_row(y1, U, P, stage2, h, u, e, att)
-        derivatives_row(y2, U, P, stage3, h, u, e, att)
-        derivatives_row(y1, U, P, stage4, h, u, e, att)
-    else:
-        k = work[3]
-        derivatives_row(s, U, P, k, h, u, e, att)
-        fold(stage1, k)
-        derivatives_row(y1, U, P, k, h, u, e, att)
-        fold(stage2, k)
-        derivatives_row(y2, U, P, k, h, u, e, att)
-        fold(stage3, k)
-        derivatives_row(y1, U, P, k, h, u, e, att)
-        fold(stage4, k)
-    project_row(s, P)
+
+
+@overload(rk4_row, jit_options=BORROW)
+def _rk4_row(s, U, P, dt, work, h, u, e, att):
+    fused = s.ndim == 2
+
+    def impl(s, U, P, dt, work, h, u, e, att):
+        y1, y2, acc = work[0], work[1], work[2]
+        stage1 = (STAGE_FIRST, y1, acc, s, 0.5 * dt)   # acc = k1, y1 = s + dt/2 k1
+        stage2 = (STAGE_MID, y2, acc, s, 0.5 * dt)     # acc += 2 k2, y2 = s + dt/2 k2
+        stage3 = (STAGE_MID, y1, acc, s, dt)           # acc += 2 k3, y1 = s + dt k3
+        stage4 = (STAGE_LAST, y1, acc, s, dt / 6.0)    # s += dt/6 (acc + k4)
+        if fused:
+            derivatives_row(s, U, P, stage1, h, u, e, att)
+            derivatives_row(y1, U, P, stage2, h, u, e, att)
+            derivatives_row(y2, U, P, stage3, h, u, e, att)
+            derivatives_row(y1, U, P, stage4, h, u, e, att)
+        else:
+            k = work[3]
+            derivatives_row(s, U, P, k, h, u, e, att)
+            fold(stage1, k)
+            derivatives_row(y1, U, P, k, h, u, e, att)
+            fold(stage2, k)
+            derivatives_row(y2, U, P, k, h, u, e, att)
+            fold(stage3, k)
+            derivatives_row(y1, U, P, k, h, u, e, att)
+            fold(stage4, k)
+        project_row(s, P)
+    return impl
 
 
 # ----------------------------------------------------------------------------- batched
@@ -943,10 +942,23 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
 
 @njit(**JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
-    if hi - lo <= ROW_TAIL:     # a row or two (B = 1): no block scratch to allocate
-        step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, *row_scratch(S, P))
+    if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
+        _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M)
     else:
         step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
+
+
+@njit(**JIT)
+def _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M=None):
+    step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, *row_scratch(S, P))
+
+
+# Each batched stepping entry has a ``_rows`` twin that steps row by row only: the same
+# bits (``ROW_TAIL``), for callers whose whole batch is at most ``ROW_TAIL`` systems
+# (``rows_only``), which then never compile the block instantiation.
+def rows_only(B: int) -> bool:
+    """Whether a batch of B systems takes the ``_rows`` entries."""
+    return B <= ROW_TAIL
 
 
 @njit(**JIT)
@@ -962,6 +974,13 @@ def step_measure(lo, hi, args):
 
 
 @njit(**JIT)
+def step_measure_rows(lo, hi, args):
+    """``step_measure`` row by row (``rows_only``)."""
+    S, U, P, dt, substeps, E, A, code, T, X, V = args
+    _step_rows(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
+
+
+@njit(**JIT)
 def step_serial(S, U, P, dt, substeps, E=None, A=None):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
     E (wrench) and A (attached flags) optional (None: absent)."""
@@ -969,10 +988,16 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None):
 
 
 @njit(**JIT)
+def step_serial_rows(S, U, P, dt, substeps, E=None, A=None):
+    """``step_serial`` row by row (``rows_only``)."""
+    _step_rows(S, U, P, dt, substeps, E, A, 0, S.shape[0])
+
+
+@njit(**JIT)
 def all_finite(a):
-    """Whether every entry of the array ``a`` (any shape) is finite."""
-    for x in np.nditer(a):
-        if not np.isfinite(x.item()):
+    """Whether every entry of the C-contiguous array ``a`` (any shape) is finite."""
+    for x in a.ravel():
+        if not np.isfinite(x):
             return False
     return True
 
@@ -990,17 +1015,27 @@ def check_step_inputs(s0, f, M):
 
 
 @njit(**JIT)
+def pack_inputs(f, M):
+    """Inputs U (B, n, 4) from thrusts f (B, n) and moments M (B, n, 3)."""
+    B, n = f.shape
+    U = np.empty((B, n, 4))
+    for b in range(B):
+        for i in range(n):
+            U[b, i, 0] = f[b, i]
+            for k in range(3):
+                U[b, i, 1 + k] = M[b, i, k]
+    return U
+
+
+@njit(**JIT)
 def step_copy1(s0, f, M, P, dt, substeps):
     """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
     (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
     inputs raise ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(s0, f, M)
-    S = np.empty((1, s0.shape[0]))
-    S[0, :] = s0
-    U = np.empty((1, f.shape[0], 4))
-    U[0, :, 0] = f
-    U[0, :, 1:] = M
-    _step_blocks(S, U, P, dt, substeps, None, None, 0, 1)
+    S = s0.copy().reshape((1, s0.shape[0]))
+    U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
+    _step_rows(S, U, P, dt, substeps, None, None, 0, 1)
     return S[0]
 
 
@@ -1010,15 +1045,9 @@ def step_copy(S0, f, M, P, dt, substeps):
     moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy.
     Non-finite inputs raise ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(S0, f, M)
-    B, n = f.shape
     S = S0.copy()
-    U = np.empty((B, n, 4))
-    for b in range(B):
-        for i in range(n):
-            U[b, i, 0] = f[b, i]
-            for k in range(3):
-                U[b, i, 1 + k] = M[b, i, k]
-    _step_blocks(S, U, P, dt, substeps, None, None, 0, B)
+    U = pack_inputs(f, M)
+    _step_blocks(S, U, P, dt, substeps, None, None, 0, S.shape[0])
     return S
 
 

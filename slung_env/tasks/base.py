@@ -453,7 +453,8 @@ class Task:
         if self.realism is not None:
             return self.realism.physics_job(self.code, self.tensions, self.quad_pos,
                                             self.quad_vel)
-        return (K.step_measure, (self.S, self.inputs, self.P, self._dt,
+        step = K.step_measure_rows if K.rows_only(self.B) else K.step_measure
+        return (step, (self.S, self.inputs, self.P, self._dt,
                                  self._substeps if substeps is None else int(substeps),
                                  self.wrench, self.attached, self.code, self.tensions,
                                  self.quad_pos, self.quad_vel))
