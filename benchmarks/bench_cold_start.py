@@ -1,16 +1,24 @@
-"""The first minute as a newcomer meets it: wall time of the README's first steps in a fresh
-process, from empty compile caches and then from warm ones.
+"""The first minute as a newcomer meets it, beside an earlier commit in the same run: the
+wall time of the README's first steps in a fresh process, from empty compile caches and
+then from warm ones, and the warm speed of a PettingZoo ``ParallelEnv.step`` at B = 1.
 
-Each probe runs in its own subprocess with ``SLUNG_CACHE_DIR`` set to a new empty directory
-(numba's cache for the package lives there, ``slung_env.physics.jit``), then again with the
-same directory (warm). Probes:
+Each probe runs in its own subprocess, in this tree and in a temporary ``git worktree`` of
+``--base`` (default ``bb44de3``, the package before the platform work), with
+``SLUNG_CACHE_DIR`` (this package's numba cache, ``slung_env.physics.jit``) and
+``NUMBA_CACHE_DIR`` (a tree that predates ``SLUNG_CACHE_DIR``) set to a new empty directory
+(cold), then again with the same directory (warm). Probes:
 
 * ``physics``: the README's first code block (``SystemParams.paper_example()``,
   ``hover_state``, ``hover_thrusts``, one ``step``, ``tensions``);
 * ``parallel_env``: ``import slung_env; env = slung_env.parallel_env(); env.reset(seed=0);``
-  one ``env.step`` of zero actions.
+  one ``env.step`` of zero actions;
+* ``step_b1`` (warm caches): ``ParallelEnv.step`` at B = 1 at 100 Hz with 2 RK4 substeps of
+  5 ms in both trees (the base's default timing), exact hover, zero (hover) actions,
+  resets at episode ends; the best of ``--rounds`` rounds of 5,000 steps, the trees
+  alternating (which goes first swaps every round).
 
-    python benchmarks/bench_cold_start.py [--out benchmarks/results/cold_start_latest.txt]
+    python benchmarks/bench_cold_start.py [--base bb44de3] [--rounds 6]
+        [--out benchmarks/results/cold_start_latest.txt]
 """
 
 from __future__ import annotations
@@ -26,7 +34,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.join(HERE, "..")
 sys.path.insert(0, HERE)
 
-from machine import machine_info, write_record  # noqa: E402  (benchmarks/machine.py)
+from machine import machine_info, short_rev, worktree, write_record  # noqa: E402
 
 PROBES = {
     "physics": (
@@ -45,39 +53,77 @@ PROBES = {
         "env.step({a: np.zeros(4, np.float32) for a in env.agents})\n"),
 }
 
+STEP_B1 = (
+    "import time\n"
+    "import numpy as np\n"
+    "import slung_env\n"
+    "env = slung_env.parallel_env(control_hz=100.0, substeps=2)\n"
+    "opts = {'perturb': False}\n"
+    "env.reset(seed=0, options=opts)\n"
+    "act = {a: np.zeros(4, np.float32) for a in env.agents}\n"
+    "def steps(k):\n"
+    "    for _ in range(k):\n"
+    "        env.step(act)\n"
+    "        if not env.agents:\n"
+    "            env.reset(seed=0, options=opts)\n"
+    "steps(500)\n"
+    "t = time.perf_counter()\n"
+    "steps(5000)\n"
+    "print(5000 / (time.perf_counter() - t))\n")
 
-def run(code: str, cache: str) -> float:
-    """Wall time (s) of ``code`` in a fresh interpreter with the package cache ``cache``."""
-    env = dict(os.environ, SLUNG_CACHE_DIR=cache, PYTHONDONTWRITEBYTECODE="1")
-    env.pop("NUMBA_CACHE_DIR", None)
+
+def run(code: str, tree: str, cache: str) -> tuple[float, str]:
+    """(wall time in s, stdout) of ``code`` in a fresh interpreter in ``tree`` (its own
+    package first on the path) with the compile caches in ``cache``."""
+    env = dict(os.environ, SLUNG_CACHE_DIR=cache, NUMBA_CACHE_DIR=os.path.join(cache, "numba"),
+               PYTHONDONTWRITEBYTECODE="1", PYTHONPATH=tree)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, check=True,
-                   capture_output=True)
-    return time.perf_counter() - t0
+    r = subprocess.run([sys.executable, "-c", code], cwd=tree, env=env, check=True,
+                       capture_output=True, text=True)
+    return time.perf_counter() - t0, r.stdout
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", default="bb44de3")
+    ap.add_argument("--rounds", type=int, default=6)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "cold_start_latest.txt"))
     args = ap.parse_args(argv)
+    base = short_rev(args.base, ROOT)
     rows = []
-    for name, code in PROBES.items():
-        with tempfile.TemporaryDirectory() as cache:
-            cold = run(code, cache)
-            warm = run(code, cache)
-        rows.append(f"| {name} | {cold:.1f} | {warm:.1f} |")
-        print(rows[-1], flush=True)
+    with worktree(args.base, ROOT) as wt, tempfile.TemporaryDirectory() as tmp:
+        trees = {"this tree": ROOT, f"base {base}": wt}
+        for name, code in PROBES.items():
+            cells = []
+            for label, tree in trees.items():
+                cache = tempfile.mkdtemp(dir=tmp)
+                cold, _ = run(code, tree, cache)
+                warm, _ = run(code, tree, cache)
+                cells += [f"{cold:.1f}", f"{warm:.1f}"]
+            rows.append(f"| {name} | " + " | ".join(cells) + " |")
+            print(rows[-1], flush=True)
+        caches = {label: tempfile.mkdtemp(dir=tmp) for label in trees}
+        best = dict.fromkeys(trees, 0.0)
+        order = list(trees.items())
+        for r in range(args.rounds):
+            for label, tree in (order if r % 2 == 0 else order[::-1]):
+                best[label] = max(best[label], float(run(STEP_B1, tree, caches[label])[1]))
+        this, old = best["this tree"], best[f"base {base}"]
     info = machine_info()
     text = "\n".join([
-        "# Cold start (`benchmarks/bench_cold_start.py`)", "",
+        "# Cold start and the B = 1 step (`benchmarks/bench_cold_start.py`)", "",
         "Machine: " + ", ".join(f"{k} {v}" for k, v in info.items()), "",
-        "Wall time of a fresh `python -c` (import included), from an empty compile cache and "
-        "then from the cache that run left:", "",
-        "| probe | cold (s) | warm (s) |", "|---|---|---|", *rows, ""])
+        f"Wall time (s) of a fresh `python -c` (import included), from empty compile caches "
+        f"and then from the caches that run left, in this tree and at {base}:", "",
+        f"| probe | this tree, cold | this tree, warm | {base}, cold | {base}, warm |",
+        "|---|---|---|---|---|", *rows, "",
+        f"Warm `ParallelEnv.step` at B = 1, 100 Hz, 2 RK4 substeps of 5 ms, exact hover, zero "
+        f"actions (best of {args.rounds} alternating rounds of 5,000 steps): this tree "
+        f"{this:,.0f} steps/s, {base} {old:,.0f} steps/s, ratio {this / old:.2f}.", ""])
     write_record(args.out, text)
     print(text)
     return 0
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -39,7 +39,7 @@ import numpy as np  # noqa: E402
 from slung_env.envs.gym_env import SlungGymEnv  # noqa: E402
 from slung_env.envs.parallel_env import SlungParallelEnv  # noqa: E402
 from slung_env.physics.dynamics import advance  # noqa: E402
-from slung_env.tasks.base import measure_rows, run_rows  # noqa: E402
+from slung_env.tasks.base import run_rows  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from protocol import add_timing_argument, timing  # noqa: E402  (benchmarks/protocol.py)
@@ -92,8 +92,7 @@ def main(argv=None) -> int:
     A = np.zeros((1, cfg.n, 4))
     env.reset(seed=0, options=opts)
     genv.reset(seed=0, options=opts)
-    measure_args = (task.S, task.inputs, task.P, task.wrench, task.attached, task.code,
-                    task.tensions, task.quad_pos, task.quad_vel)
+    measure_fn, measure_args = task._measure_job(task, task.wrench)    # 0 substeps: measure
     agents = env.possible_agents
     row = env._row
 
@@ -129,7 +128,7 @@ def main(argv=None) -> int:
         "  physics advance": lambda: advance(task.S, task.inputs, task.P, cfg.physics_dt,
                                              cfg.timing.substeps),
         "  update (measure + hooks)": lambda: task.update(None),
-        "    measure kernel": lambda: run_rows(measure_rows, 1, measure_args),
+        "    measure kernel": lambda: run_rows(measure_fn, 1, measure_args),
         "    observe hook": lambda: task.observe(task),
         "    reward hook": lambda: task.compute_reward(task),
         "    terminate hook": lambda: task.terminate(task),

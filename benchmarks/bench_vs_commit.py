@@ -202,12 +202,9 @@ def main(argv=None) -> int:
                     help="perturbation of the agreement states, x bench_physics' (default 4)")
     a = ap.parse_args(argv)
     sys.path.insert(0, HERE)
-    from machine import machine_info
+    from machine import machine_info, short_rev, worktree
 
-    base = subprocess.run(["git", "rev-parse", "--short", a.base], cwd=ROOT, capture_output=True,
-                          text=True, check=True).stdout.strip()
-    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True,
-                          text=True, check=True).stdout.strip()
+    base, head = short_rev(a.base, ROOT), short_rev("HEAD", ROOT)
     dirty = bool(subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
                                 capture_output=True, text=True).stdout.strip())
     print("machine:", json.dumps(machine_info(("numpy", "numba"))))
@@ -216,30 +213,23 @@ def main(argv=None) -> int:
           f"per round, {a.rounds} alternating rounds (first tree swapped each round), best reported")
     tables = {}
     agree = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        wt = os.path.join(tmp, "base")
-        subprocess.run(["git", "worktree", "add", "--detach", wt, a.base], cwd=ROOT, check=True,
-                       capture_output=True)
-        try:
-            for n in a.n:
-                run(wt, 64, n, 5, False, a.threads)               # compile both trees' caches first
-                run(ROOT, 64, n, 5, True, a.threads)
-                best_old, best_new = {}, {}
-                order = ((wt, best_old, False), (ROOT, best_new, True))
-                for r in range(a.rounds):
-                    # who goes first swaps every round: the first probe of a round ran
-                    # measurably faster on the shared VM (a null run, both trees the same
-                    # code, read 0.79-0.93 for the second one)
-                    for tree, best, extra in (order if r % 2 == 0 else order[::-1]):
-                        for k, v in run(tree, a.B, n, a.steps, extra, a.threads).items():
-                            better = min if k.endswith("[us]") else max
-                            best[k] = better(best.get(k, v), v)
-                    print(f"  n = {n}: round {r + 1}/{a.rounds} done", flush=True)
-                tables[n] = (best_old, best_new)
-                agree[n] = agreement(wt, ROOT, n, a.scale, a.agree_steps, tmp)
-        finally:
-            subprocess.run(["git", "worktree", "remove", "--force", wt], cwd=ROOT,
-                           capture_output=True)
+    with worktree(a.base, ROOT) as wt, tempfile.TemporaryDirectory() as tmp:
+        for n in a.n:
+            run(wt, 64, n, 5, False, a.threads)               # compile both trees' caches first
+            run(ROOT, 64, n, 5, True, a.threads)
+            best_old, best_new = {}, {}
+            order = ((wt, best_old, False), (ROOT, best_new, True))
+            for r in range(a.rounds):
+                # who goes first swaps every round: the first probe of a round ran
+                # measurably faster on the shared VM (a null run, both trees the same
+                # code, read 0.79-0.93 for the second one)
+                for tree, best, extra in (order if r % 2 == 0 else order[::-1]):
+                    for k, v in run(tree, a.B, n, a.steps, extra, a.threads).items():
+                        better = min if k.endswith("[us]") else max
+                        best[k] = better(best.get(k, v), v)
+                print(f"  n = {n}: round {r + 1}/{a.rounds} done", flush=True)
+            tables[n] = (best_old, best_new)
+            agree[n] = agreement(wt, ROOT, n, a.scale, a.agree_steps, tmp)
     print(f"load average at end: {list(os.getloadavg())}")
     for n, (best_old, best_new) in tables.items():
         print(f"\nn = {n}, B = {a.B} (B = 1 rows: microseconds per call; ratio = speed-up, new over old)")

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
 import platform
+import subprocess
+import tempfile
 
 
 def _cpu_model() -> str:
@@ -55,3 +58,24 @@ def write_record(path: str, text: str) -> None:
     with open(tmp, "w") as fh:
         fh.write(text)
     os.replace(tmp, path)
+
+
+@contextlib.contextmanager
+def worktree(commit: str, root: str):
+    """A temporary detached ``git worktree`` of ``commit`` (of the repository at ``root``),
+    removed afterwards: the earlier tree a side-by-side benchmark measures."""
+    with tempfile.TemporaryDirectory() as tmp:
+        wt = os.path.join(tmp, "base")
+        subprocess.run(["git", "worktree", "add", "--detach", wt, commit], cwd=root, check=True,
+                       capture_output=True)
+        try:
+            yield wt
+        finally:
+            subprocess.run(["git", "worktree", "remove", "--force", wt], cwd=root,
+                           capture_output=True)
+
+
+def short_rev(rev: str, root: str) -> str:
+    """``git rev-parse --short rev`` at ``root``."""
+    return subprocess.run(["git", "rev-parse", "--short", rev], cwd=root, capture_output=True,
+                          text=True, check=True).stdout.strip()

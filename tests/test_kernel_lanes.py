@@ -12,7 +12,6 @@ from scipy.spatial.transform import Rotation
 from slung_env.physics import dynamics as dyn
 from slung_env.physics import kernel
 from slung_env.params import SystemParams
-from slung_env.tasks.base import measure_rows
 
 
 @njit
@@ -96,11 +95,17 @@ def test_step_measure_equals_step_then_measure(B):
     S1, S2 = S.copy(), S.copy()
     kernel.step_measure(0, B, (S1, U, P, 0.005, 2, E, A, *out))
     kernel.step_serial(S2, U, P, 0.005, 2, E, A)
-    measure_rows(0, B, (S2, U, P, E, A, *ref))
+    kernel.step_measure_rows(0, B, (S2, U, P, 0.005, 0, E, A, *ref))   # 0 steps: measure
     np.testing.assert_array_equal(S1, S2)
     for x, y in zip(out, ref):
         np.testing.assert_array_equal(x, y)
     assert out[0][1] == 1 and (out[1][1] == -1.0).all() and (out[0][np.arange(B) != 1] == 0).all()
+    ok = np.arange(B) != 1                    # the measurement is the batched functions'
+    T, X, V = np.empty((B, n)), np.empty((B, n, 3)), np.empty((B, n, 3))
+    kernel.tensions_batch(S2, U, P, T, E, A)
+    kernel.quad_pos_vel_batch(S2, P, X, V)
+    for x, y in zip(out[1:], (T, X, V)):
+        np.testing.assert_array_equal(x[ok], y[ok])
 
 
 @pytest.mark.parametrize("D", [72, 126, 5, 3])

@@ -11,6 +11,7 @@ which the tests compare it with; both draw the same counter-based normals
 from __future__ import annotations
 
 import math
+from collections import namedtuple
 
 import numpy as np
 from numba import njit
@@ -196,6 +197,13 @@ def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V):
                 st(Wo, o + j, ld(Wo, o + j) + F[j])
 
 
+@njit(inline="always", **JIT)
+def wind_at(b, s, w, xi):
+    """System b's wind (``wind_row``) at physics step s of the period (``Wind``)."""
+    return wind_row(b, w.keys[b], w.ctr0[b] + s, w.turb, w.Ad, w.G, w.C, w.x, w.wmean,
+                    w.heading, w.wind, xi)
+
+
 @njit(**JIT)
 def wrench_rows(lo, hi, args):
     """Wind (mean + Dryden, stepped once per call at the systems' counters), drag and
@@ -234,15 +242,15 @@ def push_batch(keys, t, p_hit, force, out):
 
 
 @njit(inline="always", **JIT)
-def inputs_row(b, s_, cmd, Uo, inner, J, gain, Mmax, mcap, lag, Uact, alpha, kc, u):
+def inputs_row(b, s_, cmd, Uo, inner, act, u):
     """System b's inputs ``Uo`` (n, 4) applied during one physics step (``actuators``): the
     command ``cmd`` (n, 7: thrust, moments or the body-rate command of an inner loop), its rate
-    loop (``inner``: ``actions.ctbr``, ``J`` (n, 9) the nominal inertias, moments clipped
-    to ``Mmax`` (1|B, n, 3) and ``mcap`` (B, n, 3; unused with 0 rows) on the true state
-    ``s_``, the motor lag (``lag``: ``Uact`` (B, n, 4) its state, ``alpha`` (B, n, 1)) and
-    the thrust coefficient ``kc`` (B, n; unused with 0 rows). Flags and empty stand-ins,
-    not None: the function is inlined, and numba drops None branches only in calls.
-    ``u`` (4,) is scratch."""
+    loop (``inner``: ``actions.ctbr``, with ``act.J`` the nominal inertias, moments clipped
+    to ``act.Mmax`` and ``act.mcap`` on the true state ``s_``), the motor lag (``act.lag``)
+    and the thrust coefficient ``act.kc`` (``Actuators``). Flags and empty stand-ins, not
+    None: the function is inlined, and numba drops None branches only in calls. ``u`` (4,)
+    is scratch."""
+    J, gain, Mmax, mcap, lag, Uact, alpha, kc = act
     n = Uo.shape[0]
     for i in range(n):
         c = cmd[i]
@@ -272,11 +280,13 @@ def inputs_row(b, s_, cmd, Uo, inner, J, gain, Mmax, mcap, lag, Uact, alpha, kc,
 
 
 @njit(inline="always", **JIT)
-def command_row(b, t, src, rate, inner, dk, dbuf, c):
+def command_row(b, t, src, cmd, c):
     """System b's command for control step t into ``c`` (n, 7): the action map's
-    ``src[b]`` (n, 4) and, with an inner loop, its body rates ``rate[b]`` (n, 3), through
-    the action latency of ``dk`` steps (``actuators.CommandDelay``: ring ``dbuf`` (dk + 1,
-    B, n, 7), written at slot t, read at slot t - dk)."""
+    ``src[b]`` (n, 4) and, with an inner loop (``cmd.inner``), its body rates
+    ``cmd.rate[b]`` (n, 3), through the action latency of ``cmd.dk`` steps
+    (``actuators.CommandDelay``: ring ``cmd.dbuf`` (dk + 1, B, n, 7), written at slot t, read
+    at slot t - dk) (``Command``)."""
+    inner, rate, dk, dbuf = cmd
     n = src.shape[1]
     for i in range(n):
         for k in range(4):
@@ -293,33 +303,55 @@ def command_row(b, t, src, rate, inner, dk, dbuf, c):
                 c[i, k] = dbuf[back, b, i, k]
 
 
+#: The realism job's arguments (``Realism.physics_job``), grouped by concern and read by name.
+#: The systems and the period: states ``S`` (B, D), parameters ``P``, attached flags ``A``,
+#: inputs ``U`` (B, n, 4: the action map's on entry, the last physics step's after), the
+#: wrench ``E`` the physics reads (the job's ``Wc`` where one is computed, else the task's),
+#: the physics step ``dt`` and ``substeps`` per period, ``per`` (models re-evaluated every
+#: physics step) and the control step ``t`` (B,).
+Period = namedtuple("Period", "S P A U E dt substeps per t")
+#: The command: ``inner`` (a body-rate inner loop, ``actions.ctbr``), its rate commands
+#: ``rate`` (B, n, 3), the action latency ``dk`` steps and its ring ``dbuf``.
+Command = namedtuple("Command", "inner rate dk dbuf")
+#: The actuators (``inputs_row``): nominal inertias ``J`` (n, 9) and ``gain`` (3,) of the
+#: rate loop, moment limits ``Mmax`` (1|B, n, 3) and caps ``mcap`` (B, n, 3, or 0 rows),
+#: the motor lag (``lag`` on, state ``Uact`` (B, n, 4), ``alpha`` (B, n, 1)) and the thrust
+#: coefficient ``kc`` (B, n, or 0 rows).
+Actuators = namedtuple("Actuators", "J gain Mmax mcap lag Uact alpha kc")
+#: The wind (``wind_row``): per-system ``keys`` and noise counters ``ctr0``, the Dryden
+#: filter (``turb`` on, ``Ad``, ``G``, ``C``, state ``x``), the mean wind ``wmean`` and its
+#: ``heading``, and ``wind`` (B, 3), written with the wind.
+Wind = namedtuple("Wind", "keys ctr0 turb Ad G C x wmean heading wind")
+#: The loads (``drag_wrench``, ``push_row``): the task's own wrench ``W0`` (1|B, W), a
+#: push's probability per control step ``p_hit`` and force ``push_force`` (N), the payload
+#: drag ``coef`` (1/2 rho C_d A per axis) and the rotor drag ``crot``.
+Loads = namedtuple("Loads", "W0 p_hit push_force coef crot")
+
+
 @njit(**JIT)
 def physics_rows(lo, hi, args):
     """One control period of rows [lo, hi) with the realism models at the physics rate,
-    then the measurement (a row job: the first job of ``Task.step``'s pass); see
-    ``realism_blocks``."""
-    (S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain, Mmax, mcap, lag, Uact,
-     alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x, wmean, heading, W0, p_hit,
-     push_force, coef, crot, wind, code, T, X, V) = args
-    realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain,
-                   Mmax, mcap, lag, Uact, alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x,
-                   wmean, heading, W0, p_hit, push_force, coef, crot, wind, (code, T, X, V))
+    then the measurement (a row job: the first job of ``Task.step``'s pass): ``args =
+    (Period, Command, Actuators, Wind, Loads, Wc, (code, T, X, V))``, ``Wc`` None or (B, W)
+    (written with the wind/drag/push wrench; an argument of its own, so that numba drops its
+    branches where it is None); see ``realism_blocks``."""
+    per, cmd, act, wind, loads, Wc, M = args
+    realism_blocks(lo, hi, per, cmd, act, wind, loads, Wc, M)
 
 
 @njit(**JIT)
-def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner, J, gain,
-                   Mmax, mcap, lag, Uact, alpha, kc, E, Wc, keys, ctr0, t, turb, Ad, G, C, x,
-                   wmean, heading, W0, p_hit, push_force, coef, crot, wind, M):
+def realism_blocks(lo, hi, per, cmd, act, wind, loads, Wc, M):
     """Per block of ``LANES`` systems (as ``kernel.step_range``, whose pieces it uses): the
     state, parameters and flags gathered once; each system's command (``command_row``:
-    ``U`` holds the action map's on entry) and push (both held over the period); then per
-    physics step each system's inputs (``inputs_row``) and, where ``Wc`` is not None (then
-    ``E`` is ``Wc``), its wind (``wind_row``) and the block's wind/drag/push wrench
-    (``drag_wrench`` over the lanes) from its current state, and one RK4 step of the
-    block. ``per`` False
-    (nothing changes within the period): the inputs once, then every substep. Afterwards
-    ``U`` and ``Wc`` hold the last physics step's inputs and wrench, and ``M = (code, T, X,
-    V)`` the measurement."""
+    ``per.U`` holds the action map's on entry) and push (both held over the period); then
+    per physics step each system's inputs (``inputs_row``) and, where ``Wc`` is not None
+    (then ``per.E`` is ``Wc``), its wind (``wind_row``) and the block's wind/drag/push
+    wrench (``drag_wrench`` over the lanes) from its current state, and one RK4 step of the
+    block. ``per.per`` False (nothing changes within the period): the inputs once, then
+    every substep. Afterwards ``per.U`` and ``Wc`` hold the last physics step's inputs
+    and wrench, and ``M = (code, T, X, V)`` the measurement."""
+    S, P, A, U, E, dt = per.S, per.P, per.A, per.U, per.E, per.dt
+    W0 = loads.W0
     n = K.n_quads(P[0])
     sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = K.block_scratch(S, U, P, E, A)
     w0b = K.new_block(W0)
@@ -330,18 +362,19 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
     d3 = np.empty(3)
     pushes = np.zeros((3, K.LANES))
     wl = np.empty((3, K.LANES))
-    cmd = np.empty((K.LANES, n, 7))
-    calls = substeps if per else 1
-    steps = 1 if per else substeps
+    c = np.empty((K.LANES, n, 7))
+    calls = per.substeps if per.per else 1
+    steps = 1 if per.per else per.substeps
     first = True
     for b0 in range(lo, hi, K.LANES):
         cnt = min(K.LANES, hi - b0)
         for b in range(b0, b0 + cnt):
-            command_row(b, t[b], U, rate, inner, dk, dbuf, cmd[b - b0])
-        if p_hit > 0:
+            command_row(b, per.t[b], U, cmd, c[b - b0])
+        if loads.p_hit > 0:
             for ln in range(K.LANES):
                 if ln < cnt:
-                    push_row(keys[b0 + ln], t[b0 + ln], p_hit, push_force, pushes[:, ln], d3)
+                    push_row(wind.keys[b0 + ln], per.t[b0 + ln], loads.p_hit,
+                             loads.push_force, pushes[:, ln], d3)
                 else:
                     for j in range(3):
                         pushes[j, ln] = pushes[j, cnt - 1]
@@ -350,13 +383,11 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
                 ln = b - b0
                 p, att = K.row(P, b), K.row(A, b)
                 for s in range(calls):
-                    inputs_row(b, S[b], cmd[ln], U[b], inner, J, gain, Mmax, mcap, lag,
-                               Uact, alpha, kc, us)
+                    inputs_row(b, S[b], c[ln], U[b], cmd.inner, act, us)
                     if Wc is not None:
-                        wv = wind_row(b, keys[b], ctr0[b] + s, turb, Ad, G, C, x, wmean,
-                                      heading, wind, xi)
+                        wv = wind_at(b, s, wind, xi)
                         drag_wrench(S[b], p, wv, (pushes[0, ln], pushes[1, ln], pushes[2, ln]),
-                                    K.row(W0, b), coef, crot, Wc[b], Xs, Vs)
+                                    K.row(W0, b), loads.coef, loads.crot, Wc[b], Xs, Vs)
                     for _ in range(steps):
                         K.rk4_row(S[b], U[b], p, dt, work1, h1, u1, K.row(E, b), att)
                 K.measure(S[b], U[b], p, K.row(E, b), att, M, S, b, 1, h1, u1, ms1)
@@ -379,15 +410,13 @@ def realism_blocks(lo, hi, S, P, A, dt, substeps, per, rate, dk, dbuf, U, inner,
                         wl[j, ln] = wl[j, cnt - 1]
                     continue
                 b = b0 + ln
-                inputs_row(b, sb[:, ln], cmd[ln], ub[:, :, ln], inner, J, gain, Mmax, mcap,
-                           lag, Uact, alpha, kc, us)
+                inputs_row(b, sb[:, ln], c[ln], ub[:, :, ln], cmd.inner, act, us)
                 if Wc is not None:
-                    w = wind_row(b, keys[b], ctr0[b] + s, turb, Ad, G, C, x, wmean, heading,
-                                 wind, xi)
+                    w = wind_at(b, s, wind, xi)
                     wl[0, ln], wl[1, ln], wl[2, ln] = w[0], w[1], w[2]
             if Wc is not None:
-                drag_wrench(sb, pb, K.v3(wl, 0), K.v3(pushes, 0), w0b, coef, crot, eb, Xb,
-                            Vb)
+                drag_wrench(sb, pb, K.v3(wl, 0), K.v3(pushes, 0), w0b, loads.coef, loads.crot,
+                            eb, Xb, Vb)
             for _ in range(steps):
                 K.rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
         K.scatter(S, sb, b0, cnt)

@@ -41,7 +41,8 @@ from .disturbances import Dryden, face_areas, noise, payload_drag, rotor_drag
 from ..physics.dynamics import advance
 from .. import fields as F
 from . import randomization, sensors
-from .kernels import physics_rows, push_batch, sense_rows, wrench_rows
+from .kernels import (Actuators, Command, Loads, Period, Wind, physics_rows, push_batch,
+                      sense_rows, wrench_rows)
 
 
 class Realism:
@@ -287,21 +288,22 @@ class Realism:
         p_hit, force = self._push_args()
         d = self._dummy
         delay = self.delay is not None and self.delay.k > 0
-        args = (task.S, task.P, task.attached, self.dt, self.substeps, self.per_substep,
-                am.rate_cmd if inner else d["rate"], self.delay.k if delay else 0,
-                self.delay.buf if delay else d["dbuf"],
-                task.inputs, inner, self._J if inner else d["J"],
-                am.gain if inner else d["gain"],
-                np.ascontiguousarray(task.M_max, dtype=np.float64),
-                task.moment_cap if inner and task.moment_cap is not None else d["mcap"],
-                self.lag, self.U_act if self.lag else d["U"],
-                self._alpha if self.lag else d["alpha"],
-                d["k"] if self.thrust_coeff is None else self.thrust_coeff,
-                E, self._applied if need_w else None, self.keys, t * self.substeps, t,
-                self.dryden is not None and self.per_substep,
-                self._Ad, self._G, self._C, self._x, self.wind_mean, self.heading,
-                self._W0 if task.wrench is None else task.wrench, float(p_hit), float(force),
-                self._coef, float(self.rc.rotor_drag), self.wind, code, T, X, V)
+        args = (
+            Period(task.S, task.P, task.attached, task.inputs, E, self.dt, self.substeps,
+                   self.per_substep, t),
+            Command(inner, am.rate_cmd if inner else d["rate"], self.delay.k if delay else 0,
+                    self.delay.buf if delay else d["dbuf"]),
+            Actuators(self._J if inner else d["J"], am.gain if inner else d["gain"],
+                      np.ascontiguousarray(task.M_max, dtype=np.float64),
+                      task.moment_cap if inner and task.moment_cap is not None else d["mcap"],
+                      self.lag, self.U_act if self.lag else d["U"],
+                      self._alpha if self.lag else d["alpha"],
+                      d["k"] if self.thrust_coeff is None else self.thrust_coeff),
+            Wind(self.keys, t * self.substeps, self.dryden is not None and self.per_substep,
+                 self._Ad, self._G, self._C, self._x, self.wind_mean, self.heading, self.wind),
+            Loads(self._W0 if task.wrench is None else task.wrench, float(p_hit), float(force),
+                  self._coef, float(self.rc.rotor_drag)),
+            self._applied if need_w else None, (code, T, X, V))
         return physics_rows, args
 
     def advance_reference(self) -> None:

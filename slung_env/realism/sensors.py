@@ -156,7 +156,7 @@ class DelayLine:
 
 @njit(**JIT)
 def quad_pos_vel_rows(lo, hi, args):
-    """Quad positions and velocities of the measured states (a job after ``measure_rows``;
+    """Quad positions and velocities of the measured states (a job after the measurement, ``Task._measure_job``;
     rows already NON_FINITE are skipped)."""
     Sm, P, code, X, V = args
     for b in range(lo, hi):

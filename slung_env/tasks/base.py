@@ -193,37 +193,6 @@ def run_rows(fn, B: int, args: tuple) -> None:
     run_jobs(((fn, args),), B)
 
 
-# ----------------------------------------------------------------------------- measurement
-@njit(**JIT)
-def measure_rows(lo, hi, args):
-    """Finiteness, tensions and quad positions/velocities of rows [lo, hi). A row whose
-    state or tensions are not finite gets ``NON_FINITE`` and keeps its last buffers."""
-    S, U, P, E, A, code, T, X, V = args
-    n = K.n_quads(P[0])
-    h = np.empty((n, 3))
-    u = np.empty((n, 3))
-    Tb = np.empty(n)
-    for b in range(lo, hi):
-        s = S[b]
-        code[b] = OK
-        for j in range(s.shape[0]):
-            if not np.isfinite(s[j]):
-                code[b] = NON_FINITE
-                break
-        if code[b] != OK:
-            continue
-        p = K.row(P, b)
-        K.tensions_row(s, U[b], p, Tb, h, u, K.row(E, b), K.row(A, b))
-        for i in range(n):
-            if not np.isfinite(Tb[i]):
-                code[b] = NON_FINITE
-        if code[b] != OK:
-            continue
-        for i in range(n):
-            T[b, i] = Tb[i]
-        K.quad_pos_vel_row(s, p, X[b], V[b])
-
-
 # ----------------------------------------------------------------------------- emitting results
 @njit(**BORROW)
 def _copy2(lo, hi, src, dst):
@@ -453,11 +422,19 @@ class Task:
         if self.realism is not None:
             return self.realism.physics_job(self.code, self.tensions, self.quad_pos,
                                             self.quad_vel)
-        step = K.step_measure_rows if K.rows_only(self.B) else K.step_measure
-        return (step, (self.S, self.inputs, self.P, self._dt,
-                                 self._substeps if substeps is None else int(substeps),
-                                 self.wrench, self.attached, self.code, self.tensions,
-                                 self.quad_pos, self.quad_vel))
+        return self._measure_job(self, self.wrench,
+                                 self._substeps if substeps is None else int(substeps))
+
+    def _measure_job(self, v, E, substeps: int = 0) -> tuple:
+        """``substeps`` physics steps of view ``v``'s systems under wrench ``E``, then their
+        measurement (finiteness, tensions, quad positions and velocities; 0 substeps: the
+        measurement alone, a reset's). One compiled entry for both, so a reset's pass and a
+        step's run the same jobs and share one compiled runner: the row-by-row entry where
+        the task's whole batch is at most ``kernel.ROW_TAIL`` systems, else the blocked one
+        (the same bits)."""
+        entry = K.step_measure_rows if K.rows_only(self.B) else K.step_measure
+        return (entry, (v.S, v.inputs, v.P, self._dt, substeps, E, v.attached, v.code,
+                        v.tensions, v.quad_pos, v.quad_vel))
 
     # ------------------------------------------------------------------ per-system setters
     def set_reset_ranges(self, ranges) -> None:
@@ -700,8 +677,7 @@ class Task:
                 raise ValueError("update(physics=...) steps every system (rows=None)")
             measure = physics
         else:
-            measure = (measure_rows, (v.S, v.inputs, v.P, E, v.attached, v.code,
-                                      v.tensions, v.quad_pos, v.quad_vel))
+            measure = self._measure_job(v, E)
         if emit and rows is not None:
             raise ValueError("update(emit=...) runs over every system (rows=None)")
         run_jobs((measure, *extra, *self.observe(ov), *self._integral_job(v, physics),
