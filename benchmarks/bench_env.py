@@ -36,10 +36,11 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), ".."
 
 import numpy as np  # noqa: E402
 
+from slung_env.batch import run_rows  # noqa: E402
 from slung_env.envs.gym_env import SlungGymEnv  # noqa: E402
 from slung_env.envs.parallel_env import SlungParallelEnv  # noqa: E402
 from slung_env.physics.dynamics import advance  # noqa: E402
-from slung_env.tasks.base import measure_rows, run_rows  # noqa: E402
+from slung_env.tasks.base import measure_rows  # noqa: E402
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
 from protocol import add_timing_argument, timing  # noqa: E402  (benchmarks/protocol.py)

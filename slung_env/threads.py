@@ -4,7 +4,7 @@
 ``threads()`` contiguous ranges of rows (bounds on whole blocks of ``kernel.LANES``
 systems): the first range in the calling thread, the others on a small pool of Python
 threads that wait between calls; with one thread, one plain call. ``Task.update`` runs its
-jobs this way (``tasks.base.run_jobs``) rather than through a numba ``prange``: measured
+jobs this way (``slung_env.batch.run_jobs``) rather than through a numba ``prange``: measured
 end to end (``SlungVecEnv`` and the SB3 VecEnv at B = 4096, n = 3, alternating runs of
 both trees), this was 10-50 % faster, at 1 and at 2 threads. The caller then reads back
 the rows it wrote itself from its own cache, and one thread means no thread hand-off at

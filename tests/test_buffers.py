@@ -120,8 +120,8 @@ def test_emitted_results_are_the_task_buffers_across_chunks():
     (``emit_info_rows`` / ``copy_rows``, chunk by chunk, on every thread): with B over
     several chunks and the threaded path, every row equals the task's own buffers, the
     auto-reset rows included (they show the new episode's start)."""
+    from slung_env.batch import CHUNK_ROWS
     from slung_env.physics.dynamics import PARALLEL_MIN_BATCH
-    from slung_env.tasks.base import CHUNK_ROWS
     from slung_env.envs.vector import SB3CentralVecEnv, SB3SharedVecEnv
 
     B = max(3 * CHUNK_ROWS + 5, PARALLEL_MIN_BATCH)
