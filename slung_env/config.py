@@ -37,6 +37,7 @@ import numpy as np
 
 from .params import (DEFAULT_CABLE_DAMPING, DEFAULT_CABLE_STIFFNESS, LINK_MODELS, PAPER_DIMS,
                      QuadParams, SystemParams)
+from .registry import task_class
 
 def _require(cond: bool, name: str, rule: str, value) -> None:
     if not cond:
@@ -784,8 +785,6 @@ def _field_names(group_type) -> frozenset:
 
 
 def _task_class(task):
-    from .tasks import task_class
-
     try:
         return task_class(task)
     except (KeyError, TypeError) as exc:
