@@ -598,11 +598,6 @@ class EnvConfig:
         """The physical parameters: ``params`` if given, else built from the fields."""
         return self.system.system_params
 
-    #: the historical name of ``system_params``
-    @property
-    def params(self):
-        return self.system.params
-
     @property
     def target(self) -> tuple:
         return self.options.target
