@@ -1,4 +1,4 @@
-"""The geometric controller on crowded swarms with tilted links (issue 16), n = 2..16.
+"""The geometric controller on crowded swarms with tilted links, n = 2..16.
 
     python experiments/eval_tilted.py [--episodes 50] [--ns 2-16] [--d-safe 0.375] [--out FILE]
     python experiments/eval_tilted.py --worked-example [--episodes 50]
@@ -10,12 +10,11 @@ the extended sizing's: the least tilt at which the quads are d_safe apart (defau
 where the vertical layout already is). Protocol:
 ``slung_env.evaluation.evaluate(GeometricController(cfg), cfg, episodes=E)`` (seeds
 10000.., success = no termination in 10 s and, over the last 2 s, error < 0.1 m and tilt
-< 5 deg), with the reset's clearance rule (``HoverTask._keep_quads_apart``) and, for
-comparison, without it (``HoverTask.KEEP_QUADS_APART = False``: only terminal starts are
-redrawn, as before issue 16). "altered" is the fraction of the E starts the rule scaled
-down and the mean factor of their largest link tilt. Where the vertical layout builds
-(spacing >= 0.25 m) but is tighter than d_safe, the vertical config is evaluated too (with
-the rule). Prints a markdown table and the machine; ``--out`` also writes them.
+< 5 deg), with the reset's clearance rule (``HoverTask._keep_quads_apart``). "altered" is
+the fraction of the E starts the rule scaled down and the mean factor of their largest
+link tilt. Where the vertical layout builds (spacing >= 0.25 m) but is tighter than
+d_safe, the vertical config is evaluated too. Prints a markdown table and the machine;
+``--out`` also writes them.
 
 ``--worked-example``: the README's small payload instead (0.3 x 0.3 x 0.1 m, 3 kg; quads
 0.12 m, 0.755 kg, 15 N): ``size_swarm(..., max_tilt_deg=30)`` picks n and the tilt, and the
@@ -41,7 +40,7 @@ from slung_env.physics.dynamics import SlungState, vector_angle  # noqa: E402
 from slung_env.evaluation import EVAL_SEED, evaluate  # noqa: E402
 from slung_env.params import PAPER_DIMS  # noqa: E402
 from slung_env.tasks import make_task  # noqa: E402
-from slung_env.tasks.hover import HoverTask, sample_perturbed  # noqa: E402
+from slung_env.tasks.hover import sample_perturbed  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "benchmarks"))
 from machine import machine_info  # noqa: E402  (benchmarks/machine.py)
@@ -74,17 +73,6 @@ def _altered(cfg, E: int) -> str:
     return f"{hit.mean():.0%}" + (f" (x{r[hit].mean():.2f})" if hit.any() else "")
 
 
-def _without_rule(cfg, E: int) -> str:
-    HoverTask.KEEP_QUADS_APART = False
-    try:
-        m = evaluate(GeometricController(cfg), cfg, episodes=E)
-        return f"{m['success_rate']:.0%} ({_terms(m)})"
-    except RuntimeError:
-        return "reset fails (100 terminal starts in a row)"
-    finally:
-        HoverTask.KEEP_QUADS_APART = True
-
-
 def worked_example(episodes: int) -> str:
     from slung_env.design.sizing import size_swarm
     from slung_env.params import G
@@ -97,8 +85,7 @@ def worked_example(episodes: int) -> str:
             f"{cfg.hover_thrusts[0]:.4f} N of 15 N, spacing {cfg.hover_spacing:.4f} m, "
             f"collision distance {cfg.collision_distance:.2f} m; {episodes} episodes: success "
             f"{m['success_rate']:.0%} ({_terms(m)}), mean final error "
-            f"{m['mean_final_position_error']:.1e} m; starts altered {_altered(cfg, episodes)}; "
-            f"without the rule {_without_rule(cfg, episodes)}")
+            f"{m['mean_final_position_error']:.1e} m; starts altered {_altered(cfg, episodes)}")
 
 
 def main(argv=None) -> int:
@@ -121,8 +108,8 @@ def main(argv=None) -> int:
              f"for {a.d_safe:.3f} m quad spacing", "",
              "| n | tilt (deg) | quad spacing (m) | hover share (N) | success | other "
              "terminations | mean final error (m) | starts altered (link-tilt factor) | "
-             "success without the rule | vertical links (with the rule) |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "vertical links |",
+             "|---|---|---|---|---|---|---|---|---|"]
     print("\n".join(lines), flush=True)
     t_all = time.perf_counter()
     for n in a.ns:
@@ -141,8 +128,7 @@ def main(argv=None) -> int:
                 vert = f"{v['success_rate']:.0%} ({_terms(v)})"
         row = (f"| {n} | {tilt:.3f} | {cfg.hover_spacing:.4f} | {cfg.hover_thrusts[0]:.4f} | "
                f"**{m['success_rate']:.0%}** | {_terms(m)} | "
-               f"{m['mean_final_position_error']:.1e} | {_altered(cfg, a.episodes)} | "
-               f"{_without_rule(cfg, a.episodes)} | {vert} |")
+               f"{m['mean_final_position_error']:.1e} | {_altered(cfg, a.episodes)} | {vert} |")
         lines.append(row)
         print(row, flush=True)
     info = machine_info()

@@ -487,15 +487,12 @@ class HoverTask(Task):
     START_SHRINK = 0.9
     #: Tries of ``_keep_quads_apart`` computed together (one batched call per pass).
     START_TRIES_PER_PASS = 8
-    #: False: no clearance rule (only starts that are already terminal are redrawn, as
-    #: before issue 16); for comparisons (``experiments/eval_tilted.py``).
-    KEEP_QUADS_APART = True
 
     # --- hooks
     def sample_state(self, idx):
         d = perturbation_draws([self.rngs[b] for b in idx], self.n)
         S = self._perturbed_start(idx, d)
-        return self._keep_quads_apart(idx, S, d) if self.KEEP_QUADS_APART else S
+        return self._keep_quads_apart(idx, S, d)
 
     def _perturbed_start(self, idx, d, scale: float = 1.0):
         """Perturbed hover starts of systems ``idx`` from their draws ``d``
