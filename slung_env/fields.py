@@ -170,16 +170,3 @@ def quad_field(S, name: str, n: int, link_model: str = "rigid"):
                              f"{name!r}; its fields are {tuple(fields)}")
     o, s = fields[name]
     return S[..., PAYLOAD_DIM:].reshape(S.shape[:-1] + (n, QUAD_DIM))[..., o:o + s]
-
-
-def obs_field(obs, name: str):
-    """View of observation field ``name`` (``OBS_FIELDS``) over any leading axes."""
-    o, s = OBS_FIELDS[name]
-    return obs[..., o:o + s]
-
-
-def global_quad_field(gs, name: str, n: int):
-    """View (..., n, size) of per-quad field ``name`` (``GLOBAL_QUAD_FIELDS``) of global
-    states (..., 18 + 22 n)."""
-    o, s = GLOBAL_QUAD_FIELDS[name]
-    return gs[..., GLOBAL_PAYLOAD_DIM:].reshape(gs.shape[:-1] + (n, GLOBAL_QUAD_DIM))[..., o:o + s]
