@@ -129,7 +129,9 @@ def test_dryden_spectra_match_the_model_psd():
     0.05 s) averaged over 64
     seeded systems, in 8 log-spaced bands from 0.1 to 5 rad/s, within 12 % of the model
     PSD (and the variances within 10 % of sigma^2). Numpy only, no env."""
-    from slung_env.realism.disturbances import Dryden, psd
+    from slung_env.realism.disturbances import Dryden
+
+    from .realism_reference import psd
 
     B, N, dt, V = 64, 32768, 0.05, 3.0
     sigma, L = (1.0, 0.8, 0.5), (36.0, 36.0, 5.0)
@@ -249,13 +251,15 @@ def test_observation_latency_shifts_the_stream_by_k(k):
 def test_sensor_noise_statistics():
     from slung_env.realism import sensors
 
+    from .realism_reference import measure
+
     rc = RealismConfig(noise_position=0.01, noise_velocity=0.02)
     t = make_task(num_envs=1)
     t.reset(seeds=[1])
     S = np.repeat(t.S, 4000, axis=0)
     keys = np.arange(4000, dtype=np.uint64)
-    Sm = sensors.measure(S, t.n, rc, keys, np.zeros(4000, np.int64),
-                         np.zeros((4000, sensors.noise_dim(t.n))))
+    Sm = measure(S, t.n, rc, keys, np.zeros(4000, np.int64),
+                 np.zeros((4000, sensors.noise_dim(t.n))))
     e = Sm - S
     np.testing.assert_allclose(e[:, 0:3].std(axis=0), 0.01, rtol=0.05)
     np.testing.assert_allclose(e[:, 3:6].std(axis=0), 0.02, rtol=0.05)
@@ -463,16 +467,17 @@ def test_pushes_are_poisson_with_the_set_impulse():
 
 
 def test_compiled_kernels_match_the_numpy_definitions():
-    """``realism_kernels``: the sensor measurement equals ``sensors.measure`` and the
-    wind/drag/push wrench equals the ``disturbances`` reference, to rounding."""
-    from slung_env.realism import sensors
+    """``realism.kernels``: the sensor measurement equals its numpy reference
+    (``realism_reference.measure``) and the wind/drag/push wrench equals the
+    ``disturbances`` reference, to rounding."""
+    from .realism_reference import measure
 
     t = make_task(num_envs=5, preset="realistic", obs_latency=0)
     t.reset(seeds=range(5))
     for _ in range(3):
         t.step(np.zeros((5, t.n, 4)))
     r = t.realism
-    ref = sensors.measure(t.S, t.n, t.config.realism, r.keys, t.t, r.bias)
+    ref = measure(t.S, t.n, t.config.realism, r.keys, t.t, r.bias)
     np.testing.assert_allclose(t.S_measured, ref, rtol=0, atol=1e-13)
     ctr = t.t * t.config.timing.substeps
     x0 = r._x.copy()

@@ -11,6 +11,6 @@
 """
 
 from .drag import face_areas, payload_drag, rotor_drag
-from .wind import Dryden, psd
+from .wind import Dryden
 
-__all__ = ["Dryden", "face_areas", "payload_drag", "psd", "rotor_drag"]
+__all__ = ["Dryden", "face_areas", "payload_drag", "rotor_drag"]

@@ -2,7 +2,7 @@
 
 The turbulence is the output of the Dryden shaping filters driven by white noise, with
 the frozen-field (Taylor) hypothesis at airspeed V. One-sided power spectral densities
-of the three components (omega in rad/s, ``psd``), each integrating to sigma^2::
+of the three components (omega in rad/s), each integrating to sigma^2::
 
     Phi_u(w) = sigma_u^2 (2 L_u / (pi V)) / (1 + (L_u w / V)^2)
     Phi_v(w) = sigma_v^2 (L_v / (pi V)) (1 + 3 (L_v w / V)^2) / (1 + (L_v w / V)^2)^2
@@ -25,14 +25,6 @@ import math
 import numpy as np
 
 from . import noise
-
-
-def psd(omega, sigma: float, L: float, V: float, axis: str) -> np.ndarray:
-    """The one-sided Dryden PSD (m^2/s^2 per rad/s) of component ``axis`` ("u", "v", "w")."""
-    x = L * np.asarray(omega, dtype=np.float64) / V
-    if axis == "u":
-        return sigma ** 2 * 2.0 * L / (math.pi * V) / (1.0 + x * x)
-    return sigma ** 2 * L / (math.pi * V) * (1.0 + 3.0 * x * x) / (1.0 + x * x) ** 2
 
 
 def _expm(A: np.ndarray) -> np.ndarray:
