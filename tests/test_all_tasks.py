@@ -183,6 +183,15 @@ def test_bad_input_raises_named_errors(task):
         e.step({a: np.zeros(3) for a in e.agents})
 
 
+def _reward_of(reward, terms: dict) -> float:
+    """The hover family's reward from its named terms (``info["reward_terms"]``) and its
+    ``RewardConfig``: ``(exp(-sum of the costs) + precision) / (1 + w_precision +
+    w_precision_tilt)``."""
+    cost = sum(v for k, v in terms.items() if k != "precision")
+    return (math.exp(-cost) + terms["precision"]) / (1.0 + reward.w_precision
+                                                     + reward.w_precision_tilt)
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_reward_terms_are_named_and_sum_to_the_cost(task):
     e = parallel_env(task=task, n=3)
@@ -192,7 +201,7 @@ def test_reward_terms_are_named_and_sum_to_the_cost(task):
         _, rew, _, _, infos = e.step({a: rng.uniform(-0.3, 0.3, 4) for a in e.agents})
         terms = infos["quad_0"]["reward_terms"]
         assert tuple(terms) == e.task.REWARD_TERMS and all(v >= 0 for v in terms.values())
-        assert math.isclose(rew["quad_0"], e.task.reward_of(terms), rel_tol=1e-12)
+        assert math.isclose(rew["quad_0"], _reward_of(e.task.config.reward, terms), rel_tol=1e-12)
         assert 0.0 < rew["quad_0"] <= 1.0
 
 

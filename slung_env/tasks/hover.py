@@ -548,14 +548,6 @@ class HoverTask(Task):
         return ((observe_rows, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
                                 v.global_state, v.quad_pos, v.quad_vel)),)
 
-    def reward_of(self, terms: dict) -> float:
-        """The reward from its named terms (``info["reward_terms"]``): ``(exp(-sum of the
-        costs) + precision) / (1 + w_precision + w_precision_tilt)`` (what the kernels
-        compute, for checks)."""
-        cost = sum(v for k, v in terms.items() if k != "precision")
-        w = self.config.reward
-        return (math.exp(-cost) + terms["precision"]) / (1.0 + w.w_precision + w.w_precision_tilt)
-
     def compute_reward(self, v):
         return ((reward_rows, (v.S, v.P, v.inputs, v.target, self._weights, v.hover_f, v.M_max,
                                v.code, v.reward, v.reward_terms)),)
