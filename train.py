@@ -1,5 +1,5 @@
 #!/usr/bin/env python
-"""Train and evaluate PPO policies for the slung-payload hover task (issue 6).
+"""Train and evaluate PPO policies for the slung-payload hover task.
 
 Train (the defaults: n = 3, the central policy, ~2 min; 95 % success within the first
 minute on 2 cores; ``--mode shared`` for parameter sharing)::

@@ -1,4 +1,4 @@
-"""Hierarchical geometric controller: the strong classical baseline (issue 7).
+"""Hierarchical geometric controller: the strong classical baseline.
 
 After T. Lee, K. Sreenath, V. Kumar, "Geometric control of cooperating multiple quadrotor
 UAVs with a suspended payload" (CDC 2013) and T. Lee, "Geometric control of quadrotor UAVs
@@ -106,7 +106,7 @@ reset in seconds (a float; called once per distinct time in the batch), each a (
 (inertial, m, m/s, m/s^2). The env's reward and termination measure the error from
 ``task.target``.
 
-Tasks the controller reads by itself (no constructor arguments; issue 11):
+Tasks the controller reads by itself (no constructor arguments):
 
 * a moving reference (``track``: ``task.ref_vel``, ``task.ref_acc``, ``task.ref_yaw``,
   ``task.ref_yaw_rate``, with ``task.target`` the reference position now) is tracked with
@@ -366,11 +366,11 @@ def allocate(rho, R0, F, M, min_lift: Optional[float] = None, gains=None,
 
 
 # ----------------------------------------------------------------------------- failures
-# The failure-aware path (issue 11). A task with a failure (``engine_out``) exposes
+# The failure-aware path. A task with a failure (``engine_out``) exposes
 # ``health`` (B, n): 1 healthy, 0 dead or released, a fraction for a partial failure, from
 # the failure step on; ``failure_mode``; and ``attached``. Only systems with a failure are
 # re-allocated, so every other system (and every task without failures) is computed
-# exactly as before, bit for bit.
+# by the plain path, bit for bit.
 def failure_of(task):
     """``(rows, health)`` of the systems of ``task`` that have a failed quad now (rows a
     (B,) mask), or None (no failure anywhere, or a task without failures)."""
@@ -593,7 +593,7 @@ class GeometricController(Policy):
             k = self.gains
             if k.rate_cap_margin > 0 and k.kR > 0:
                 # largest angular acceleration per body axis at the moment limits
-                lim = getattr(task.action_map, "controller_moment_limits", None)  # issue 12
+                lim = getattr(task.action_map, "controller_moment_limits", None)
                 lim = task.config.moment_limits if lim is None else lim
                 acc = np.asarray(lim) / np.diagonal(p.J, axis1=1, axis2=2)
                 c["rate_cap"] = (k.rate_cap_margin * acc * k.kW / k.kR)[None]   # (1, n, 3)
@@ -794,7 +794,7 @@ class GeometricController(Policy):
         return mem["I"]
 
 
-# ----------------------------------------------------------------------------- realism (issue 12)
+# ----------------------------------------------------------------------------- realism
 def _state_seen(task) -> np.ndarray:
     """What the controller measures: the sensors' state where a task has sensors on
     (``task.S_measured``, noisy and delayed), else the true state."""

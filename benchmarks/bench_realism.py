@@ -1,5 +1,5 @@
 """Cost of the realism options: env-steps/s of the ``hover`` task with ``preset="realistic"``
-against the plain hover, in one run (issue 12).
+against the plain hover, in one run.
 
     python benchmarks/bench_realism.py [--B 4096] [--steps 100] [--rounds 5] [--json FILE]
 

@@ -1,4 +1,4 @@
-"""Cost per step against the number of quads, n = 2..16 (issue 16's scaling figure).
+"""Cost per step against the number of quads, n = 2..16 (the scaling figure).
 
     python benchmarks/bench_scaling.py [--ns 2-16] [--rounds 7] [--fig docs/scaling.png]
                                        [--out benchmarks/results/bench_scaling_latest.txt]

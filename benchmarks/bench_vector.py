@@ -1,4 +1,4 @@
-"""Throughput of the batched vector envs (``slung_env.envs.vector``) against the old per-env route.
+"""Throughput of the batched vector envs (``slung_env.envs.vector``) against the per-env routes.
 
     python benchmarks/bench_vector.py                       # the full table (n = 3)
     python benchmarks/bench_vector.py --sizes 64 1024 --min-time 2
@@ -17,11 +17,11 @@ timed runs: the machine may be shared. Rows:
 * ``SlungGymVectorEnv`` the Gymnasium VectorEnv (same-step autoreset)
 * ``HoverTask.step only``  ``HoverTask.step`` alone (small actions, no resets, no infos):
   the floor under all rows
-* ``supersuit``         the old route: ``pettingzoo_env_to_vec_env_v1(parallel_env())`` +
+* ``supersuit``         the per-env route: ``pettingzoo_env_to_vec_env_v1(parallel_env())`` +
   ``concat_vec_envs_v1(..., B, num_cpus=0, base_class="stable_baselines3")`` (built from B
   fresh envs rather than cloudpickle copies; unseeded: a seeded reset raises, see
   ``--supersuit-check``)
-* ``DummyVecEnv(SlungGymEnv)`` the old centralised route: SB3's ``DummyVecEnv`` over B
+* ``DummyVecEnv(SlungGymEnv)`` the per-env centralised route: SB3's ``DummyVecEnv`` over B
   single-agent envs
 
 env-steps/s counts system steps (B per call); agent-steps/s = n x env-steps/s (quad steps).
@@ -215,7 +215,7 @@ def run(args) -> dict:
             try:
                 runs = ROWS[name](B, cfg, rng, min_time=args.min_time, min_steps=args.min_steps,
                                   warmup=args.warmup, repeats=args.repeats)
-            except Exception as exc:   # the old routes may not work: say so in the table
+            except Exception as exc:   # the per-env routes may not work: say so in the table
                 out["results"].append({"row": name, "B": B, "error": f"{type(exc).__name__}: {exc}"})
                 print(f"{name:26s} B={B:5d}  FAILED {type(exc).__name__}: {exc}", flush=True)
                 continue

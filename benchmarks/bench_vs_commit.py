@@ -2,8 +2,8 @@
 """Side-by-side throughput of this tree against an earlier commit, in one run, and the
 agreement of their kernels.
 
-The earlier commit (default ``HEAD~1``; ``--base e15cb4c`` is the kernel before the SIMD
-blocks of issue 15) is checked out into a temporary ``git worktree``; both trees are
+The earlier commit (default ``HEAD~1``; ``--base e15cb4c`` is the scalar kernel, without
+the SIMD blocks) is checked out into a temporary ``git worktree``; both trees are
 measured by the same probe in alternating subprocess rounds (so load on the shared machine
 hits both alike; which tree goes first swaps every round, so use an even ``--rounds``), and
 the best round of each is compared as a ratio. Per n (``--n 3 6``)

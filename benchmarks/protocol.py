@@ -1,7 +1,7 @@
 """The timing every speed benchmark runs at, unless told otherwise (one place).
 
 The speed tables (``docs/benchmarks.md``, ``docs/vector.md``, ``docs/envs.md``) count env steps of **2 RK4 substeps of 5 ms** (100 Hz control): the
-protocol of issue 15's targets and of every older table, so numbers stay comparable across
+protocol of the speed targets and tables, so numbers stay comparable across
 commits (``bench_vs_commit.py`` runs old trees whose default it was). The env's default
 is 25 Hz control with 8 substeps of the same 5 ms: an env step then does 4x the physics
 of a protocol step, and a simulated second has 4x fewer observations and rewards.

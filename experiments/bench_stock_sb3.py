@@ -21,7 +21,7 @@ Wall time is training time only (the evaluations are excluded).
 (the record of that run, at 100 Hz; without ``--json`` a run appends to
 ``experiments/results/stock_sb3_latest.json``).
 
-The acceptance check of issue 13: PPO on ``gym``, 16 envs, median success of seeds 0, 1, 2
+The acceptance check: PPO on ``gym``, 16 envs, median success of seeds 0, 1, 2
 at 1M steps >= 90 %.
 """
 

@@ -6,7 +6,7 @@ benchmark must own the machine):
 * ``check``: ``python train.py --max-minutes M --seed s`` (every other setting default)
   for each seed, then its final evaluation (100 episodes, seeds 10000..10099, disjoint from
   the training and validation seeds): success, the time and the steps at which validation
-  first reached 95 %, throughput. The acceptance check of issue 13 is M = 1 on seeds 0, 1.
+  first reached 95 %, throughput. The acceptance check is M = 1 on seeds 0, 1.
 * ``sweep``: variants of the PPO settings (``VARIANTS``, each a list of ``train.py``
   flags over the defaults), no time cap: steps/s against the samples to 95 % validation
   success, the trade-off curve.

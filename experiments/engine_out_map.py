@@ -1,4 +1,4 @@
-"""The engine-out map: the static LP against the dynamics (issue 11, item 4).
+"""The engine-out map: the static LP against the dynamics.
 
 For n in {3, ..., 8} at the paper's masses and layout, both ``dead_weight`` and
 ``release``, and three thrust capabilities around the LP's threshold ``s*`` (the least

@@ -1,4 +1,4 @@
-"""The geometric controller under ``preset="realistic"`` (issue 12): success on the
+"""The geometric controller under ``preset="realistic"``: success on the
 evaluation protocol per action mode and first seed, as in ``docs/realism.md``.
 
     python experiments/eval_realism.py [--modes normalized,ctbr,physical,rotor_thrusts]

@@ -2,9 +2,8 @@
 control rate").
 
 For each control rate (5 ms physics steps: ``substeps = 200 / hz``) and two gain sets, the
-rate-sized defaults (``GeometricGains()``, sized by ``for_rate``) and the fixed gains of the
-old 100 Hz default (kq 25, kw 9, kR 400, kW 36, what ``for_rate`` gives from 40 Hz on), it
-runs:
+rate-sized defaults (``GeometricGains()``, sized by ``for_rate``) and fixed 100 Hz gains
+(kq 25, kw 9, kR 400, kW 36, what ``for_rate`` gives from 40 Hz on), it runs:
 
 * ``hover``: the evaluation protocol (100 episodes, seeds 10000.., n = 3): success, final
   position error (m);
@@ -35,7 +34,7 @@ from slung_env import EnvConfig  # noqa: E402
 from slung_env.design.layouts import fit_tilt  # noqa: E402
 from slung_env.evaluation import evaluate  # noqa: E402
 
-#: The fixed gains of the old 100 Hz default (what ``for_rate`` gives from 40 Hz on).
+#: Fixed 100 Hz gains (what ``for_rate`` gives from 40 Hz on).
 FIXED_100HZ = {"kq": 25.0, "kw": 9.0, "kR": 400.0, "kW": 36.0}
 GAINS = {"rate-sized (default)": {}, "fixed 100 Hz gains": FIXED_100HZ}
 

@@ -1,4 +1,4 @@
-"""Which realism model costs a policy its success? (issue 12)
+"""Which realism model costs a policy its success?
 
 Evaluates one policy on the evaluation protocol with the ``realistic`` preset's models
 switched on one family at a time, and with the full preset minus one family:

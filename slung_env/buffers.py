@@ -12,7 +12,7 @@ out again only when nothing else refers to it: no variable, list, view (a numpy 
 holds its base), ``torch.from_numpy`` tensor or buffer export. The check is the
 reference count, so a caller that keeps an array (or any view of it) keeps its contents:
 the semantics are those of a new array. A caller that keeps every array gets a new
-array each step, as before.
+array each step.
 
 ``zeros(shape, dtype, rows)`` serves arrays that are zero except in the few rows the
 producer then writes (a vector env's ``final_obs`` of the systems that ended): a reused

@@ -738,7 +738,8 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "EnvConfig":
-        """Rebuild from ``to_dict()``; the flat form of earlier versions is accepted too."""
+        """Rebuild from ``to_dict()``; the flat form (every field at the top level) is accepted
+        too."""
         d = dict(d)
         task = d.pop("task", "hover")
         flat = {}

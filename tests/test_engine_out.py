@@ -1,4 +1,4 @@
-"""The ``engine_out`` task (issue 11): the failure modes, the LP verdict per mode, the
+"""The ``engine_out`` task: the failure modes, the LP verdict per mode, the
 adjusted terminations, the health flags and the failure-aware geometric controller."""
 
 from __future__ import annotations
@@ -236,7 +236,7 @@ def test_failure_verdict_release_and_partial():
 
 
 def test_engine_out_default_results_unchanged():
-    """``engine_out`` itself is untouched: a regular hexagon's numbers as before."""
+    """``engine_out`` at the default layout: the regular hexagon's threshold."""
     p = EnvConfig.make(n=6).system_params
     r = engine_out(p.rho, p.m0, p.m, 20.0)
     assert r.min_thrust == pytest.approx(16.6402125, rel=1e-9) and r.survives

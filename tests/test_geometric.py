@@ -1,4 +1,4 @@
-"""The hierarchical geometric controller (agents/geometric.py, issue 7).
+"""The hierarchical geometric controller (agents/geometric.py).
 
 Allocation on its own (exact wrench, minimum norm, positivity, the infeasible cases), the
 closed loop on the evaluation protocol (a seeded subset here; the 100-episode number is in
@@ -184,7 +184,7 @@ def test_gains_are_sized_from_the_control_rate():
     25 Hz, 5 and 20 rad/s from 40 Hz on, linear in between); a number given is kept at any
     rate; the controller sizes them from its task's rate."""
     hi = GeometricGains().for_rate(100.0)
-    assert (hi.kq, hi.kw, hi.kR, hi.kW) == (25.0, 9.0, 400.0, 36.0)    # bitwise: old runs
+    assert (hi.kq, hi.kw, hi.kR, hi.kW) == (25.0, 9.0, 400.0, 36.0)    # bitwise
     assert GeometricGains().for_rate(40.0) == hi
     lo = GeometricGains().for_rate(25.0)
     assert (lo.kq, lo.kw, lo.kR, lo.kW) == pytest.approx((12.25, 6.3, 156.25, 22.5))

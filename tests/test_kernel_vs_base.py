@@ -1,4 +1,4 @@
-"""Slow: the SIMD kernel against the scalar kernel of commit e15cb4c (issue 15), through a
+"""Slow: the SIMD kernel against the scalar kernel of commit e15cb4c, through a
 ``git worktree`` of that commit (``benchmarks/bench_vs_commit.py``'s agreement check).
 Run with ``pytest -m slow tests/test_kernel_vs_base.py``."""
 

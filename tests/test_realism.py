@@ -1,4 +1,4 @@
-"""Realism options (issue 12): each model against its definition, seeded and deterministic,
+"""Realism options: each model against its definition, seeded and deterministic,
 and the identity of the pipeline with the plain task when every model is off."""
 
 from __future__ import annotations
@@ -39,7 +39,7 @@ def test_off_by_default_and_preset_roundtrip():
         assert getattr(r, k) == (tuple(v) if isinstance(v, tuple) else v)
     assert EnvConfig.from_dict(r.to_dict()) == r
     old = cfg.to_dict()
-    old.pop("realism")                          # a config saved before issue 12
+    old.pop("realism")                          # a config saved without the realism group
     assert EnvConfig.from_dict(old) == cfg
     # flat keywords route to the group; a preset with an override; replace keeps it
     c = EnvConfig.make(preset="realistic", obs_latency=3, n=4)

@@ -1,4 +1,4 @@
-"""Tilted links (issue 16, ``docs/tilted_links.md``): the equilibrium, the sizing with tilt,
+"""Tilted links (``docs/tilted_links.md``): the equilibrium, the sizing with tilt,
 the engine-out LP along given directions, the config / tasks / controller.
 
 Every expected value is derived by hand in the comment next to it. Conventions: e3 DOWN,

@@ -1,4 +1,4 @@
-"""The ``track`` task (issue 11): references, the observation's future points, the
+"""The ``track`` task: references, the observation's future points, the
 tracking metrics and the geometric controller's feed-forward."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""Acceptance tests of train.py / agents.training (issue 6): smoke training in both modes,
+"""Acceptance tests of train.py / agents.training: smoke training in both modes,
 the pretrained reference policy, the equilibrium gate, the baseline registry and the
 hyperparameter tables. About a minute on 2 cores."""
 

@@ -324,7 +324,7 @@ class Task:
         self._max_steps = config.max_steps
         self._init_realism()
 
-    # ------------------------------------------------------------------ realism (issue 12)
+    # ------------------------------------------------------------------ realism
     def _init_realism(self) -> None:
         """The realism pipeline (``slung_env.realism``) if the config switches a model on or
         the action map has an onboard inner loop (``ctbr``); else None, and every path below

@@ -1,4 +1,4 @@
-"""``engine_out``: hold the payload while one quad fails mid-flight (issue 11).
+"""``engine_out``: hold the payload while one quad fails mid-flight.
 
 The hover task (``slung_env.tasks.hover``: start state, reward, target, frames, actions)
 plus one failure per episode. At reset each system draws, from its own stream and in this

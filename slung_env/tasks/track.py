@@ -1,4 +1,4 @@
-"""``track``: the payload follows a moving position and yaw reference (issue 11).
+"""``track``: the payload follows a moving position and yaw reference.
 
 The hover family (``slung_env.tasks.hover``: actions, start state, termination) with a
 reference given as a function of time since reset, for any n. ``task.target`` (B, 3) is
