@@ -53,12 +53,19 @@ def task_class(name: str):
     """The ``Task`` subclass registered as ``name``."""
     if not isinstance(name, str) or name not in _REGISTRY:
         raise KeyError(f"unknown task {name!r}; registered: {list(task_names())}")
-    entry = _REGISTRY[name]
+    return resolve(_REGISTRY, name, _check)
+
+
+def resolve(registry: dict, name: str, check):
+    """The class registered as ``name`` in ``registry`` (a name -> class or ``"module:Class"``
+    table, this one or the action maps'): a string is imported, passed to ``check(name,
+    cls)`` and kept in its place on first use."""
+    entry = registry[name]
     if isinstance(entry, str):
         module, _, attr = entry.partition(":")
         entry = getattr(importlib.import_module(module), attr)
-        _check(name, entry)
-        _REGISTRY[name] = entry
+        check(name, entry)
+        registry[name] = entry
     return entry
 
 

@@ -25,7 +25,7 @@ listing the names imports nothing heavy.
 
 from __future__ import annotations
 
-import importlib
+from ..registry import resolve
 
 _REGISTRY = {
     "normalized": "slung_env.actions.normalized:NormalizedActions",
@@ -65,16 +65,9 @@ def action_map_names() -> tuple:
 
 def action_map_class(name: str):
     """The ``ActionMap`` class registered as ``name``."""
-    try:
-        entry = _REGISTRY[name]
-    except (KeyError, TypeError):
-        raise ValueError(f"action_mode must be one of {action_map_names()}, got {name!r}") from None
-    if isinstance(entry, str):
-        module, _, attr = entry.partition(":")
-        entry = getattr(importlib.import_module(module), attr)
-        _check(name, entry)
-        _REGISTRY[name] = entry
-    return entry
+    if not isinstance(name, str) or name not in _REGISTRY:
+        raise ValueError(f"action_mode must be one of {action_map_names()}, got {name!r}")
+    return resolve(_REGISTRY, name, _check)
 
 
 def normalized_to_physical(action, config):
