@@ -27,6 +27,7 @@ from slung_env.envs.parallel_env import env, parallel_env
 from slung_env.tasks import make_task, register_task, task_class
 from slung_env.tasks.base import Task
 from slung_env.envs.vector import SB3SharedVecEnv, SlungGymVectorEnv, SlungVecEnv
+from slung_env.registry import _REGISTRY
 
 from .test_gym_env import ALLOWED, checked
 from .test_parallel_env import run_checked
@@ -50,6 +51,14 @@ def test_bad_task_names_are_refused():
         register_task("not an identifier", Task)
     with pytest.raises(ValueError, match="Task subclass"):
         register_task("not_a_task", dict)
+    register_task("late_dict", "collections:OrderedDict")      # checked when first looked up
+    try:
+        with pytest.raises(ValueError, match="Task subclass"):
+            task_class("late_dict")
+        with pytest.raises(ValueError, match="Task subclass"):
+            EnvConfig(task="late_dict")
+    finally:
+        _REGISTRY.pop("late_dict")
 
 
 def test_bad_action_maps_are_refused_like_tasks():

@@ -10,11 +10,14 @@ from __future__ import annotations
 
 import ast
 import os
+import subprocess
+import sys
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
-#: Edges left to a change of their module outside this layout (each must still exist, so
-#: the entry goes with the edge): ``run_rows`` is ``slung_env.batch``'s.
+#: Edges that close a cycle until their module's own change removes them (each must still
+#: exist: the entry goes with its edge). ``realism.pipeline`` imports ``run_rows`` from
+#: ``tasks.base``, which only re-exports ``slung_env.batch``'s.
 PENDING = {("slung_env.realism.pipeline", "slung_env.tasks.base")}
 
 
@@ -125,3 +128,13 @@ def test_the_graph_sees_imports_inside_functions(tmp_path):
     assert cycles(graph) == [["pkg.a", "pkg.sub.b", "pkg.sub.c"]]
     (pkg / "sub" / "c.py").write_text("def f():\n    return 1\n")
     assert cycles(import_graph(str(tmp_path), "pkg")) == []
+
+
+def test_the_config_imports_no_task():
+    """``EnvConfig`` finds its task's groups through ``slung_env.registry``: importing the
+    config loads nothing of the task layer (the tasks import the config, not the reverse)."""
+    code = ("import sys, slung_env.config; "
+            "print(sorted(m for m in sys.modules if m.startswith('slung_env.tasks')))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True, cwd=ROOT)
+    assert out.stdout.strip() == "[]"
