@@ -37,6 +37,7 @@ import numpy as np
 
 from .params import (DEFAULT_CABLE_DAMPING, DEFAULT_CABLE_STIFFNESS, LINK_MODELS, PAPER_DIMS,
                      QuadParams, SystemParams)
+from .registry import task_class
 
 def _require(cond: bool, name: str, rule: str, value) -> None:
     if not cond:
@@ -597,11 +598,6 @@ class EnvConfig:
         """The physical parameters: ``params`` if given, else built from the fields."""
         return self.system.system_params
 
-    #: the historical name of ``system_params``
-    @property
-    def params(self):
-        return self.system.params
-
     @property
     def target(self) -> tuple:
         return self.options.target
@@ -742,7 +738,8 @@ class EnvConfig:
 
     @classmethod
     def from_dict(cls, d: dict) -> "EnvConfig":
-        """Rebuild from ``to_dict()``; the flat form of earlier versions is accepted too."""
+        """Rebuild from ``to_dict()``; the flat form (every field at the top level) is accepted
+        too."""
         d = dict(d)
         task = d.pop("task", "hover")
         flat = {}
@@ -784,8 +781,6 @@ def _field_names(group_type) -> frozenset:
 
 
 def _task_class(task):
-    from .tasks import task_class
-
     try:
         return task_class(task)
     except (KeyError, TypeError) as exc:

@@ -61,7 +61,6 @@ DEFAULT_DT = 0.005
 PARALLEL_MIN_BATCH = int(os.environ.get("SLUNG_PARALLEL_MIN_BATCH", "256"))
 
 _PAYLOAD_FIELDS = ("x0", "v0", "R0", "Omega0")
-_FIELDS = _PAYLOAD_FIELDS + tuple(_L.QUAD_FIELDS)
 
 
 def _fields(link_model: str) -> tuple:

@@ -90,7 +90,7 @@ PM0, PG, PJ0, PJ0I, PLINK, PQUADS = 0, 1, 2, 11, 20, 21
 PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = 0, 3, 4, 5, 14, 23, 24, 25
 #: ``P[PLINK]``: the link model (``LINK_MODELS[code]``; one model per batch).
 LINK_MODELS = ("rigid", "cable")
-RIGID, CABLE = 0, 1
+CABLE = LINK_MODELS.index("cable")
 
 
 def pack_params(p) -> np.ndarray:
@@ -964,7 +964,7 @@ def rows_only(B: int) -> bool:
 @njit(**JIT)
 def step_measure(lo, hi, args):
     """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
-    ``slung_env.tasks.base.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
+    ``slung_env.batch.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
     V)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the state
     and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold the
     tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep

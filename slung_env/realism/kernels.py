@@ -2,10 +2,10 @@
 period of physics with the models at the physics rate (``physics_rows``, the first job of
 ``Task.step``'s pass), the sensor measurement with its delay line (``sense_rows``), and the
 wind/drag/push wrench (``wrench_rows``). Each is the compiled form of a numpy reference
-(``Realism.advance_reference``, ``sensors.measure``, ``disturbances.Dryden`` / ``drag``),
-which the tests compare it with; both draw the same counter-based normals
+(``Realism.advance_reference``, ``tests/realism_reference.measure``,
+``disturbances.Dryden`` / ``drag``), which the tests compare it with; both draw the same counter-based normals
 (``disturbances.noise``). Row kernels ``fn(lo, hi, args)`` over rows [lo, hi), run with
-``tasks.base.run_jobs``.
+``slung_env.batch.run_jobs``.
 """
 
 from __future__ import annotations
@@ -57,7 +57,7 @@ def _put(m, o, v):
 
 @njit(**JIT)
 def sense_rows(lo, hi, args):
-    """Measured states of rows [lo, hi) (``sensors.measure``: groups 0..5 = position,
+    """Measured states of rows [lo, hi) (``tests/realism_reference.measure``: groups 0..5 = position,
     velocity, attitude, rate, link, link_rate; ``sig[g] = (noise std, on)``), through the
     k-step delay line ``buf`` (k + 1, B_all, D) at the systems' global rows, into ``Sm``
     (local rows) and ``Smg`` (global rows; ``same``: they are one array, every row), then

@@ -35,6 +35,7 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from ..batch import run_rows
 from ..physics import kernel as K
 from .actuators import CommandDelay, lag_factor
 from .disturbances import Dryden, face_areas, noise, payload_drag, rotor_drag
@@ -224,8 +225,6 @@ class Realism:
         """The wrench of this physics step (compiled: ``realism_kernels.wrench_rows``)."""
         if not (self.drag_on or push is not None):
             return base
-        from ..tasks.base import run_rows
-
         W = np.empty((self.B, F.wrench_dim(self.n)))
         ctr = np.zeros(self.B, dtype=np.int64) if counters is None else counters
         turb = self.dryden is not None and counters is not None

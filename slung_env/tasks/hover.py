@@ -487,15 +487,12 @@ class HoverTask(Task):
     START_SHRINK = 0.9
     #: Tries of ``_keep_quads_apart`` computed together (one batched call per pass).
     START_TRIES_PER_PASS = 8
-    #: False: no clearance rule (only starts that are already terminal are redrawn, as
-    #: before issue 16); for comparisons (``experiments/eval_tilted.py``).
-    KEEP_QUADS_APART = True
 
     # --- hooks
     def sample_state(self, idx):
         d = perturbation_draws([self.rngs[b] for b in idx], self.n)
         S = self._perturbed_start(idx, d)
-        return self._keep_quads_apart(idx, S, d) if self.KEEP_QUADS_APART else S
+        return self._keep_quads_apart(idx, S, d)
 
     def _perturbed_start(self, idx, d, scale: float = 1.0):
         """Perturbed hover starts of systems ``idx`` from their draws ``d``
@@ -550,14 +547,6 @@ class HoverTask(Task):
     def observe(self, v):
         return ((observe_rows, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
                                 v.global_state, v.quad_pos, v.quad_vel)),)
-
-    def reward_of(self, terms: dict) -> float:
-        """The reward from its named terms (``info["reward_terms"]``): ``(exp(-sum of the
-        costs) + precision) / (1 + w_precision + w_precision_tilt)`` (what the kernels
-        compute, for checks)."""
-        cost = sum(v for k, v in terms.items() if k != "precision")
-        w = self.config.reward
-        return (math.exp(-cost) + terms["precision"]) / (1.0 + w.w_precision + w.w_precision_tilt)
 
     def compute_reward(self, v):
         return ((reward_rows, (v.S, v.P, v.inputs, v.target, self._weights, v.hover_f, v.M_max,
