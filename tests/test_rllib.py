@@ -29,7 +29,24 @@ def _free_port() -> int:
 
 
 @pytest.fixture(scope="module")
-def ray_head():
+def compiled():
+    """The env kernels compiled here first, into the on-disk cache the runners load from
+    (``SLUNG_CACHE_DIR``, inherited through the head): after an edit of the package, two
+    runners compiling them at once on 2 cores outlast RLlib's 60 s sample timeout, and
+    the first iteration comes back without samples."""
+    from slung_env.envs.parallel_env import parallel_env
+    from slung_env.envs.vector import SlungGymVectorEnv
+
+    vec = SlungGymVectorEnv(2, autoreset_mode="NextStep", n=3)
+    vec.reset(seed=0)
+    vec.step(np.zeros((2, *vec.single_action_space.shape), dtype=np.float32))
+    env = parallel_env(n=3)
+    env.reset(seed=0)
+    env.step({a: np.zeros(env.action_space(a).shape, dtype=np.float32) for a in env.agents})
+
+
+@pytest.fixture(scope="module")
+def ray_head(compiled):
     """A head node of our own on loopback, yielded as its address; stopped at the end."""
     port = _free_port()
     tmp = tempfile.mkdtemp(prefix="r14", dir="/tmp")          # short: unix socket paths
@@ -109,34 +126,45 @@ def test_ppo_learns_through_two_remote_env_runners(ray_head):
 
 def test_central_mode_samples_batched_vector_envs_and_evaluates(ray_head):
     """The central mode: each remote runner steps ONE SlungGymVectorEnv of its systems
-    (RLlib's VECTOR_ENTRY_POINT), the policy starts at the asked log std, the observation
-    filter's statistics come back, and the trained module acts on the evaluation protocol
-    through RLlibPolicy with that filter."""
+    (RLlib's VECTOR_ENTRY_POINT), every runner's policy is the learner's and starts at the
+    asked log std and SB3's head (the module's own setup applies them: a runner that
+    missed a weight sync would still start there), the observation filter's statistics
+    come back, and the trained module acts on the evaluation protocol through RLlibPolicy
+    with that filter."""
     import torch
 
     from slung_env import EnvConfig
     from slung_env.evaluation import evaluate
-    from slung_env.integrations.rllib import (CENTRAL_MODULE, RLlibPolicy, build, obs_filter,
-                                              ppo_config)
+    from slung_env.integrations.rllib import CENTRAL_MODULE, RLlibPolicy, obs_filter, ppo_config
     from slung_env.envs.vector import SlungGymVectorEnv
 
     env_config = {"n": 3, "episode_seconds": 1.0}
     cfg = ppo_config(2, env_config, mode="central", num_envs_per_env_runner=8,
                      rollout_fragment_length=25, minibatch_size=200, log_std_init=-1.5)
-    algo = build(cfg)
+    algo = cfg.build_algo()
     try:
+        def head(pi):
+            """(log std, the output layer's row norms, whether its bias is zero) of ``pi``."""
+            logstd = [p.detach().numpy().copy() for n_, p in pi.named_parameters()
+                      if n_.endswith("log_std")]
+            last = [m for m in pi.modules() if isinstance(m, torch.nn.Linear)][-1]
+            return (logstd[0], np.linalg.norm(last.weight.detach().numpy(), axis=1),
+                    not last.bias.detach().numpy().any())
+
         def probe(runner):
             env = runner.env.unwrapped
-            logstd = [p.detach().numpy().copy() for n_, p in runner.module.named_parameters()
-                      if n_.endswith("log_std")]
-            last = [m for m in runner.module.pi.modules() if isinstance(m, torch.nn.Linear)][-1]
-            w = last.weight.detach().numpy()
-            # SB3's policy head: orthogonal rows of norm 0.01, zero bias
-            head = bool(np.allclose(np.linalg.norm(w, axis=1), 0.01)
-                        and not last.bias.detach().numpy().any())
-            return type(env).__name__, env.num_envs, float(logstd[0].mean()), head
+            pi = {k: v.detach().numpy().copy() for k, v in runner.module.pi.state_dict().items()}
+            return type(env).__name__, env.num_envs, head(runner.module.pi), pi
+
+        learner_pi = algo.learner_group._learner.module[CENTRAL_MODULE].pi
+        mine = {k: v.detach().numpy() for k, v in learner_pi.state_dict().items()}
         info = algo.env_runner_group.foreach_env_runner(probe, local_env_runner=False)
-        assert info == [(SlungGymVectorEnv.__name__, 8, -1.5, True)] * 2
+        assert [i[:2] for i in info] == [(SlungGymVectorEnv.__name__, 8)] * 2
+        for logstd, norms, zero_bias in [head(learner_pi)] + [i[2] for i in info]:
+            # a free log std at -1.5; SB3's policy head: orthogonal rows of norm 0.01, zero bias
+            assert np.all(logstd == -1.5) and np.allclose(norms, 0.01) and zero_bias
+        for _, _, _, pi in info:                    # each runner samples the learner's policy
+            assert pi.keys() == mine.keys() and all(np.array_equal(pi[k], mine[k]) for k in pi)
         rows = [algo.train() for _ in range(2)]
         assert rows[-1]["env_runners"]["num_env_steps_sampled_lifetime"] >= 2 * 2 * 8 * 25
         mean, std, clip = obs_filter(algo)
@@ -169,13 +197,13 @@ def test_shared_mode_filter_is_per_agent_and_evaluates(ray_head):
     from slung_env import EnvConfig
     from slung_env import fields as F
     from slung_env.evaluation import evaluate
-    from slung_env.integrations.rllib import MODULE, RLlibPolicy, build, obs_filter, ppo_config
+    from slung_env.integrations.rllib import MODULE, RLlibPolicy, obs_filter, ppo_config
 
     env_config = {"n": 3, "episode_seconds": 1.0}
     cfg = ppo_config(2, env_config, mode="shared", rollout_fragment_length=50,
                      minibatch_size=100, normalize_obs=True, log_std_init=-1.0,
                      pi_output_gain=0.01)
-    algo = build(cfg)
+    algo = cfg.build_algo()
     try:
         algo.train()
         f = obs_filter(algo)

@@ -47,6 +47,7 @@ and ``ppo_config`` / ``train`` raise ``ImportError`` naming ``pip install -e ".[
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import functools
 import json
 import os
@@ -141,18 +142,23 @@ def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
     steps per iteration; default ``max(1, num_env_runners) * num_envs_per_env_runner *
     rollout_fragment_length``), ``minibatch_size``, ``num_epochs``, ``lr``, ``gamma``,
     ``hidden``, ``normalize_obs`` (RLlib's ``MeanStdFilter``), ``log_std_init`` (None: the
-    network's own log std output; a number: a free log std started there, set by
-    ``init_policy`` after the build), ``grad_clip`` and ``vf_clip_param`` (None: off),
-    ``use_kl_loss`` (RLlib's adaptive KL penalty), ``pi_output_gain`` (None: RLlib's
-    initialisation of the policy's output layer; a number: orthogonal of that gain, set by
-    ``init_policy``) and ``orthogonal_init`` (the encoder's layers orthogonal of gain
-    sqrt 2, zero biases)."""
+    network's own log std output; a number: a free log std started there), ``grad_clip``
+    and ``vf_clip_param`` (None: off), ``use_kl_loss`` (RLlib's adaptive KL penalty),
+    ``pi_output_gain`` (None: RLlib's initialisation of the policy's output layer; a
+    number: orthogonal of that gain, zero bias) and ``orthogonal_init`` (the encoder's
+    layers orthogonal of gain sqrt 2, zero biases).
+
+    The module is ``rllib_module.SlungPPOTorchRLModule``: it applies ``log_std_init`` and
+    ``pi_output_gain`` (model config keys) in its own ``setup``, so the learner and every
+    env runner build the same initialisation; ``cfg.build_algo()`` needs nothing after it."""
     _ray()
     from ray.rllib.algorithms.ppo import PPOConfig
     from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
     from ray.rllib.core.rl_module.multi_rl_module import MultiRLModuleSpec
     from ray.rllib.core.rl_module.rl_module import RLModuleSpec
     from ray.tune.registry import register_env
+
+    from .rllib_module import LOG_STD_INIT, PI_OUTPUT_GAIN, SlungPPOTorchRLModule
 
     _check_mode(mode)
     unknown = sorted(set(settings) - set(DEFAULTS[mode]))
@@ -168,6 +174,9 @@ def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
     model = DefaultModelConfig(fcnet_hiddens=list(st["hidden"]), fcnet_activation="tanh",
                                vf_share_layers=False,
                                free_log_std=st["log_std_init"] is not None, **init)
+    spec = RLModuleSpec(module_class=SlungPPOTorchRLModule, model_config={
+        **dataclasses.asdict(model), LOG_STD_INIT: st["log_std_init"],
+        PI_OUTPUT_GAIN: st["pi_output_gain"]})
     runners = dict(num_env_runners=num_env_runners,
                    num_envs_per_env_runner=st["num_envs_per_env_runner"],
                    rollout_fragment_length=st["rollout_fragment_length"],
@@ -177,15 +186,14 @@ def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
         register_env(ENV_NAME, env_creator)
         cfg = (cfg.environment(ENV_NAME, env_config=dict(env_config or {"n": 3}))
                .multi_agent(policies={MODULE}, policy_mapping_fn=_shared)
-               .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={
-                   MODULE: RLModuleSpec(model_config=model)})))
+               .rl_module(rl_module_spec=MultiRLModuleSpec(rl_module_specs={MODULE: spec})))
         if st["normalize_obs"]:
             runners["env_to_module_connector"] = functools.partial(_obs_filter_connector,
                                                                    multi_agent=True)
     else:
         register_env(CENTRAL_ENV_NAME, central_env_creator)
         cfg = (cfg.environment(CENTRAL_ENV_NAME, env_config=dict(env_config or {"n": 3}))
-               .rl_module(rl_module_spec=RLModuleSpec(model_config=model)))
+               .rl_module(rl_module_spec=spec))
         runners["gym_env_vectorize_mode"] = "vector_entry_point"
         if st["normalize_obs"]:
             runners["env_to_module_connector"] = functools.partial(_obs_filter_connector,
@@ -200,41 +208,7 @@ def ppo_config(num_env_runners: int = 2, env_config: dict | None = None, *,
                      use_kl_loss=bool(st["use_kl_loss"]))
            .reporting(metrics_num_episodes_for_smoothing=100 if mode == "central" else 20)
            .debugging(seed=seed))
-    cfg._slung_init = (mode, st["log_std_init"], st["pi_output_gain"])
     return cfg
-
-
-def init_policy(algo, module: str, log_std: float | None = None,
-                output_gain: float | None = None) -> None:
-    """Start ``module``'s policy on the learner at a free log std of ``log_std`` (RLlib
-    starts one at 0, i.e. std 1) and / or an orthogonal output layer of gain
-    ``output_gain`` with zero bias (SB3's policy-head initialisation), then send the
-    weights to the env runners."""
-    import torch
-
-    mod = algo.learner_group._learner.module[module]
-    with torch.no_grad():
-        if log_std is not None:
-            found = [p for name, p in mod.pi.named_parameters() if name.endswith("log_std")]
-            if not found:
-                raise ValueError(f"module {module!r} has no free log std "
-                                 "(build it with log_std_init)")
-            for p in found:
-                p.fill_(float(log_std))
-        if output_gain is not None:
-            last = [m for m in mod.pi.modules() if isinstance(m, torch.nn.Linear)][-1]
-            torch.nn.init.orthogonal_(last.weight, gain=float(output_gain))
-            torch.nn.init.zeros_(last.bias)
-    algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group)
-
-
-def build(cfg):
-    """``cfg.build_algo()``, then the policy initialisation ``ppo_config`` asked for."""
-    algo = cfg.build_algo()
-    mode, log_std, gain = getattr(cfg, "_slung_init", ("shared", None, None))
-    if log_std is not None or gain is not None:
-        init_policy(algo, module_id(mode), log_std, gain)
-    return algo
 
 
 def obs_filter(algo):
@@ -307,7 +281,7 @@ def train(*, address: str = "auto", num_env_runners: int = 2, iterations: int = 
     filter) at the end."""
     ray = connect(address)
     cfg = ppo_config(num_env_runners, env_config, mode=mode, **ppo_kwargs)
-    algo = build(cfg)
+    algo = cfg.build_algo()
     rows = []
     t0 = time.perf_counter()
     try:
@@ -450,6 +424,5 @@ if __name__ == "__main__":
 
 
 __all__ = ["CENTRAL_ENV_NAME", "CENTRAL_MODULE", "DEFAULTS", "ENV_NAME", "MODES", "MODULE",
-           "RLlibPolicy", "build", "central_env_creator", "connect", "env_creator",
-           "init_policy", "module_id", "obs_filter", "ppo_config", "remote_runner_pids",
-           "train"]
+           "RLlibPolicy", "central_env_creator", "connect", "env_creator", "module_id",
+           "obs_filter", "ppo_config", "remote_runner_pids", "train"]
