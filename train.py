@@ -12,7 +12,11 @@ minute on 2 cores; ``--mode shared`` for parameter sharing)::
 Evaluate a run directory (PPO + every baseline in ``agents/registry.py``)::
 
     python train.py eval DIR [--episodes 100] [--seed 10000] [--json PATH]
-                         [--task NAME] [--preset realistic]
+                         [--task NAME] [--preset realistic] [--set FIELD=VALUE ...]
+
+(``--set`` as in training, e.g. ``--set failure_mode=release``; a change of the policy's
+observation or action size is refused; any changed config's results go to their own
+``DIR/eval_<task>_<FIELD>=<VALUE>_seed<S>_episodes<N>.json``, never ``eval.json``.)
 
 Ship a run's policy (slim model.zip without optimizer, stats, config, eval)::
 

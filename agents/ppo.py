@@ -151,6 +151,29 @@ def _write_slim(src: str, out) -> None:
             zout.writestr(name, blob)
 
 
+def mode_sizes(mode: str, task) -> tuple[int, int]:
+    """(observation size, action size) of a policy of ``mode`` (``MODES``) acting on
+    ``task``: its own observation and action (shared), ``[obs_i | state]`` and its own
+    action (mappo), or the global state and all quads' actions (central)."""
+    act = int(task.action_map.action_dim)
+    if mode == "shared":
+        return int(task.obs_dim), act
+    if mode == "mappo":
+        return int(task.obs_dim + task.state_dim), act
+    if mode == "central":
+        return int(task.state_dim), act * int(task.n)
+    raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+
+
+def size_mismatch(mode: str, sizes: tuple[int, int], task) -> str:
+    """The words for a ``mode`` policy of (observation, action) ``sizes`` that does not fit
+    ``task`` (whose sizes are ``mode_sizes(mode, task)``)."""
+    theirs = mode_sizes(mode, task)
+    return (f"the policy takes observations of size {sizes[0]} and gives actions of size "
+            f"{sizes[1]}; task {getattr(task, 'name', '?')!r} (n = {task.n}) has "
+            f"observations of size {theirs[0]} and actions of size {theirs[1]} in {mode} mode")
+
+
 class PPOPolicy(Policy):
     """A PPO actor acting on a task (see the module docstring).
 
@@ -192,23 +215,15 @@ class PPOPolicy(Policy):
 
     def task_sizes(self, task) -> tuple[int, int]:
         """(observation size, action size) this policy's mode reads from / gives ``task``."""
-        act = int(task.action_map.action_dim)
-        if self.mode == "shared":
-            return int(task.obs_dim), act
-        if self.mode == "mappo":
-            return int(task.obs_dim + task.state_dim), act
-        return int(task.state_dim), act * int(task.n)
+        return mode_sizes(self.mode, task)
 
     def check_task(self, task) -> None:
         """``ValueError`` with both sizes unless the network fits ``task``'s observations
         and actions (another task, n or action mode gives other sizes)."""
         mine, theirs = self.sizes(), self.task_sizes(task)
         if mine != theirs:
-            raise ValueError(
-                f"{self.name}: the policy takes observations of size {mine[0]} and gives "
-                f"actions of size {mine[1]}; task {getattr(task, 'name', '?')!r} (n = "
-                f"{task.n}) has observations of size {theirs[0]} and actions of size "
-                f"{theirs[1]} in {self.mode} mode (another task, n or action mode?)")
+            raise ValueError(f"{self.name}: {size_mismatch(self.mode, mine, task)} (another "
+                             "task, n or action mode?)")
         self._checked = id(task)
 
     def _observations(self, task) -> np.ndarray:
@@ -230,5 +245,5 @@ class PPOPolicy(Policy):
         return np.asarray(actions, dtype=np.float64).reshape(task.B, task.n, 4)
 
 
-__all__ = ["ObsNormalizer", "PPOPolicy", "PolicyDirError", "load_sb3_policy",
-           "read_policy_meta", "slim_model_zip"]
+__all__ = ["ObsNormalizer", "PPOPolicy", "PolicyDirError", "load_sb3_policy", "mode_sizes",
+           "read_policy_meta", "size_mismatch", "slim_model_zip"]

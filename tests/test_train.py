@@ -136,6 +136,55 @@ def test_eval_under_a_preset_writes_its_own_file(tmp_path, capsys):
     assert "preset" in capsys.readouterr().err
 
 
+def test_eval_set_evaluates_a_changed_config_into_its_own_file(tmp_path, capsys):
+    """``train.py eval DIR --set FIELD=VALUE``: the shipped policy flies the changed config
+    (its result is ``evaluate`` on that config, not on the run's own), into a file of its
+    own that records the change; a change of the policy's observation size is refused by
+    field, before anything runs, as is a --json onto the record, and a bad field or value
+    is refused with training's own message. The recorded eval.json is never touched."""
+    import shutil
+
+    from slung_env.evaluation import EVAL_SEED
+
+    run = tmp_path / "run"
+    shutil.copytree(os.path.join(PRETRAINED, "shared_n3"), run)
+    record, files = (run / "eval.json").read_bytes(), sorted(os.listdir(run))
+    assert main(["eval", str(run), "--episodes", "2", "--no-baselines",
+                 "--set", "payload_mass=2.0", "--set", "w_position=4"]) == 0
+    name = f"eval_hover_payload_mass=2.0_w_position=4_seed{EVAL_SEED}_episodes2.json"
+    assert sorted(os.listdir(run)) == sorted(files + [name])
+    res = json.loads((run / name).read_text())
+    assert res["config"]["changes"] == {"payload_mass": 2.0, "w_position": 4}
+    saved = EnvConfig.from_dict(json.loads((run / "config.json").read_text())["env"])
+    changed = EnvConfig.from_dict(res["config"]["env"])
+    assert changed == saved.replace(payload_mass=2.0, w_position=4) != saved
+    pol = PPOPolicy.load(str(run))
+    ran = res["ppo_shared"]["mean_return"]
+    assert ran == pytest.approx(evaluate(pol, changed, episodes=2)["mean_return"], rel=1e-9)
+    assert ran != pytest.approx(evaluate(pol, saved, episodes=2)["mean_return"], rel=1e-6)
+    capsys.readouterr()
+
+    def refused(*argv):
+        assert main(["eval", str(run), "--episodes", "2", "--no-baselines", *argv]) == 2
+        out = capsys.readouterr()
+        assert "wrote" not in out.out and sorted(os.listdir(run)) == sorted(files + [name])
+        return out.err
+
+    err = refused("--set", "payload_mass=2.0", "--set", "n=4")
+    assert ("--set n=4 would change the policy's observation or action size: the policy "
+            "takes observations of size 55 and gives actions of size 4; task 'hover' (n = 4) "
+            "has observations of size 61") in err and "payload_mass" not in err
+    assert "recorded eval.json" in refused("--set", "payload_mass=2.0", "--json",
+                                           str(run / "eval.json"))
+    # the same parser and checks as training's --set
+    for item, words in (("nosuch=1", "unknown EnvConfig field(s) ['nosuch']"),
+                        ("thrust_ratio=0.5", "thrust_ratio"), ("w_position", "FIELD=VALUE")):
+        assert words in refused("--set", item)
+        assert main(["--set", item, "--out", str(tmp_path / "x"), "--no-progress"]) == 2
+        assert words in capsys.readouterr().err
+    assert (run / "eval.json").read_bytes() == record
+
+
 # ---------------------------------------------------------------------------- equilibrium gate
 def test_gate_refuses_payload_outside_attachment_hull(tmp_path, capsys):
     p = SystemParams.paper_example(3).to_dict()

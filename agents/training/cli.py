@@ -48,7 +48,7 @@ def _train_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="train.py", description=DESCRIPTION,
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Evaluate: python train.py eval DIR [--episodes N] "
-                                        "[--seed S] [--json PATH]")
+                                        "[--seed S] [--json PATH] [--set FIELD=VALUE ...]")
     g = ap.add_argument_group("run")
     g.add_argument("--mode", choices=("shared", "central", "mappo"), default=None,
                    help="central (the default: ~1 min to 95 %% success on 2 cores): one policy on "
@@ -161,6 +161,13 @@ def _eval_parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", default=None,
                     help="evaluate under this realism preset, e.g. realistic (default: the run's "
                          "own realism); the results go to their own eval_*.json")
+    ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                    help="evaluate with this EnvConfig field changed, e.g. --set "
+                         "failure_mode=release (repeatable; JSON values; checked as "
+                         "train.py --set is). A change of the policy's observation or action "
+                         "size (n, the task's options, the action mode, ...) is refused. The "
+                         "results, with the changed config, go to DIR/eval_<task>_<FIELD>="
+                         "<VALUE>_seed<S>_episodes<N>.json or --json (never DIR/eval.json)")
     return ap
 
 
@@ -210,7 +217,7 @@ def _dispatch(argv=None) -> int:
 
         torch.set_num_threads(1)
         return run_eval(a.dir, a.episodes, a.seed, a.json, gif=a.gif, baselines=not a.no_baselines,
-                        task=a.task, preset=a.preset)
+                        task=a.task, preset=a.preset, sets=a.set)
     if argv and argv[0] == "export":
         a = _export_parser().parse_args(argv[1:])
         from .export import export_run

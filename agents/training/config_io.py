@@ -30,6 +30,19 @@ def load_config_file(path: str) -> dict:
     return d
 
 
+def parse_sets(items) -> dict:
+    """``{field: value}`` of ``--set FIELD=VALUE`` items (a JSON value, else the text; in
+    order, a later one of the same field wins). ``GateError`` for an item without ``=``.
+    The fields and values are checked where they are applied (``configured``)."""
+    over = {}
+    for item in items or []:
+        if "=" not in item:
+            raise GateError(f"--set expects FIELD=VALUE, got {item!r}")
+        k, v = item.split("=", 1)
+        over[k.strip()] = _parse_value(v)
+    return over
+
+
 def flag_overrides(args, base: dict | None = None) -> dict:
     """The EnvConfig keywords the CLI flags give (``--task``, ``--n-quads``,
     ``--control-hz``, ``--episode-seconds``, ``--preset``, ``--action-mode``, every
@@ -49,11 +62,7 @@ def flag_overrides(args, base: dict | None = None) -> dict:
     for flag in ("preset", "action_mode"):
         if getattr(args, flag, None) is not None:
             over[flag] = getattr(args, flag)
-    for item in args.set or []:
-        if "=" not in item:
-            raise GateError(f"--set expects FIELD=VALUE, got {item!r}")
-        k, v = item.split("=", 1)
-        over[k.strip()] = _parse_value(v)
+    over.update(parse_sets(args.set))
     if args.control_hz is not None:
         over["control_hz"] = args.control_hz
         if "substeps" not in over:
@@ -76,27 +85,40 @@ def _substeps_keeping_dt(hz, base: dict | None) -> int:
     return int(round(k))
 
 
-def _make(d: dict) -> EnvConfig:
-    """``EnvConfig.make`` of CLI and ``--config`` fields: a ``params`` dict becomes a
-    ``SystemParams`` (and gives ``n`` where none is set)."""
+def _with_params(d: dict) -> dict:
+    """``d`` with a ``params`` dict as a ``SystemParams`` (giving ``n`` where none is set)."""
     d = dict(d)
-    if d.get("params") is not None:
+    if isinstance(d.get("params"), dict):
         from slung_env.params import SystemParams
 
         d.setdefault("n", len(d["params"]["rho"]))
         d["params"] = SystemParams.from_dict(d["params"])
-    return EnvConfig.make(d)
+    return d
+
+
+def _make(base: dict, over: dict | None = None) -> EnvConfig:
+    """``EnvConfig.make`` of ``base`` (``--config`` fields: flat, or ``to_dict()``'s groups)
+    with the flat keywords ``over`` applied on top (a ``preset`` or ``task`` among them
+    replaces the base's realism group or task, as ``EnvConfig.replace`` does)."""
+    return EnvConfig.make(_with_params(base), **_with_params(over or {}))
+
+
+def configured(base: dict, over: dict) -> EnvConfig:
+    """The EnvConfig of ``base`` (EnvConfig fields, flat or grouped: a ``--config`` file, a
+    run's config.json ``env``) with the flat keywords ``over`` (``flag_overrides``,
+    ``parse_sets``), validated as a training run's (``EnvConfig.check``): ``GateError``
+    naming the field and its allowed values. ``train.py`` and ``train.py eval --set``
+    both build their configs here."""
+    try:
+        return _make(base, over).check()
+    except (ValueError, TypeError, KeyError) as exc:
+        raise GateError(f"invalid configuration: {exc}") from exc
 
 
 def build_config(args) -> EnvConfig:
     """The evaluation EnvConfig of a training run (full perturbations), validated."""
     base = load_config_file(args.config) if args.config else {}
-    d = dict(base)
-    d.update(flag_overrides(args, base))
-    try:
-        return _make(d).check()
-    except (ValueError, TypeError, KeyError) as exc:
-        raise GateError(f"invalid configuration: {exc}") from exc
+    return configured(base, flag_overrides(args, base))
 
 
 def scaled_perturbations(config: EnvConfig, scale: float) -> EnvConfig:

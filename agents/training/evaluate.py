@@ -64,13 +64,20 @@ class EvalError(ValueError):
     """``train.py eval`` is refused (the message names the file or flag); nothing ran."""
 
 
-def eval_config(directory: str, task: str | None = None,
-                preset: str | None = None) -> tuple[dict, EnvConfig]:
-    """(config.json record, the EnvConfig to evaluate on) of a run directory: its own
-    task and realism, or ``task`` / ``preset``. ``EvalError`` naming what is missing or
-    malformed (``agents.ppo.read_policy_meta``: model.zip, vecnormalize.pkl, config.json
-    and its ``mode``; here also its ``env`` record) or the flag that does not apply."""
+def eval_config(directory: str, task: str | None = None, preset: str | None = None,
+                sets=None) -> tuple[dict, EnvConfig, dict]:
+    """(config.json record, the EnvConfig to evaluate on, its changes) of a run directory:
+    its own config, or that with another ``task`` / realism ``preset`` and the ``--set
+    FIELD=VALUE`` items ``sets`` (parsed and validated as ``train.py --set`` is:
+    ``config_io.parse_sets``, ``config_io.configured``). The changes are ``{"task": ...,
+    "preset": ..., field: value}`` for those that differ from the run's own. ``EvalError``
+    naming what is missing or malformed (``agents.ppo.read_policy_meta``: model.zip,
+    vecnormalize.pkl, config.json and its ``mode``; here also its ``env`` record) or the
+    flag that does not apply."""
     from agents.ppo import PolicyDirError, read_policy_meta
+
+    from .config_io import configured, parse_sets
+    from .gate import GateError
 
     try:
         meta = read_policy_meta(directory)
@@ -82,6 +89,7 @@ def eval_config(directory: str, task: str | None = None,
     except (KeyError, TypeError, ValueError, AttributeError) as exc:
         raise EvalError(f"{cfg_path}: no valid 'env' record (EnvConfig.to_dict()): "
                         f"{type(exc).__name__}: {exc}") from None
+    changes = {}
     for flag, key, value in (("--task", "task", task), ("--preset", "preset", preset)):
         current = config.task if key == "task" else config.realism.preset
         if value is None or value == current:
@@ -90,7 +98,71 @@ def eval_config(directory: str, task: str | None = None,
             config = config.replace(**{key: value}).check()
         except (ValueError, KeyError, TypeError) as exc:
             raise EvalError(f"{flag} {value}: {exc}") from None
-    return meta, config
+        changes[key] = value
+    try:
+        over = parse_sets(sets)
+    except GateError as exc:
+        raise EvalError(str(exc)) from None
+    if over:
+        try:
+            config = configured(config.to_dict(), over)
+        except GateError as exc:
+            raise EvalError(f"--set: {exc}") from None
+    changes.update(over)
+    return meta, config, changes
+
+
+def _set_text(field: str, value) -> str:
+    """``FIELD=VALUE`` as given to ``--set`` (strings bare, other values as compact JSON)."""
+    import json
+
+    text = value if isinstance(value, str) else json.dumps(value, separators=(",", ":"))
+    return f"{field}={text}"
+
+
+def _flag(field: str, value) -> str:
+    """The flag that makes the change ``field: value`` (``eval_config``'s changes)."""
+    return f"--{field} {value}" if field in ("task", "preset") else f"--set {_set_text(field, value)}"
+
+
+def check_sizes(mode: str, saved: EnvConfig, config: EnvConfig, changes: dict) -> None:
+    """``EvalError`` naming the changes (``eval_config``'s) that give a ``mode`` policy
+    trained on ``saved`` another observation or action size under ``config``: both sizes
+    are computed from the tasks the two configs build (``agents.ppo.mode_sizes``). Each
+    change that alters the sizes on its own is named; where none does alone, all are."""
+    from agents.ppo import mode_sizes, size_mismatch
+
+    from .config_io import configured
+    from .gate import GateError
+
+    def sizes(cfg):
+        return mode_sizes(mode, make_task(cfg, 1))
+
+    before, task = sizes(saved), make_task(config, 1)
+    if mode_sizes(mode, task) == before:
+        return
+    alone = []
+    for k, v in changes.items():
+        try:
+            if sizes(configured(saved.to_dict(), {k: v})) != before:
+                alone.append(k)
+        except GateError:               # valid only together with another change
+            pass
+    named = ", ".join(_flag(k, changes[k]) for k in (alone or changes))
+    raise EvalError(f"{named} would change the policy's observation or action size: "
+                    f"{size_mismatch(mode, before, task)} (its run's config gives its "
+                    "sizes; change fields that keep them, or train a policy for that config)")
+
+
+def result_name(config: EnvConfig, changes: dict, seed: int, episodes: int) -> str:
+    """The file name of an evaluation that is not the run's recorded ``eval.json``:
+    ``eval_<task>[_<preset>][_<field>=<value>...]_seed<S>_episodes<N>.json``."""
+    import re
+
+    parts = [config.task] + ([changes["preset"]] if "preset" in changes else [])
+    parts += [_set_text(k, v) for k, v in changes.items() if k not in ("task", "preset")]
+    tag = re.sub(r"[^A-Za-z0-9._=+-]", "_", "_".join(parts))
+    return f"eval_{tag}_seed{seed}_episodes{episodes}.json"
 
 
 def _check_json(path: str) -> None:
@@ -103,6 +175,16 @@ def _check_json(path: str) -> None:
         json_path(path)
     except argparse.ArgumentTypeError as exc:
         raise EvalError(f"--json: {exc}") from None
+
+
+def _check_not_record(path: str, directory: str) -> None:
+    """``EvalError`` where ``--json`` ``path`` is the run ``directory``'s recorded
+    ``eval.json`` (refused for an evaluation under a changed config)."""
+    if os.path.realpath(path) == os.path.realpath(os.path.join(directory, "eval.json")):
+        raise EvalError(f"--json {path}: that is the run's recorded eval.json, which holds "
+                        "its own config's evaluation only; an evaluation with --set, --task "
+                        "or --preset goes to a file of its own (leave --json out for "
+                        "DIR/eval_<changes>_seed<S>_episodes<N>.json)")
 
 
 def _load_checked(directory: str, config: EnvConfig):
@@ -120,33 +202,43 @@ def _load_checked(directory: str, config: EnvConfig):
 
 def run_eval(directory: str, episodes: int = 100, seed: int = EVAL_SEED, json_path=None,
              gif: bool = False, baselines: bool = True, task: str | None = None,
-             preset: str | None = None) -> int:
-    """Evaluate the run directory ``directory`` (on its own task, or on ``task``; with its own
-    realism, or under the realism ``preset``, e.g. a policy trained without it); write the
-    results (default ``directory/eval.json``) and optionally ``episode.gif``. Returns an
-    exit status: 2, with the reason, where ``eval_config``, the policy's sizes or the
-    ``json_path`` refuse (checked before any episode runs)."""
+             preset: str | None = None, sets=None) -> int:
+    """Evaluate the run directory ``directory`` (on its own config, or with another
+    ``task``, realism ``preset`` and ``--set FIELD=VALUE`` items ``sets``: ``eval_config``);
+    write the results (default ``directory/eval.json``) and optionally ``episode.gif``.
+
+    An evaluation under a changed config goes to its own file (``result_name`` beside the
+    run's, or ``json_path``; never the run's ``eval.json``), with the GIF beside it, and
+    records the config (``"config"``: the changes and ``EnvConfig.to_dict()``). Returns an
+    exit status: 2, with the reason, where ``eval_config``, ``check_sizes`` (a change that
+    alters the policy's observation or action size), the policy's files or ``json_path``
+    refuse; all are checked before any episode runs."""
     try:
         if json_path is not None:
             _check_json(json_path)
-        meta, config = eval_config(directory, task, preset)
+        meta, config, changes = eval_config(directory, task, preset, sets)
+        if changes:
+            if json_path is not None:
+                _check_not_record(json_path, directory)
+            check_sizes(meta["mode"], EnvConfig.from_dict(meta["env"]), config, changes)
         policy = _load_checked(directory, config)
     except EvalError as exc:
         print(f"train.py eval: error: {exc}", file=sys.stderr)
         return 2
-    own_preset = EnvConfig.from_dict(meta["env"]).realism.preset
     results = evaluate_all(policy, config, episodes, seed, baselines=baselines)
     # the run's recorded eval.json holds the protocol's own evaluation only; any other gets
     # a file of its own (never silently replacing the published numbers)
-    protocol = (episodes == 100 and seed == EVAL_SEED and preset in (None, own_preset)
-                and task in (None, meta["env"].get("task", "hover")))
-    tag = config.task if preset in (None, own_preset) else f"{config.task}_{preset}"
-    default = "eval.json" if protocol else f"eval_{tag}_seed{seed}_episodes{episodes}.json"
+    protocol = episodes == 100 and seed == EVAL_SEED and not changes
+    default = "eval.json" if protocol else result_name(config, changes, seed, episodes)
     path = json_path or os.path.join(directory, default)
+    if changes:
+        results["config"] = {"changes": changes, "env": config.to_dict()}
     write_json(path, results)
     print(f"wrote {path}")
     if gif:
-        p = record_gif(policy, config, os.path.join(directory, "episode.gif"), seed=seed)
+        gif_path = (os.path.splitext(path)[0] + ".gif" if changes
+                    else os.path.join(directory, "episode.gif"))
+        p = record_gif(policy, config, gif_path, seed=seed)
         if p:
             print(f"wrote {p}")
     return 0
