@@ -105,6 +105,56 @@ def test_corrupt_checkpoint_is_refused_and_the_previous_used(tmp_path, capsys):
     assert f"resuming from {found[2][1]} ({found[2][0]} steps" in text
 
 
+def _normalisation(path):
+    """(observation statistics (count, mean, var), return statistics count) of a
+    vecnormalize.pkl."""
+    import pickle
+
+    with open(path, "rb") as fh:
+        vn = pickle.load(fh)
+    return (vn.obs_rms.count, vn.obs_rms.mean.copy(), vn.obs_rms.var.copy()), vn.ret_rms.count
+
+
+def test_resume_with_freeze_obs_norm_keeps_the_checkpoints_statistics(tmp_path, capsys):
+    """``--resume --freeze-obs-norm``: the observation statistics stay the checkpoint's
+    through the resumed training while the return statistics go on; resuming that run
+    again without the flag keeps them frozen (a run continues as it was saved); the flag
+    with --resume but no checkpoint (nor --init-from) is refused before anything is
+    written."""
+    out = tmp_path / "f"
+    assert main(["--total-timesteps", str(2 * 768), "--out", str(out), *TINY]) == 0
+    d0, m0 = checkpoints.latest_valid(str(out))
+    obs0, ret0 = _normalisation(os.path.join(d0, "vecnormalize.pkl"))
+    capsys.readouterr()
+
+    def same(obs):
+        return obs[0] == obs0[0] and (obs[1] == obs0[1]).all() and (obs[2] == obs0[2]).all()
+
+    assert main(["--total-timesteps", str(4 * 768), "--out", str(out), "--resume",
+                 "--freeze-obs-norm", *TINY]) == 0
+    assert "frozen at the checkpoint's (--freeze-obs-norm)" in capsys.readouterr().out
+    d1, m1 = checkpoints.latest_valid(str(out))
+    assert m1["timesteps"] == m0["timesteps"] + 2 * 768              # it trained on
+    for path in (os.path.join(d1, "vecnormalize.pkl"), out / "last_vecnormalize.pkl"):
+        obs, ret = _normalisation(path)
+        assert same(obs) and ret == pytest.approx(ret0 + 2 * 768)     # the returns go on
+    assert json.loads((out / "config.json").read_text())["obs_norm_frozen"] is True
+
+    assert main(["--total-timesteps", str(5 * 768), "--out", str(out), "--resume", *TINY]) == 0
+    assert "stay frozen, as in the run resumed" in capsys.readouterr().out
+    d2, m2 = checkpoints.latest_valid(str(out))
+    assert m2["timesteps"] == m1["timesteps"] + 768
+    assert same(_normalisation(os.path.join(d2, "vecnormalize.pkl"))[0])
+
+    empty = tmp_path / "none"
+    assert main(["--total-timesteps", "768", "--out", str(empty), "--resume",
+                 "--freeze-obs-norm", *TINY]) == 2
+    err = capsys.readouterr().err
+    assert "--freeze-obs-norm needs --init-from DIR, or --resume" in err
+    assert f"--resume: none in {empty / 'checkpoints'}" in err
+    assert not empty.exists()
+
+
 def test_sigint_saves_a_checkpoint_and_exits(tmp_path):
     out = tmp_path / "i"
     proc = _start(out, 10_000_000)

@@ -75,8 +75,11 @@ def _train_parser() -> argparse.ArgumentParser:
                         "weights and vecnormalize.pkl statistics; same mode and network), "
                         "e.g. fine-tune a plain policy under --preset realistic")
     g.add_argument("--freeze-obs-norm", action="store_true",
-                   help="with --init-from: keep its observation normalisation statistics "
-                        "fixed while fine-tuning (the return statistics still adapt)")
+                   help="keep the observation normalisation statistics fixed (the return "
+                        "statistics still adapt): with --init-from, DIR's while fine-tuning; "
+                        "with --resume, the checkpoint's from there on. --resume continues a "
+                        "run as it was saved: statistics frozen there stay frozen, with or "
+                        "without the flag")
     _number(g, "train", "--max-minutes", 0.0,
             text="cap the training wall time (default 0: no cap): the learning rate anneals "
                  "over the cap too, and the best-validated model is kept; the final "
@@ -187,8 +190,8 @@ def _check_train(ap: argparse.ArgumentParser, args) -> None:
             F.config_file(args.config)
         except argparse.ArgumentTypeError as exc:
             ap.error(f"argument --config: {exc}")
-    if args.freeze_obs_norm and not args.init_from:
-        ap.error("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
+    if args.freeze_obs_norm and not (args.init_from or args.resume):
+        ap.error(F.FREEZE_NEEDS)
     if args.init_from and args.out and \
             os.path.realpath(args.init_from) == os.path.realpath(args.out):
         ap.error(f"--out {args.out} is --init-from's directory: training would replace the "

@@ -223,6 +223,11 @@ def json_path(path: str) -> str:
     return path
 
 
+#: The refusal of ``--freeze-obs-norm`` without statistics to freeze.
+FREEZE_NEEDS = ("--freeze-obs-norm needs --init-from DIR, or --resume of a run with a "
+                "checkpoint (statistics to freeze)")
+
+
 def default_out(mode: str, n_quads: int | None) -> str:
     """The output directory of a run without ``--out``: ``runs/<mode>_n<n>``."""
     return os.path.join("runs", f"{mode}_n{n_quads or 3}")
@@ -234,6 +239,5 @@ def same_or_nested(a: str, b: str) -> bool:
     return ra == rb or ra.startswith(rb + os.sep) or rb.startswith(ra + os.sep)
 
 
-__all__ = ["NUMBERS", "Number", "RUN_RECORDS", "config_file", "default_out", "device",
-           "help_text",
-           "json_path", "net_arch", "number", "out_dir", "policy_dir", "same_or_nested"]
+__all__ = ["FREEZE_NEEDS", "NUMBERS", "Number", "RUN_RECORDS", "config_file", "default_out",
+           "device", "help_text", "json_path", "net_arch", "number", "out_dir", "policy_dir", "same_or_nested"]

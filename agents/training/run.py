@@ -20,7 +20,7 @@ from .callbacks import CheckpointSaver
 from .config_io import build_config, load_config_file, scaled_perturbations, write_json
 from .evaluate import VALIDATION_SEED, plot_learning_curve, run_eval
 from .files import atomic_copy
-from .flags import default_out
+from .flags import FREEZE_NEEDS, default_out
 from .gate import GateError, equilibrium_gate
 from .hyperparams import hyperparams
 
@@ -146,6 +146,13 @@ def warm_start(model, venv, directory: str, config=None) -> None:
     venv.obs_rms.__class__ = RunningMeanStd
 
 
+def obs_statistics_frozen(venv) -> bool:
+    """Whether ``venv``'s observation statistics are frozen (``freeze_obs_statistics``)."""
+    from .wrappers import FrozenRunningMeanStd
+
+    return isinstance(venv.obs_rms, FrozenRunningMeanStd)
+
+
 def freeze_obs_statistics(venv) -> None:
     """Stop ``venv``'s observation statistics from updating (``--freeze-obs-norm``); the
     return statistics still adapt. Saved with the run (``vecnormalize.pkl``)."""
@@ -183,8 +190,12 @@ def train(args) -> int:
         config = build_config(args)
         if not 0.0 < args.perturb_scale <= 1.0:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
-        if getattr(args, "freeze_obs_norm", False) and not getattr(args, "init_from", None):
-            raise GateError("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
+        ckpt = latest_checkpoint(out) if args.resume else None
+        init_from = getattr(args, "init_from", None)
+        if getattr(args, "freeze_obs_norm", False) and not (ckpt or init_from):
+            where = checkpoints.checkpoint_dir(out)
+            raise GateError(FREEZE_NEEDS + (f" (--resume: none in {where})" if args.resume
+                                            else ""))
         _check_rollout(hp, args.num_envs * (1 if mode == "central" else config.n))
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
@@ -207,13 +218,19 @@ def train(args) -> int:
     venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed)
     tb = importlib.util.find_spec("tensorboard") is not None
     tb_dir = os.path.join(out, "tb") if tb else None
-    ckpt = latest_checkpoint(out) if args.resume else None
     history = {"evals": [], "eval_episodes": args.eval_episodes, "validation_seed": VALIDATION_SEED}
     if ckpt:
         print(f"resuming from {os.path.dirname(ckpt[0])} ({ckpt[2]} steps: model, optimizer, "
               "normalisation statistics and random generators)", flush=True)
         model, venv = checkpoints.load(os.path.dirname(ckpt[0]), venv, device=args.device,
                                        tensorboard_log=tb_dir, env=raw)
+        if obs_statistics_frozen(venv):
+            print("observation normalisation statistics stay frozen, as in the run resumed "
+                  "(--freeze-obs-norm)")
+        elif getattr(args, "freeze_obs_norm", False):
+            freeze_obs_statistics(venv)
+            print("observation normalisation statistics frozen at the checkpoint's "
+                  "(--freeze-obs-norm)")
         if os.path.exists(os.path.join(out, "eval_log.json")):
             with open(os.path.join(out, "eval_log.json")) as fh:
                 history = json.load(fh)
@@ -257,7 +274,8 @@ def train(args) -> int:
             "train_env": train_config.to_dict() if train_config is not config else None,
             "hyperparameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
             "train_args": {k: v for k, v in vars(args).items() if k != "func"},
-            "hover_drift": drift, "torch": torch.__version__}
+            "hover_drift": drift, "obs_norm_frozen": obs_statistics_frozen(venv),
+            "torch": torch.__version__}
     write_json(os.path.join(out, "config.json"), meta)
 
     samples = hp["n_steps"] * venv.num_envs
