@@ -324,6 +324,10 @@ def test_preset_and_action_mode_flags_reach_the_config(tmp_path, capsys):
     cfg = build_config(args)
     assert cfg.realism.preset == "realistic" and cfg.action_mode == "ctbr"
     assert cfg.realism.motor_tau > 0                      # the preset's values, not just its name
+    # ... also over a --config whose realism group is written out (a plain run's config.json)
+    plain = os.path.join(PRETRAINED, "central_n3", "config.json")
+    over = build_config(_train_parser().parse_args(["--config", plain, "--preset", "realistic"]))
+    assert over.realism == cfg.realism and over.payload_mass == cfg.payload_mass
     rc = main(["--preset", "bogus", "--out", str(tmp_path / "x"), "--no-progress"])
     assert rc == 2 and "preset" in capsys.readouterr().err
 
