@@ -48,7 +48,7 @@ def _train_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="train.py", description=DESCRIPTION,
                                  formatter_class=argparse.RawDescriptionHelpFormatter,
                                  epilog="Evaluate: python train.py eval DIR [--episodes N] "
-                                        "[--seed S] [--json PATH]")
+                                        "[--seed S] [--json PATH] [--set FIELD=VALUE ...]")
     g = ap.add_argument_group("run")
     g.add_argument("--mode", choices=("shared", "central", "mappo"), default=None,
                    help="central (the default: ~1 min to 95 %% success on 2 cores): one policy on "
@@ -75,8 +75,11 @@ def _train_parser() -> argparse.ArgumentParser:
                         "weights and vecnormalize.pkl statistics; same mode and network), "
                         "e.g. fine-tune a plain policy under --preset realistic")
     g.add_argument("--freeze-obs-norm", action="store_true",
-                   help="with --init-from: keep its observation normalisation statistics "
-                        "fixed while fine-tuning (the return statistics still adapt)")
+                   help="keep the observation normalisation statistics fixed (the return "
+                        "statistics still adapt): with --init-from, DIR's while fine-tuning; "
+                        "with --resume, the checkpoint's from there on. --resume continues a "
+                        "run as it was saved: statistics frozen there stay frozen, with or "
+                        "without the flag")
     _number(g, "train", "--max-minutes", 0.0,
             text="cap the training wall time (default 0: no cap): the learning rate anneals "
                  "over the cap too, and the best-validated model is kept; the final "
@@ -161,6 +164,13 @@ def _eval_parser() -> argparse.ArgumentParser:
     ap.add_argument("--preset", default=None,
                     help="evaluate under this realism preset, e.g. realistic (default: the run's "
                          "own realism); the results go to their own eval_*.json")
+    ap.add_argument("--set", action="append", metavar="FIELD=VALUE",
+                    help="evaluate with this EnvConfig field changed, e.g. --set "
+                         "failure_mode=release (repeatable; JSON values; checked as "
+                         "train.py --set is). A change of the policy's observation or action "
+                         "size (n, the task's options, the action mode, ...) is refused. The "
+                         "results, with the changed config, go to DIR/eval_<task>_<FIELD>="
+                         "<VALUE>_seed<S>_episodes<N>.json or --json (never DIR/eval.json)")
     return ap
 
 
@@ -180,8 +190,8 @@ def _check_train(ap: argparse.ArgumentParser, args) -> None:
             F.config_file(args.config)
         except argparse.ArgumentTypeError as exc:
             ap.error(f"argument --config: {exc}")
-    if args.freeze_obs_norm and not args.init_from:
-        ap.error("--freeze-obs-norm needs --init-from DIR (statistics to freeze)")
+    if args.freeze_obs_norm and not (args.init_from or args.resume):
+        ap.error(F.FREEZE_NEEDS)
     if args.init_from and args.out and \
             os.path.realpath(args.init_from) == os.path.realpath(args.out):
         ap.error(f"--out {args.out} is --init-from's directory: training would replace the "
@@ -210,7 +220,7 @@ def _dispatch(argv=None) -> int:
 
         torch.set_num_threads(1)
         return run_eval(a.dir, a.episodes, a.seed, a.json, gif=a.gif, baselines=not a.no_baselines,
-                        task=a.task, preset=a.preset)
+                        task=a.task, preset=a.preset, sets=a.set)
     if argv and argv[0] == "export":
         a = _export_parser().parse_args(argv[1:])
         from .export import export_run
