@@ -38,7 +38,7 @@ test: setup
 	$(PY) -m pytest -n 2 -q
 
 test-all: setup
-	$(PY) -m pytest -n 2 -q -m ""
+	HYPOTHESIS_PROFILE=thorough $(PY) -m pytest -n 2 -q -m ""
 
 # The docs site (mkdocs.yml): tables generated from the code, warnings are errors.
 $(VENV)/.docs-installed: $(VENV)/.installed pyproject.toml constraints.txt

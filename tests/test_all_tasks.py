@@ -28,6 +28,7 @@ from slung_env.tasks import make_task, register_task, task_class
 from slung_env.tasks.base import Task
 from slung_env.envs.vector import SB3SharedVecEnv, SlungGymVectorEnv, SlungVecEnv
 from slung_env.registry import _REGISTRY
+from .examples import examples
 
 from .test_gym_env import ALLOWED, checked
 from .test_parallel_env import run_checked
@@ -161,7 +162,7 @@ _component = st.one_of(st.floats(-2.0, 2.0), st.floats(-1e6, 1e6),
 
 
 @pytest.mark.parametrize("task", TASKS)
-@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+@settings(max_examples=examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                  HealthCheck.function_scoped_fixture])
 @given(seed=st.integers(0, 2**31 - 1), n=st.integers(1, 4),
        actions=st.lists(st.lists(_component, min_size=4, max_size=4), min_size=1, max_size=30))

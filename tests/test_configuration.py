@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from slung_env.design.layouts import LAYOUTS, attachment_points, side_length
 from slung_env.params import SystemParams
+from .examples import examples
 
 DIMS = (1.0, 0.8, 0.2)
 
@@ -134,7 +135,7 @@ def test_max_spread_hand_values(n, dims, side):
     assert side_length(n, dims, "max_spread") == pytest.approx(side, rel=1e-12)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(n=st.integers(1, 40), W=st.floats(0.05, 5.0), H=st.floats(0.05, 5.0),
        Z=st.floats(0.01, 1.0))
 def test_max_spread_inside_face_and_never_smaller_than_paper(n, W, H, Z):

@@ -19,6 +19,7 @@ from hypothesis import strategies as st
 from agents.training import flags as F
 from agents.training.cli import _eval_parser, _train_parser, main
 from slung_env.design.cli import main as size_main
+from .examples import examples
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CENTRAL = os.path.join(ROOT, "agents", "pretrained", "central_n3")
@@ -140,7 +141,7 @@ def test_every_numeric_flag_is_checked_from_the_table(groups, parser):
         assert spec(str(inside)) == inside
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(flag=st.sampled_from(sorted(F.NUMBERS["train"])),
        text=st.one_of(st.text(max_size=8), st.floats(allow_nan=True).map(repr),
                       st.integers(-10 ** 12, 10 ** 12).map(str)))

@@ -26,6 +26,7 @@ from slung_env.envs.gym_env import ENV_ID, SlungGymEnv, register_envs
 from slung_env.envs.parallel_env import parallel_env
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.tasks.hover import HoverTask
+from .examples import examples
 
 from .timing import seconds
 
@@ -263,7 +264,7 @@ def test_termination_position_error():
 
 
 # ============================================================================ agreement
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(n=st.integers(1, 6), seed=st.integers(0, 10**6),
        actions=st.lists(st.lists(st.floats(-3.0, 3.0), min_size=4, max_size=4), min_size=1,
                         max_size=25))

@@ -27,6 +27,7 @@ from slung_env.envs.parallel_env import SlungParallelEnv, env, parallel_env, raw
 from slung_env.fields import global_state_dim as state_dim
 from slung_env.fields import obs_dim
 from slung_env.tasks.hover import REASONS, HoverTask
+from .examples import examples
 
 from .timing import seconds
 
@@ -517,7 +518,7 @@ _component = st.one_of(st.floats(-2.0, 2.0), st.floats(-1e6, 1e6),
                        st.sampled_from([-1e300, 1e300, 0.0, 1.0, -1.0]))
 
 
-@settings(max_examples=50, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(50), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(cfg=configs(), seed=st.integers(0, 2**31 - 1),
        actions=st.lists(st.lists(_component, min_size=4, max_size=4), min_size=1, max_size=40))
 def test_fuzz_never_nan(cfg, seed, actions):
@@ -560,7 +561,7 @@ def test_bad_config_names_the_field(field, value):
         parallel_env(**{field: value})
 
 
-@settings(max_examples=20, deadline=None)
+@settings(max_examples=examples(20), deadline=None)
 @given(field=st.sampled_from(["payload_mass", "quad_mass", "link_length", "control_hz",
                               "max_position_error", "quad_radius", "arm_length"]),
        value=st.one_of(st.floats(max_value=0.0), st.just(float("nan")), st.just(float("inf"))))

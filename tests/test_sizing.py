@@ -23,6 +23,7 @@ from slung_env.design.layouts import LAYOUTS, attachment_points, side_length
 from slung_env.design.sizing import (MAX_COUNT, SCENARIOS, n_min_count, n_safety_count,
                                      round_half_up, size_swarm)
 from slung_env.params import G
+from .examples import examples
 
 P, W_Q, DIMS = 14.715, 7.4066, (1.0, 0.8, 0.2)
 M0, MQ = 1.5, 0.755                      # the same payload and quad in kg
@@ -291,7 +292,7 @@ def test_engine_out_lp_obeys_statics_and_min_thrust_is_tight(n, m):
         assert all(feasible(rho, M0, m, T, k) for k in range(n)) is expect
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(n=st.integers(3, 12), m0=st.floats(0.1, 10.0), ratio=st.floats(0.0, 0.95))
 def test_engine_out_matches_the_convex_hull_criterion(n, m0, ratio):
     # Regular polygon of circumradius R, equal masses: the load point sits at
@@ -329,7 +330,7 @@ def sized(thrust, r, w, p, sf, W, H, layout):
     return size_swarm(thrust, r, w, p, (W, H, 0.2), sf, layout)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(**inputs())
 def test_invariants(thrust, r, w, p, sf, W, H, layout):
     res = sized(thrust, r, w, p, sf, W, H, layout)
@@ -346,7 +347,7 @@ def test_invariants(thrust, r, w, p, sf, W, H, layout):
         assert res.engine_out.n == res.n
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(t2=st.floats(0.5, 200.0), **inputs())
 def test_n_min_non_increasing_in_thrust(t2, thrust, r, w, p, sf, W, H, layout):
     lo, hi = sorted((thrust, t2))
@@ -355,7 +356,7 @@ def test_n_min_non_increasing_in_thrust(t2, thrust, r, w, p, sf, W, H, layout):
     assert (b.n_min or inf) <= (a.n_min or inf)      # None: no count lifts anything
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(r2=st.floats(0.01, 1.0), **inputs())
 def test_scenario_never_improves_with_radius(r2, thrust, r, w, p, sf, W, H, layout):
     small, large = sorted((r, r2))
@@ -363,7 +364,7 @@ def test_scenario_never_improves_with_radius(r2, thrust, r, w, p, sf, W, H, layo
     assert RANK[b.scenario] >= RANK[a.scenario]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(**inputs())
 def test_max_radius_fed_back_gives_ok(thrust, r, w, p, sf, W, H, layout):
     # Same thrust -> same n0 and ns; side(ns)/3.01 gives d_safe = 3 side/3.01 < side(ns),
@@ -378,7 +379,7 @@ def test_max_radius_fed_back_gives_ok(thrust, r, w, p, sf, W, H, layout):
     assert (back.scenario, back.n) == ("ok", res.n_safety)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(**inputs())
 def test_min_thrust_ok_fed_back_gives_ok_and_is_least(thrust, r, w, p, sf, W, H, layout):
     res = sized(thrust, r, w, p, sf, W, H, layout)
@@ -391,7 +392,7 @@ def test_min_thrust_ok_fed_back_gives_ok_and_is_least(thrust, r, w, p, sf, W, H,
     assert sized(below, r, w, p, sf, W, H, layout).scenario != "ok"
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(**inputs())
 def test_paper_min_thrust_at_least_lifts_with_n_fit_minus_one(thrust, r, w, p, sf, W, H, layout):
     # T - w = (P + w)/(n_fit - 1) + 0.01 > P/(n_fit - 1), so n0 <= n_fit - 1 at the paper's

@@ -874,6 +874,10 @@ def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
     return impl
 
 
+#: The first row of a whole batch, as an int64: a literal ``0`` handed to a compiled callee
+#: would compile it once more, for the type ``Literal[int](0)``.
+FIRST = np.int64(0)
+
 #: A block with at most this many systems is stepped row by row (the scalar instantiation
 #: of the same equations, bitwise equal): cheaper than a block of LANES mostly padding.
 ROW_TAIL = 2
@@ -941,7 +945,7 @@ def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
 
 
 @njit(**JIT)
-def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
+def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M):
     if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
         _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M)
     else:
@@ -949,7 +953,7 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M=None):
 
 
 @njit(**JIT)
-def _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M=None):
+def _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M):
     step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, *row_scratch(S, P))
 
 
@@ -984,13 +988,13 @@ def step_measure_rows(lo, hi, args):
 def step_serial(S, U, P, dt, substeps, E=None, A=None):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
     E (wrench) and A (attached flags) optional (None: absent)."""
-    _step_blocks(S, U, P, dt, substeps, E, A, 0, S.shape[0])
+    _step_blocks(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None)
 
 
 @njit(**JIT)
 def step_serial_rows(S, U, P, dt, substeps, E=None, A=None):
     """``step_serial`` row by row (``rows_only``)."""
-    _step_rows(S, U, P, dt, substeps, E, A, 0, S.shape[0])
+    _step_rows(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None)
 
 
 @njit(**JIT)
@@ -1035,7 +1039,7 @@ def step_copy1(s0, f, M, P, dt, substeps):
     check_step_inputs(s0, f, M)
     S = s0.copy().reshape((1, s0.shape[0]))
     U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
-    _step_rows(S, U, P, dt, substeps, None, None, 0, 1)
+    _step_rows(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None)
     return S[0]
 
 
@@ -1047,7 +1051,7 @@ def step_copy(S0, f, M, P, dt, substeps):
     check_step_inputs(S0, f, M)
     S = S0.copy()
     U = pack_inputs(f, M)
-    _step_blocks(S, U, P, dt, substeps, None, None, 0, S.shape[0])
+    _step_blocks(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None)
     return S
 
 
@@ -1059,7 +1063,7 @@ def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
     for c in prange(nchunks):
         lo = min(S.shape[0], LANES * ((c * nb) // nchunks))
         hi = min(S.shape[0], LANES * (((c + 1) * nb) // nchunks))
-        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi)
+        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None)
 
 
 @njit(**JIT)

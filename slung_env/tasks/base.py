@@ -365,9 +365,13 @@ class Task:
         pack_params`` layout, e.g. ``randomization.packed_rows``) and their hover shares
         (len(idx), n), N."""
         if self.P.shape[0] == 1:
-            self.P = np.repeat(self.P, self.B, axis=0)
             self.hover_f = np.repeat(self.hover_f, self.B, axis=0)
-        self.P[idx] = rows
+        # a new read-only array, like the shared row of ``packed_params``: the kernels then
+        # see one array type for P, and compile one version for both
+        P = np.repeat(self.P, self.B, axis=0) if self.P.shape[0] == 1 else self.P.copy()
+        P[idx] = rows
+        P.setflags(write=False)
+        self.P = P
         self.hover_f[idx] = hover_f
 
     def cap_quads(self, b, quads, thrust=None, moment=None) -> None:
