@@ -11,7 +11,9 @@ Used two ways:
 
 * as an MkDocs hook (``hooks:`` in ``mkdocs.yml``): a page line ``<!-- gen:KIND TASK -->``
   is replaced by the table, KIND one of ``obs``, ``global``, ``actions``, ``reward``,
-  ``reasons``, ``options``, ``dims``, ``reset``, ``termination``, ``failure_modes``; ``<!-- gen:record PATH -->`` includes a run record
+  ``reasons``, ``options``, ``dims``, ``reset``, ``termination``, ``failure_modes``, or
+  ``policies`` (``<!-- gen:policies central_n3,shared_n3 -->``: the shipped policies' results
+  from their records) or ``throughput`` (their training time); ``<!-- gen:record PATH -->`` includes a run record
   (a Markdown report under ``experiments/results/``) with its headings demoted;
 * from the command line, ``python docs/gen_tables.py hover`` prints a task's tables.
 
@@ -246,10 +248,68 @@ def failure_modes(task: str | None = None) -> str:
     return _md(["`failure_mode`", "what happens to the failed quad k"], rows)
 
 
+def policies_table(names: str) -> str:
+    """The shipped policies' results from their own records: for each
+    ``agents/pretrained/NAME`` in the comma-separated ``names``, its ``eval.json`` (the
+    evaluation protocol), ``config.json`` (the control rate it was trained and is evaluated
+    at) and ``throughput.json`` (its training steps and wall time); then the baselines of
+    the first one's ``eval.json`` (the same episodes)."""
+    import json
+
+    def load(name, f):
+        with open(os.path.join(ROOT, "agents", "pretrained", name, f)) as fh:
+            return json.load(fh)
+
+    def cells(m, bold="**"):
+        return [f"{bold}{100 * m['success_rate']:.0f} %{bold}",
+                f"{m['mean_return']:.1f} ± {m['std_return']:.1f}",
+                f"{m['mean_final_position_error']:.3f}", f"{m['mean_final_tilt_deg']:.2f}",
+                f"{m['mean_final_yaw_deg']:.1f}", f"{m['mean_survival_time']:.2f}"]
+
+    rows, first = [], None
+    for name in names.split(","):
+        ev, cfg, tp = load(name, "eval.json"), load(name, "config.json"), \
+            load(name, "throughput.json")
+        first = first or ev
+        key = next(k for k in ev if k.startswith(("ppo_", "mappo")))
+        env = cfg["env"]
+        hz = env.get("timing", env)["control_hz"]       # grouped, or a flat older config
+        rows.append([f"`{key}` (`agents/pretrained/{name}`)", f"{hz:g} Hz", *cells(ev[key]),
+                     f"{tp['timesteps'] / 1e6:.1f} M in {tp['wall_s'] / 60:.0f} min"])
+    for key in ("geometric", "constant_thrust"):
+        if key in first:
+            rows.append([f"`{key}`", "", *cells(first[key], ""), ""])
+    header = ["policy", "control", "success", "return", "final pos. err (m)",
+              "final tilt (deg)", "final quad yaw (deg)", "survival (s)", "training"]
+    return _md(header, rows)
+
+
+def throughput_table(names: str) -> str:
+    """The shipped runs' training time and where it went, from their
+    ``throughput.json`` (comma-separated ``agents/pretrained`` names)."""
+    import json
+
+    rows = []
+    for name in names.split(","):
+        with open(os.path.join(ROOT, "agents", "pretrained", name, "throughput.json")) as fh:
+            t = json.load(fh)
+        rows.append([f"`{name}`", f"{t['timesteps'] / 1e6:.1f} M ({t['system_steps'] / 1e6:.1f} M)",
+                     f"{t['wall_s']:.0f} s", f"{t['steps_per_s']:,.0f} "
+                     f"({t['system_steps_per_s']:,.0f} system steps/s)",
+                     *(f"{100 * t[k]:.1f} %" for k in ("env_share", "collect_share",
+                                                        "update_share", "validation_share")),
+                     f"{t['loadavg_1min_at_end']:.1f}"])
+    header = ["run", "timesteps (system steps)", "training", "overall steps/s",
+              "env `step_wait`", "rollout collection", "PPO update", "validation",
+              "load at the end"]
+    return _md(header, rows)
+
+
 KINDS = {"obs": obs_table, "global": global_table, "reward": reward_table,
          "reasons": reasons_table, "options": options_table, "actions": actions_table,
          "dims": dims, "reset": reset_table, "termination": termination_table,
-         "failure_modes": failure_modes}
+         "failure_modes": failure_modes, "policies": policies_table,
+         "throughput": throughput_table}
 
 
 def include_record(path: str, page_uri: str = "index.md") -> str:

@@ -225,6 +225,13 @@ def test_hover_shares_follow_the_true_parameters():
     assert true_params(t, 1) is t.realism.true_params(1)
     plain = make_task(num_envs=1)
     assert true_params(plain, 0) is plain.params
+    for b in range(3):           # the drawn values, by name: those of the true parameters
+        drawn = t.realism.true_values(b)
+        assert set(drawn) == {"payload_mass", "quad_mass"}
+        p = t.realism.true_params(b)
+        assert drawn["payload_mass"] == p.m0
+        np.testing.assert_array_equal(drawn["quad_mass"], p.m)
+    assert plain.realism is None or plain.realism.true_values(0) == {}
 
 
 # ----------------------------------------------------------------------------- sensors
