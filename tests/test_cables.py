@@ -257,6 +257,7 @@ def test_batched_core_on_cables():
     st.v[...] = rng.normal(0, 0.3, (B, 3, 3))
     P = np.repeat(dyn.packed_params(p), B, axis=0)
     P[:, kernel.PQUADS + kernel.PK::kernel.PQUAD] *= rng.uniform(0.5, 2.0, (B, 3))
+    P.setflags(write=False)                   # read-only, as every P the package builds
     U = np.broadcast_to(np.concatenate([hover_thrusts(p)[:, None], np.zeros((3, 3))], 1),
                         (B, 3, 4)).copy()
     E = rng.normal(0, 0.5, (B, 24))

@@ -50,6 +50,7 @@ def _batch(n, B, seed):
     E = 0.3 * rng.normal(size=(B, 6 + 6 * n))
     A = np.ones((B, n))
     A[::3, n - 1] = 0.0
+    P.setflags(write=False)                   # read-only, as every P the package builds
     return s.data.copy(), U, P, E, A
 
 
