@@ -88,6 +88,23 @@ def _train_parser() -> argparse.ArgumentParser:
             text="torch threads (default 1: measured faster than 2 on the shared 2-core box)")
     g.add_argument("--no-progress", dest="progress", action="store_false", help="no progress bar")
     g.add_argument("--no-gif", action="store_true")
+    g = ap.add_argument_group("teacher (DAgger, then PPO from its weights: "
+                              "agents/training/teacher.py, docs/training.md)")
+    g.add_argument("--teacher", choices=("geometric",), default=None,
+                   help="fit the actor to this teacher by DAgger before PPO: geometric (the "
+                        "classical controller, agents/geometric.py; its realism gains where "
+                        "the preset is on)")
+    _number(g, "train", "--teacher-steps", None,
+            text="SB3 timesteps of DAgger rollouts (default 10 rollouts' worth: 10 x "
+                 "n_steps x the SB3 envs); not counted in --total-timesteps")
+    _number(g, "train", "--teacher-iterations", None,
+            text="DAgger rounds (default 5); round k executes the teacher with "
+                 "probability 0.5**k, else the student")
+    _number(g, "train", "--teacher-epochs", None,
+            text="fitting passes over the aggregated data per round (default 10)")
+    _number(g, "train", "--value-warmup", None,
+            text="the first PPO timesteps run with the actor frozen, so the critic learns "
+                 "the cloned policy's value first (default 4 rollouts' worth)")
     g = ap.add_argument_group("environment")
     g.add_argument("--config", default=None,
                    help="JSON of EnvConfig fields (or a run's config.json)")
@@ -190,8 +207,17 @@ def _check_train(ap: argparse.ArgumentParser, args) -> None:
             F.config_file(args.config)
         except argparse.ArgumentTypeError as exc:
             ap.error(f"argument --config: {exc}")
-    if args.freeze_obs_norm and not (args.init_from or args.resume):
+    if args.freeze_obs_norm and not (args.init_from or args.resume or args.teacher):
         ap.error(F.FREEZE_NEEDS)
+    if args.teacher is None:
+        given = [f for f in F.TEACHER_FLAGS if getattr(args, f[2:].replace("-", "_")) is not None]
+        if given:
+            ap.error(f"argument {given[0]}: needs --teacher NAME (a teacher to learn from)")
+    elif args.backend != "sb3":
+        ap.error("argument --teacher: only with --backend sb3")
+    elif args.init_from:
+        ap.error("argument --teacher: not with --init-from (DAgger starts from a fresh "
+                 "network)")
     if args.init_from and args.out and \
             os.path.realpath(args.init_from) == os.path.realpath(args.out):
         ap.error(f"--out {args.out} is --init-from's directory: training would replace the "

@@ -114,6 +114,10 @@ NUMBERS = {
         "--eval-episodes": _int(1, "validation episodes"),
         "--final-episodes": _int(1, "final evaluation episodes"),
         "--checkpoint-freq": _int(1, "timesteps between checkpoints"),
+        "--teacher-steps": _int(1, "SB3 timesteps of DAgger rollouts"),
+        "--teacher-iterations": _int(1, "DAgger rounds"),
+        "--teacher-epochs": _int(1, "fitting passes over the aggregate per DAgger round"),
+        "--value-warmup": _int(0, "PPO timesteps with the actor frozen; 0: none"),
     },
     # the --backend rllib group (slung_env.integrations.rllib.add_arguments): its flags
     # get these checkers once added (cli._checked_from_table)
@@ -224,8 +228,13 @@ def json_path(path: str) -> str:
 
 
 #: The refusal of ``--freeze-obs-norm`` without statistics to freeze.
-FREEZE_NEEDS = ("--freeze-obs-norm needs --init-from DIR, or --resume of a run with a "
-                "checkpoint (statistics to freeze)")
+FREEZE_NEEDS = ("--freeze-obs-norm needs --init-from DIR, --teacher NAME (the statistics "
+                "of its DAgger rollouts), or --resume of a run with a checkpoint (statistics "
+                "to freeze)")
+
+#: The flags that only mean something with ``--teacher``.
+TEACHER_FLAGS = ("--teacher-steps", "--teacher-iterations", "--teacher-epochs",
+                 "--value-warmup")
 
 
 def default_out(mode: str, n_quads: int | None) -> str:
@@ -239,5 +248,5 @@ def same_or_nested(a: str, b: str) -> bool:
     return ra == rb or ra.startswith(rb + os.sep) or rb.startswith(ra + os.sep)
 
 
-__all__ = ["FREEZE_NEEDS", "NUMBERS", "Number", "RUN_RECORDS", "config_file", "default_out",
+__all__ = ["FREEZE_NEEDS", "NUMBERS", "TEACHER_FLAGS", "Number", "RUN_RECORDS", "config_file", "default_out",
            "device", "help_text", "json_path", "net_arch", "number", "out_dir", "policy_dir", "same_or_nested"]

@@ -192,7 +192,8 @@ def train(args) -> int:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
         ckpt = latest_checkpoint(out) if args.resume else None
         init_from = getattr(args, "init_from", None)
-        if getattr(args, "freeze_obs_norm", False) and not (ckpt or init_from):
+        teacher_name = getattr(args, "teacher", None)
+        if getattr(args, "freeze_obs_norm", False) and not (ckpt or init_from or teacher_name):
             where = checkpoints.checkpoint_dir(out)
             raise GateError(FREEZE_NEEDS + (f" (--resume: none in {where})" if args.resume
                                             else ""))
@@ -269,6 +270,34 @@ def train(args) -> int:
                 freeze_obs_statistics(venv)
                 print("observation normalisation statistics frozen (--freeze-obs-norm)")
     model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
+    samples = hp["n_steps"] * venv.num_envs
+    teacher_record, warmup = None, 0
+    if teacher_name:
+        from .teacher import dagger, make_teacher
+
+        t_steps = getattr(args, "teacher_steps", None) or 10 * samples
+        t_iters = getattr(args, "teacher_iterations", None) or 5
+        t_epochs = getattr(args, "teacher_epochs", None) or 10
+        warmup = getattr(args, "value_warmup", None)
+        warmup = 4 * samples if warmup is None else int(warmup)
+        if ckpt:
+            print(f"--teacher: resuming, so no DAgger (the checkpoint has its weights)")
+            teacher_record = None
+        else:
+            if t_steps < t_iters * venv.num_envs:
+                print(f"\nREFUSING TO TRAIN: --teacher-steps {t_steps} is fewer than one step "
+                      f"of the {venv.num_envs} SB3 envs per DAgger round (--teacher-iterations "
+                      f"{t_iters}): give at least {t_iters * venv.num_envs}", file=sys.stderr)
+                return 2
+            print(f"\nDAgger from the {teacher_name} teacher: {t_steps} timesteps in {t_iters} "
+                  f"rounds, {t_epochs} epochs each", flush=True)
+            teacher_record = dagger(model, venv, raw, make_teacher(teacher_name, train_config),
+                                    t_steps, t_iters, t_epochs, seed=args.seed)
+            teacher_record.update(teacher=teacher_name, value_warmup=warmup)
+            if getattr(args, "freeze_obs_norm", False):
+                freeze_obs_statistics(venv)
+                print("observation normalisation statistics frozen at DAgger's "
+                      "(--freeze-obs-norm)")
 
     meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,
             "train_env": train_config.to_dict() if train_config is not config else None,
@@ -276,9 +305,10 @@ def train(args) -> int:
             "train_args": {k: v for k, v in vars(args).items() if k != "func"},
             "hover_drift": drift, "obs_norm_frozen": obs_statistics_frozen(venv),
             "torch": torch.__version__}
+    if teacher_record is not None:
+        meta["teacher"] = teacher_record
     write_json(os.path.join(out, "config.json"), meta)
 
-    samples = hp["n_steps"] * venv.num_envs
     if args.eval_freq is None:
         args.eval_freq = max(samples, args.total_timesteps // 10)
     monitor = TrainingMonitor(out, config, mode, history, timed, raw,
@@ -289,7 +319,16 @@ def train(args) -> int:
     ckpt_freq = int(args.checkpoint_freq or max(samples, args.total_timesteps // 10))
     interrupt = _InterruptFlag()
     saver = CheckpointSaver(out, raw, ckpt_freq, interrupt)
-    callbacks = CallbackList([saver, monitor])
+    parts = [saver, monitor]
+    if teacher_record is not None and warmup > 0:
+        from .teacher import make_frozen_actor_callback
+
+        def validate_clone():                      # the cloned policy, unless just validated
+            if not history["evals"] or history["evals"][-1]["timesteps"] != model.num_timesteps:
+                monitor.validate("teacher")
+
+        parts.insert(0, make_frozen_actor_callback(warmup, validate_clone))
+    callbacks = CallbackList(parts)
     remaining = args.total_timesteps - model.num_timesteps
     print(f"\nPPO ({mode}): {args.num_envs} systems -> {venv.num_envs} SB3 envs, {samples} samples "
           f"per update, {args.total_timesteps} timesteps ({remaining} to go); output in {out}"
@@ -312,6 +351,9 @@ def train(args) -> int:
     thr["train_call_s"] = round(train_seconds, 1)
     thr["time_to_95"] = history.get("time_to_95")
     thr["torch_threads"] = args.torch_threads
+    if teacher_record is not None:      # DAgger ran before PPO: its time is not in wall_s
+        thr["teacher_timesteps"] = teacher_record["timesteps"]
+        thr["teacher_wall_s"] = teacher_record["wall_s"]
     thr["loadavg_1min_at_end"] = round(os.getloadavg()[0], 2)
     write_json(os.path.join(out, "throughput.json"), thr)
     print(f"\ntraining: {thr['timesteps']} timesteps in {thr['wall_s']} s = {thr['steps_per_s']} "
