@@ -111,6 +111,16 @@ def _check_rollout(hp: dict, sub_envs: int) -> None:
                         "--num-envs)")
 
 
+def _check_teacher_steps(args, sub_envs: int) -> None:
+    """``GateError`` unless ``--teacher-steps`` gives every DAgger round at least one step
+    of the ``sub_envs`` SB3 envs."""
+    steps, rounds = getattr(args, "teacher_steps", None), getattr(args, "teacher_iterations", None) or 5
+    if steps is not None and steps < rounds * sub_envs:
+        raise GateError(f"--teacher-steps {steps} is fewer than one step of the {sub_envs} SB3 "
+                        f"envs per DAgger round (--teacher-iterations {rounds}): give at least "
+                        f"{rounds * sub_envs}")
+
+
 def warm_start(model, venv, directory: str, config=None) -> None:
     """Load the policy weights (``model.zip``: networks, log-std; the optimizer state where
     the file has it, else the optimizer starts fresh) and the
@@ -198,6 +208,8 @@ def train(args) -> int:
             raise GateError(FREEZE_NEEDS + (f" (--resume: none in {where})" if args.resume
                                             else ""))
         _check_rollout(hp, args.num_envs * (1 if mode == "central" else config.n))
+        if teacher_name and not ckpt:
+            _check_teacher_steps(args, args.num_envs * (1 if mode == "central" else config.n))
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
         drift = equilibrium_gate(config)
@@ -284,11 +296,6 @@ def train(args) -> int:
             print(f"--teacher: resuming, so no DAgger (the checkpoint has its weights)")
             teacher_record = None
         else:
-            if t_steps < t_iters * venv.num_envs:
-                print(f"\nREFUSING TO TRAIN: --teacher-steps {t_steps} is fewer than one step "
-                      f"of the {venv.num_envs} SB3 envs per DAgger round (--teacher-iterations "
-                      f"{t_iters}): give at least {t_iters * venv.num_envs}", file=sys.stderr)
-                return 2
             print(f"\nDAgger from the {teacher_name} teacher: {t_steps} timesteps in {t_iters} "
                   f"rounds, {t_epochs} epochs each", flush=True)
             teacher_record = dagger(model, venv, raw, make_teacher(teacher_name, train_config),
