@@ -429,7 +429,9 @@ def _failure_allocation(ctrl, task, c, failure, R0, Fd, Md, al):
     off = np.zeros((B, n), dtype=bool)
     off[rows] = health[rows] <= 0.0
     mu, scale = al.mu.copy(), al.scale.copy()
-    mode = getattr(task, "failure_mode", "dead_weight")
+    modes = getattr(task, "failure_modes", None)        # (B,): per system ("either")
+    if modes is None:
+        modes = np.full(B, getattr(task, "failure_mode", "dead_weight"), dtype=object)
     q, w_links = _links_seen(task, task.S)
     rho, lmin = c["rho"], c["min_lift"]
     cache = ctrl._cache.setdefault("failure_gains", {})
@@ -445,7 +447,7 @@ def _failure_allocation(ctrl, task, c, failure, R0, Fd, Md, al):
     up = -lmin * E3
     for b in np.flatnonzero(rows):
         F, M = Fd[b].copy(), Md[b].copy()
-        if mode == "dead_weight":
+        if modes[b] == "dead_weight":
             st = SlungState.from_array(task.S[b])
             for k in np.flatnonzero(off[b]):
                 # the dead link's tension with no thrust, at the desired payload motion:

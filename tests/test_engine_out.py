@@ -450,3 +450,28 @@ def test_square_losing_a_corner_is_degenerate():
     t = _task(failure_mode="release", max_thrust=19.2)
     arr = t.episode_info_arrays()
     assert arr["lp_degenerate"].all() and (arr["lp_tension_margin"] == 0.0).all()
+
+
+def test_either_draws_dead_weight_or_release_per_episode_and_keeps_the_other_draws():
+    kw = dict(task="engine_out", n=6, max_thrust=20.0, num_envs=32, link_model="cable",
+              failure_window=(0.05, 0.1))
+    e = make_task(failure_mode="either", **kw)
+    r = make_task(failure_mode="release", **kw)
+    e.reset(seeds=range(32))
+    r.reset(seeds=range(32))
+    np.testing.assert_array_equal(e.failure_quad, r.failure_quad)   # same k and t_f draws
+    np.testing.assert_array_equal(e.failure_step, r.failure_step)
+    modes = e.failure_modes.astype(str)
+    assert set(modes) == {"dead_weight", "release"}
+    assert set(r.failure_modes.astype(str)) == {"release"}
+    ctrl = GeometricController(e.config)
+    for _ in range(int(e.failure_step.max()) + 2):
+        e.step(ctrl.act_task(e))
+    assert np.all(e.failed)
+    rows = np.arange(32)
+    k = e.failure_quad
+    np.testing.assert_array_equal(e.health[rows, k], 0.0)
+    # released quads leave the system; dead ones stay on their cables
+    np.testing.assert_array_equal(~e.attached[rows, k].astype(bool), modes == "release")
+    lp = [e.episode_info(b)["lp"]["mode"] for b in range(32)]
+    assert lp == modes.tolist()

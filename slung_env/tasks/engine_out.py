@@ -30,6 +30,9 @@ From the step that starts at ``s_f`` on (``before_physics``), quad k has failed:
                 its tension is 0 and it no longer enters the payload's equations.
 ``partial``     thrust and moment capability drop to ``partial_fraction`` of nominal
                 (``cap_quads``); the quad keeps flying.
+``either``      ``dead_weight`` or ``release``, drawn per episode with equal odds (after
+                ``k`` and ``t_f``, from the same stream: the other modes' draws are
+                unchanged); ``failure_modes`` (B,) holds each system's.
 =============== ===========================================================================
 
 Options (flat keywords, e.g. ``parallel_env(task="engine_out", n=6, max_thrust=20.0,
@@ -102,7 +105,9 @@ from ..physics.jit import BORROW
 from .hover import HoverTask, terminate_rows
 from .. import fields as F
 
-FAILURE_MODES = ("dead_weight", "release", "partial")
+FAILURE_MODES = ("dead_weight", "release", "partial", "either")
+#: The modes ``failure_mode="either"`` draws from, with equal odds.
+EITHER_MODES = ("dead_weight", "release")
 #: The largest ``dead_link_damping`` x physics step the held damping force stays stable at
 #: (held over a 40 ms control period, 0.8 settled and 1.0 and 1.2 blew up; the default
 #: 15 1/s is 0.075 of a 5 ms step).
@@ -237,7 +242,7 @@ class EngineOutTask(HoverTask):
         check_window_in_episode(config)
         hold = config.control_dt if config.realism.active else config.physics_dt
         c_max = MAX_DAMPING_PER_STEP / hold
-        if o.failure_mode == "dead_weight" and o.dead_link_damping > c_max:
+        if o.failure_mode in ("dead_weight", "either") and o.dead_link_damping > c_max:
             raise ValueError(
                 f"EnvConfig.dead_link_damping must be in [0, {c_max:g}] (1/s) for a "
                 f"{1000 * hold:g} ms hold, got {o.dead_link_damping!r}: the damping force is "
@@ -245,6 +250,10 @@ class EngineOutTask(HoverTask):
                 f"on), and beyond {MAX_DAMPING_PER_STEP:g} per hold it overshoots and the "
                 "swing grows without bound")
         self.failure_mode = o.failure_mode
+        #: (B,) each system's failure mode this episode (``failure_mode``, or the draw of
+        #: ``"either"``)
+        self.failure_modes = np.full(B, o.failure_mode if o.failure_mode != "either"
+                                     else EITHER_MODES[0], dtype=object)
         self.partial_fraction = float(o.partial_fraction)
         #: (B, n) 1.0 healthy, 0.0 dead/released, partial_fraction partial (from the failure on)
         self.health = np.ones((B, n))
@@ -272,6 +281,8 @@ class EngineOutTask(HoverTask):
             t = rng.uniform(t0, t1)
             self.failure_quad[b] = k if o.failure_quad is None else int(o.failure_quad)
             self.failure_step[b] = int(round(t * hz)) if self._failures_on else -1
+            if o.failure_mode == "either":
+                self.failure_modes[b] = EITHER_MODES[int(rng.integers(len(EITHER_MODES)))]
         self.health[idx] = 1.0
         self.failed[idx] = False
 
@@ -287,10 +298,10 @@ class EngineOutTask(HoverTask):
         step's compiled pass with its measurement. With the realism pipeline on, the force
         is held over the control period (its pass owns the substeps). Otherwise the plain
         job."""
-        if (self.failure_mode != "dead_weight" or self.config.options.dead_link_damping <= 0
-                or self.params.cable):
+        if (self.failure_mode not in ("dead_weight", "either")
+                or self.config.options.dead_link_damping <= 0 or self.params.cable):
             return super()._physics_job()
-        if not self.failed.any():
+        if not (self.failed & (self.failure_modes == "dead_weight")).any():
             if self.wrench is not None:
                 self.wrench[:] = 0.0
             return super()._physics_job()
@@ -310,7 +321,7 @@ class EngineOutTask(HoverTask):
         over one physics substep. Zero for every other quad."""
         W = self.enable_wrench()
         W[:] = 0.0
-        rows = np.flatnonzero(self.failed)
+        rows = np.flatnonzero(self.failed & (self.failure_modes == "dead_weight"))
         if not rows.size:
             return
         c = float(self.config.options.dead_link_damping)
@@ -330,9 +341,9 @@ class EngineOutTask(HoverTask):
                                             np.einsum("rji,rj->ri", R0, -f))
 
     def _fail(self, due):
-        mode = self.failure_mode
         for b in due:
             k = int(self.failure_quad[b])
+            mode = self.failure_modes[b]
             if mode == "dead_weight":
                 self.cap_quads(b, k, 0.0, 0.0)
                 self.inputs[b, k] = 0.0
@@ -368,12 +379,12 @@ class EngineOutTask(HoverTask):
         """The static ``FailureVerdict`` of system b's failure (cached per failed quad)."""
         from ..design.engine_out import failure_verdict
 
-        k = int(self.failure_quad[b])
-        v = self._verdicts.get(k)
+        k, mode = int(self.failure_quad[b]), str(self.failure_modes[b])
+        v = self._verdicts.get((k, mode))
         if v is None:
             p = self.params
-            v = self._verdicts[k] = failure_verdict(
-                p.rho, p.m0, p.m, self.config.thrust_limit, k, self.failure_mode,
+            v = self._verdicts[(k, mode)] = failure_verdict(
+                p.rho, p.m0, p.m, self.config.thrust_limit, k, mode,
                 self.partial_fraction, p.g)
         return v
 
