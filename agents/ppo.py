@@ -181,7 +181,7 @@ class PPOPolicy(Policy):
     ``load_sb3_policy``); ``normalizer``: the frozen observation normalisation."""
 
     def __init__(self, policy, normalizer: ObsNormalizer | None, mode: str = "shared",
-                 name: str | None = None):
+                 name: str | None = None, residual: dict | None = None):
         if mode not in MODES:
             raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
         self.policy = policy
@@ -189,6 +189,10 @@ class PPOPolicy(Policy):
         self.mode = mode
         self.name = name or f"ppo_{mode}"
         self._checked = None            # id of the last task whose sizes matched
+        #: ``{"teacher": name, "scale": s}`` of a residual policy (``train.py
+        #: --residual-scale``): the action is clip(teacher + s x network), else None
+        self.residual = dict(residual) if residual else None
+        self._teacher = None            # (task, teacher built for its config)
 
     @classmethod
     def load(cls, directory: str, model_file: str = "model.zip",
@@ -206,7 +210,7 @@ class PPOPolicy(Policy):
             if norm.mean.shape != (size,):
                 raise PolicyDirError(f"{stats}: statistics of {norm.mean.shape} observations, "
                                      f"the model in {model_file} takes {size}")
-        return cls(policy, norm, meta["mode"])
+        return cls(policy, norm, meta["mode"], residual=meta.get("residual"))
 
     def sizes(self) -> tuple[int, int]:
         """(observation size, action size) of the network."""
@@ -242,7 +246,22 @@ class PPOPolicy(Policy):
         if self.normalizer is not None:
             obs = self.normalizer(obs)
         actions, _ = self.policy.predict(obs, deterministic=True)
-        return np.asarray(actions, dtype=np.float64).reshape(task.B, task.n, 4)
+        actions = np.asarray(actions, dtype=np.float64)
+        if self.residual is not None:
+            actions = self._residual(task, actions)
+        return actions.reshape(task.B, task.n, 4)
+
+    def _residual(self, task, actions: np.ndarray) -> np.ndarray:
+        """clip(teacher(task) + scale x actions) in the network's layout; the teacher is
+        built for ``task``'s own config (once per task: it keeps per-system memory)."""
+        from .training.teacher import make_teacher
+
+        if self._teacher is None or self._teacher[0] is not task:
+            self._teacher = (task, make_teacher(self.residual["teacher"], task.config))
+        base = np.asarray(self._teacher[1].act_task(task), dtype=np.float64)
+        low, high = self.policy.action_space.low, self.policy.action_space.high
+        base = np.clip(base.reshape(actions.shape), low, high)
+        return np.clip(base + float(self.residual["scale"]) * actions, low, high)
 
 
 __all__ = ["ObsNormalizer", "PPOPolicy", "PolicyDirError", "load_sb3_policy", "mode_sizes",

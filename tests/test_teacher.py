@@ -91,3 +91,35 @@ def test_teacher_steps_below_one_step_per_round_are_refused(tmp_path, capsys):
                "--out", str(tmp_path / "x"), "--no-progress", "--no-gif"])
     assert rc == 2
     assert "--teacher-steps 10 is fewer than one step" in capsys.readouterr().err
+
+
+def test_residual_policy_starts_as_its_teacher_and_moves_away_from_it():
+    """A zero action head flies exactly the teacher (the env's residual wrapper and
+    PPOPolicy's residual agree); a non-zero head changes the actions by scale x output."""
+    import torch
+
+    from agents.geometric import GeometricController
+    from agents.ppo import PPOPolicy
+    from agents.training.teacher import zero_action_head
+    from agents.training.wrappers import make_venv
+    from slung_env.config import EnvConfig
+    from slung_env.evaluation import evaluate
+
+    config = EnvConfig()
+    res = {"teacher": "geometric", "scale": 0.2}
+    venv, _, env = make_venv(config, "central", 4, 0, residual=res)
+    model = _model(venv)
+    zero_action_head(model.policy)
+    pol = PPOPolicy(model.policy, None, "central", residual=res)
+    a = evaluate(pol, config, episodes=3, seed=5)
+    b = evaluate(GeometricController(config), config, episodes=3, seed=5)
+    assert a["mean_return"] == pytest.approx(b["mean_return"], rel=1e-9)
+    with torch.no_grad():
+        model.policy.action_net.bias.fill_(0.5)
+    from slung_env.tasks import make_task
+
+    task = make_task(config, 2)
+    task.reset(seeds=[1, 2])
+    shifted = pol.act_task(task)
+    base = np.clip(GeometricController(config).act_task(task), -1, 1)
+    np.testing.assert_allclose(shifted, np.clip(base + 0.1, -1, 1), atol=1e-6)

@@ -123,7 +123,7 @@ class TrainingMonitor(BaseCallback):
         t = time.perf_counter()
         vn = self.model.get_vec_normalize_env()
         pol = PPOPolicy(self.model.policy, ObsNormalizer.from_vecnormalize(vn) if vn else None,
-                        self.mode)
+                        self.mode, residual=getattr(self, "residual", None))
         m = evaluate(pol, self.config, episodes=self.eval_episodes, seed=VALIDATION_SEED)
         dt = time.perf_counter() - t
         self.eval_seconds += dt

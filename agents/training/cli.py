@@ -105,6 +105,10 @@ def _train_parser() -> argparse.ArgumentParser:
     _number(g, "train", "--value-warmup", None,
             text="the first PPO timesteps run with the actor frozen, so the critic learns "
                  "the cloned policy's value first (default 4 rollouts' worth)")
+    _number(g, "train", "--residual-scale", None,
+            text="instead of DAgger, a residual policy: the env executes clip(teacher + S x "
+                 "policy output), the policy's action head starts at 0 (PPO starts from the "
+                 "teacher) and evaluation adds the teacher back (config.json 'residual')")
     g = ap.add_argument_group("environment")
     g.add_argument("--config", default=None,
                    help="JSON of EnvConfig fields (or a run's config.json)")
@@ -215,6 +219,10 @@ def _check_train(ap: argparse.ArgumentParser, args) -> None:
             ap.error(f"argument {given[0]}: needs --teacher NAME (a teacher to learn from)")
     elif args.backend != "sb3":
         ap.error("argument --teacher: only with --backend sb3")
+    elif args.residual_scale is not None and any(
+            getattr(args, f[2:].replace("-", "_")) is not None for f in F.DAGGER_FLAGS):
+        given = next(f for f in F.DAGGER_FLAGS if getattr(args, f[2:].replace("-", "_")) is not None)
+        ap.error(f"argument {given}: not with --residual-scale (a residual run has no DAgger)")
     elif args.init_from:
         ap.error("argument --teacher: not with --init-from (DAgger starts from a fresh "
                  "network)")

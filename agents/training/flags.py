@@ -118,6 +118,8 @@ NUMBERS = {
         "--teacher-iterations": _int(1, "DAgger rounds"),
         "--teacher-epochs": _int(1, "fitting passes over the aggregate per DAgger round"),
         "--value-warmup": _int(0, "PPO timesteps with the actor frozen; 0: none"),
+        "--residual-scale": _float(0, "action units per unit of policy output", 2,
+                                   low_open=True),
     },
     # the --backend rllib group (slung_env.integrations.rllib.add_arguments): its flags
     # get these checkers once added (cli._checked_from_table)
@@ -234,7 +236,10 @@ FREEZE_NEEDS = ("--freeze-obs-norm needs --init-from DIR, --teacher NAME (the st
 
 #: The flags that only mean something with ``--teacher``.
 TEACHER_FLAGS = ("--teacher-steps", "--teacher-iterations", "--teacher-epochs",
-                 "--value-warmup")
+                 "--value-warmup", "--residual-scale")
+
+#: The DAgger flags, which a residual run (``--residual-scale``) does not use.
+DAGGER_FLAGS = ("--teacher-steps", "--teacher-iterations", "--teacher-epochs")
 
 
 def default_out(mode: str, n_quads: int | None) -> str:

@@ -228,7 +228,10 @@ def train(args) -> int:
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
-    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed)
+    residual = None
+    if teacher_name and getattr(args, "residual_scale", None) is not None:
+        residual = {"teacher": teacher_name, "scale": float(args.residual_scale)}
+    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed, residual)
     tb = importlib.util.find_spec("tensorboard") is not None
     tb_dir = os.path.join(out, "tb") if tb else None
     history = {"evals": [], "eval_episodes": args.eval_episodes, "validation_seed": VALIDATION_SEED}
@@ -295,6 +298,16 @@ def train(args) -> int:
         if ckpt:
             print(f"--teacher: resuming, so no DAgger (the checkpoint has its weights)")
             teacher_record = None
+        elif residual:
+            from .teacher import zero_action_head
+
+            zero_action_head(model.policy)
+            print(f"residual policy on the {teacher_name} teacher (scale {residual['scale']:g}):"
+                  " the action head starts at 0, so PPO starts from the teacher", flush=True)
+            teacher_record = {"teacher": teacher_name, "residual": residual, "timesteps": 0,
+                              "wall_s": 0.0, "value_warmup": warmup}
+            if getattr(args, "freeze_obs_norm", False):
+                print("--freeze-obs-norm: the statistics freeze after the value warm-up")
         else:
             print(f"\nDAgger from the {teacher_name} teacher: {t_steps} timesteps in {t_iters} "
                   f"rounds, {t_epochs} epochs each", flush=True)
@@ -314,6 +327,8 @@ def train(args) -> int:
             "torch": torch.__version__}
     if teacher_record is not None:
         meta["teacher"] = teacher_record
+    if residual is not None:
+        meta["residual"] = residual
     write_json(os.path.join(out, "config.json"), meta)
 
     if args.eval_freq is None:
@@ -325,12 +340,16 @@ def train(args) -> int:
                               max_minutes=args.max_minutes)
     ckpt_freq = int(args.checkpoint_freq or max(samples, args.total_timesteps // 10))
     interrupt = _InterruptFlag()
+    monitor.residual = residual
     saver = CheckpointSaver(out, raw, ckpt_freq, interrupt)
     parts = [saver, monitor]
     if teacher_record is not None and warmup > 0:
         from .teacher import make_frozen_actor_callback
 
         def validate_clone():                      # the cloned policy, unless just validated
+            if residual and getattr(args, "freeze_obs_norm", False):
+                freeze_obs_statistics(venv)
+                print("observation normalisation statistics frozen (--freeze-obs-norm)")
             if not history["evals"] or history["evals"][-1]["timesteps"] != model.num_timesteps:
                 monitor.validate("teacher")
 

@@ -30,8 +30,11 @@ bootstrapping at truncation that PPO then uses. (Fitting it to the teacher's ret
 instead would give the teacher's value, not the student's, and would need its own
 bootstrapping at the time limit.)
 
-``residual`` is not here: the student is a plain SB3 policy, so the shipped policy needs
-no teacher at execution time.
+The student of DAgger is a plain SB3 policy: the shipped policy needs no teacher at
+execution time. The second lever, ``--residual-scale S`` (``ResidualVecEnv``), needs it:
+the env executes ``clip(teacher + S x policy output)``, the policy's action head starts at
+zero (so PPO starts from the teacher itself) and ``PPOPolicy`` adds the teacher back at
+evaluation (``config.json``'s ``"residual"``); no DAgger then.
 """
 
 from __future__ import annotations
@@ -191,6 +194,43 @@ def dagger(model, venv, env, teacher, steps: int, iterations: int, epochs: int,
             "wall_s": round(time.perf_counter() - t0, 1)}
 
 
+def make_residual_venv(env, teacher, scale: float):
+    """``env`` (the slung_env SB3 vector env) as a ``VecEnvWrapper`` whose actions are
+    residuals: it steps ``clip(teacher + scale x action)`` (the teacher's action for the
+    current state, clipped to the box, in the sub-env layout)."""
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    class ResidualVecEnv(VecEnvWrapper):
+        def __init__(self):
+            super().__init__(env)
+            self.low = np.asarray(env.action_space.low, dtype=np.float32)
+            self.high = np.asarray(env.action_space.high, dtype=np.float32)
+
+        def reset(self):
+            return self.venv.reset()
+
+        def step_async(self, actions):
+            base = teacher_labels(teacher, env, self.low, self.high)
+            a = np.clip(base + np.float32(scale) * np.asarray(actions, dtype=np.float32),
+                        self.low, self.high)
+            self.venv.step_async(a)
+
+        def step_wait(self):
+            return self.venv.step_wait()
+
+    return ResidualVecEnv()
+
+
+def zero_action_head(policy) -> None:
+    """Set the action head's weights and bias to 0: the mean action is 0 everywhere (a
+    residual policy then starts as its teacher)."""
+    import torch
+
+    with torch.no_grad():
+        policy.action_net.weight.zero_()
+        policy.action_net.bias.zero_()
+
+
 def make_frozen_actor_callback(warmup: int, on_release=None):
     """An SB3 callback that keeps ``model``'s actor (``actor_parameters`` and ``log_std``)
     frozen for the first ``warmup`` timesteps of ``learn`` (only the critic learns), then
@@ -239,4 +279,5 @@ def make_frozen_actor_callback(warmup: int, on_release=None):
 
 
 __all__ = ["TEACHERS", "action_error", "actor_parameters", "dagger", "fit_actor",
-           "make_frozen_actor_callback", "make_teacher", "mean_actions", "teacher_labels"]
+           "make_frozen_actor_callback", "make_residual_venv", "make_teacher", "mean_actions",
+           "teacher_labels", "zero_action_head"]

@@ -44,14 +44,22 @@ class TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def make_venv(config, mode: str, num_systems: int, seed: int):
-    """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv / SB3MAPPOVecEnv -> timing
-    -> VecMonitor. Returns ``(venv, timed, env)``: the outermost wrapper, the
-    ``TimedVecEnv`` and the slung_env vector env itself."""
+def make_venv(config, mode: str, num_systems: int, seed: int, residual: dict | None = None):
+    """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv / SB3MAPPOVecEnv -> (with
+    ``residual`` ``{"teacher": name, "scale": s}``: the residual actions,
+    ``teacher.make_residual_venv``) -> timing -> VecMonitor. Returns ``(venv, timed,
+    env)``: the outermost wrapper, the ``TimedVecEnv`` and the slung_env vector env
+    itself."""
     from slung_env.envs.vector import SB3CentralVecEnv, SB3MAPPOVecEnv, SB3SharedVecEnv
 
     cls = {"shared": SB3SharedVecEnv, "mappo": SB3MAPPOVecEnv}.get(mode, SB3CentralVecEnv)
     env = cls(num_systems, config)
     env.seed(seed)
-    timed = TimedVecEnv(env)
+    inner = env
+    if residual:
+        from .teacher import make_residual_venv, make_teacher
+
+        inner = make_residual_venv(env, make_teacher(residual["teacher"], config),
+                                   float(residual["scale"]))
+    timed = TimedVecEnv(inner)
     return VecMonitor(timed), timed, env
