@@ -8,6 +8,12 @@ minute on 2 cores; ``--mode shared`` for parameter sharing)::
                     [--num-envs B] [--seed S] [--out DIR] [--device cpu|auto] [--resume]
                     [--config FILE] [--control-hz HZ] [--episode-seconds T]
                     [--perturb-scale X] [--curriculum FRAC] [--set FIELD=VALUE ...]
+                    [--teacher geometric [--teacher-steps N] [--teacher-iterations K]
+                     [--teacher-epochs E] [--value-warmup W] | [--residual-scale S]]
+
+(``--teacher``: DAgger from the geometric controller, then PPO from the clone; with
+``--residual-scale`` a residual policy on it instead: ``agents/training/teacher.py``,
+docs/training.md.)
 
 Evaluate a run directory (PPO + every baseline in ``agents/registry.py``)::
 
