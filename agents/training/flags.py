@@ -230,9 +230,9 @@ def json_path(path: str) -> str:
 
 
 #: The refusal of ``--freeze-obs-norm`` without statistics to freeze.
-FREEZE_NEEDS = ("--freeze-obs-norm needs --init-from DIR, --teacher NAME (the statistics "
-                "of its DAgger rollouts), or --resume of a run with a checkpoint (statistics "
-                "to freeze)")
+FREEZE_NEEDS = ("--freeze-obs-norm needs --init-from DIR, or --resume of a run with a "
+                "checkpoint, or --teacher NAME (statistics to freeze: DIR's, the "
+                "checkpoint's, or those of the DAgger rollouts)")
 
 #: The flags that only mean something with ``--teacher``.
 TEACHER_FLAGS = ("--teacher-steps", "--teacher-iterations", "--teacher-epochs",
