@@ -111,6 +111,16 @@ def _check_rollout(hp: dict, sub_envs: int) -> None:
                         "--num-envs)")
 
 
+def _check_teacher_steps(args, sub_envs: int) -> None:
+    """``GateError`` unless ``--teacher-steps`` gives every DAgger round at least one step
+    of the ``sub_envs`` SB3 envs."""
+    steps, rounds = getattr(args, "teacher_steps", None), getattr(args, "teacher_iterations", None) or 5
+    if steps is not None and steps < rounds * sub_envs:
+        raise GateError(f"--teacher-steps {steps} is fewer than one step of the {sub_envs} SB3 "
+                        f"envs per DAgger round (--teacher-iterations {rounds}): give at least "
+                        f"{rounds * sub_envs}")
+
+
 def warm_start(model, venv, directory: str, config=None) -> None:
     """Load the policy weights (``model.zip``: networks, log-std; the optimizer state where
     the file has it, else the optimizer starts fresh) and the
@@ -192,11 +202,14 @@ def train(args) -> int:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
         ckpt = latest_checkpoint(out) if args.resume else None
         init_from = getattr(args, "init_from", None)
-        if getattr(args, "freeze_obs_norm", False) and not (ckpt or init_from):
+        teacher_name = getattr(args, "teacher", None)
+        if getattr(args, "freeze_obs_norm", False) and not (ckpt or init_from or teacher_name):
             where = checkpoints.checkpoint_dir(out)
             raise GateError(FREEZE_NEEDS + (f" (--resume: none in {where})" if args.resume
                                             else ""))
         _check_rollout(hp, args.num_envs * (1 if mode == "central" else config.n))
+        if teacher_name and not ckpt:
+            _check_teacher_steps(args, args.num_envs * (1 if mode == "central" else config.n))
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
         drift = equilibrium_gate(config)
@@ -215,7 +228,10 @@ def train(args) -> int:
     from stable_baselines3.common.logger import configure
     from stable_baselines3.common.vec_env import VecNormalize
 
-    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed)
+    residual = None
+    if teacher_name and getattr(args, "residual_scale", None) is not None:
+        residual = {"teacher": teacher_name, "scale": float(args.residual_scale)}
+    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed, residual)
     tb = importlib.util.find_spec("tensorboard") is not None
     tb_dir = os.path.join(out, "tb") if tb else None
     history = {"evals": [], "eval_episodes": args.eval_episodes, "validation_seed": VALIDATION_SEED}
@@ -269,6 +285,39 @@ def train(args) -> int:
                 freeze_obs_statistics(venv)
                 print("observation normalisation statistics frozen (--freeze-obs-norm)")
     model.set_logger(configure(out, ["csv"] + (["tensorboard"] if tb else [])))
+    samples = hp["n_steps"] * venv.num_envs
+    teacher_record, warmup = None, 0
+    if teacher_name:
+        from .teacher import dagger, make_teacher
+
+        t_steps = getattr(args, "teacher_steps", None) or 10 * samples
+        t_iters = getattr(args, "teacher_iterations", None) or 5
+        t_epochs = getattr(args, "teacher_epochs", None) or 10
+        warmup = getattr(args, "value_warmup", None)
+        warmup = 4 * samples if warmup is None else int(warmup)
+        if ckpt:
+            print(f"--teacher: resuming, so no DAgger (the checkpoint has its weights)")
+            teacher_record = None
+        elif residual:
+            from .teacher import zero_action_head
+
+            zero_action_head(model.policy)
+            print(f"residual policy on the {teacher_name} teacher (scale {residual['scale']:g}):"
+                  " the action head starts at 0, so PPO starts from the teacher", flush=True)
+            teacher_record = {"teacher": teacher_name, "residual": residual, "timesteps": 0,
+                              "wall_s": 0.0, "value_warmup": warmup}
+            if getattr(args, "freeze_obs_norm", False):
+                print("--freeze-obs-norm: the statistics freeze after the value warm-up")
+        else:
+            print(f"\nDAgger from the {teacher_name} teacher: {t_steps} timesteps in {t_iters} "
+                  f"rounds, {t_epochs} epochs each", flush=True)
+            teacher_record = dagger(model, venv, raw, make_teacher(teacher_name, train_config),
+                                    t_steps, t_iters, t_epochs, seed=args.seed)
+            teacher_record.update(teacher=teacher_name, value_warmup=warmup)
+            if getattr(args, "freeze_obs_norm", False):
+                freeze_obs_statistics(venv)
+                print("observation normalisation statistics frozen at DAgger's "
+                      "(--freeze-obs-norm)")
 
     meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,
             "train_env": train_config.to_dict() if train_config is not config else None,
@@ -276,9 +325,12 @@ def train(args) -> int:
             "train_args": {k: v for k, v in vars(args).items() if k != "func"},
             "hover_drift": drift, "obs_norm_frozen": obs_statistics_frozen(venv),
             "torch": torch.__version__}
+    if teacher_record is not None:
+        meta["teacher"] = teacher_record
+    if residual is not None:
+        meta["residual"] = residual
     write_json(os.path.join(out, "config.json"), meta)
 
-    samples = hp["n_steps"] * venv.num_envs
     if args.eval_freq is None:
         args.eval_freq = max(samples, args.total_timesteps // 10)
     monitor = TrainingMonitor(out, config, mode, history, timed, raw,
@@ -288,8 +340,21 @@ def train(args) -> int:
                               max_minutes=args.max_minutes)
     ckpt_freq = int(args.checkpoint_freq or max(samples, args.total_timesteps // 10))
     interrupt = _InterruptFlag()
+    monitor.residual = residual
     saver = CheckpointSaver(out, raw, ckpt_freq, interrupt)
-    callbacks = CallbackList([saver, monitor])
+    parts = [saver, monitor]
+    if teacher_record is not None and warmup > 0:
+        from .teacher import make_frozen_actor_callback
+
+        def validate_clone():                      # the cloned policy, unless just validated
+            if residual and getattr(args, "freeze_obs_norm", False):
+                freeze_obs_statistics(venv)
+                print("observation normalisation statistics frozen (--freeze-obs-norm)")
+            if not history["evals"] or history["evals"][-1]["timesteps"] != model.num_timesteps:
+                monitor.validate("teacher")
+
+        parts.insert(0, make_frozen_actor_callback(warmup, validate_clone))
+    callbacks = CallbackList(parts)
     remaining = args.total_timesteps - model.num_timesteps
     print(f"\nPPO ({mode}): {args.num_envs} systems -> {venv.num_envs} SB3 envs, {samples} samples "
           f"per update, {args.total_timesteps} timesteps ({remaining} to go); output in {out}"
@@ -312,6 +377,9 @@ def train(args) -> int:
     thr["train_call_s"] = round(train_seconds, 1)
     thr["time_to_95"] = history.get("time_to_95")
     thr["torch_threads"] = args.torch_threads
+    if teacher_record is not None:      # DAgger ran before PPO: its time is not in wall_s
+        thr["teacher_timesteps"] = teacher_record["timesteps"]
+        thr["teacher_wall_s"] = teacher_record["wall_s"]
     thr["loadavg_1min_at_end"] = round(os.getloadavg()[0], 2)
     write_json(os.path.join(out, "throughput.json"), thr)
     print(f"\ntraining: {thr['timesteps']} timesteps in {thr['wall_s']} s = {thr['steps_per_s']} "
