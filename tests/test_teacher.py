@@ -14,9 +14,10 @@ def _model(venv, seed=0):
     import torch
     from stable_baselines3 import PPO
 
-    return PPO("MlpPolicy", venv, n_steps=8, batch_size=64, seed=seed, device="cpu",
-               policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]),
-                                  activation_fn=torch.nn.Tanh, log_std_init=-1.0))
+    kwargs = dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.Tanh,
+                  log_std_init=-1.0)
+    return PPO("MlpPolicy", venv, n_steps=8, batch_size=8 * venv.num_envs, seed=seed,
+               device="cpu", policy_kwargs=kwargs)
 
 
 def _held_out(config, mode, vn, steps=60, seed=777):
