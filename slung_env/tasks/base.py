@@ -366,9 +366,11 @@ class Task:
         (len(idx), n), N."""
         if self.P.shape[0] == 1:
             self.hover_f = np.repeat(self.hover_f, self.B, axis=0)
-        # a new read-only array, like the shared row of ``packed_params``: the kernels then
-        # see one array type for P, and compile one version for both
-        P = np.repeat(self.P, self.B, axis=0) if self.P.shape[0] == 1 else self.P.copy()
+        # read-only between writes, like the shared row of ``packed_params``: the kernels
+        # then see one array type for P and compile one version for both (written in place:
+        # a partial reset costs its rows, not a copy of every system's)
+        P = np.repeat(self.P, self.B, axis=0) if self.P.shape[0] == 1 else self.P
+        P.setflags(write=True)
         P[idx] = rows
         P.setflags(write=False)
         self.P = P
