@@ -10,10 +10,11 @@ hover module's reward table (its docstring; the build fails if its terms and
 Used two ways:
 
 * as an MkDocs hook (``hooks:`` in ``mkdocs.yml``): a page line ``<!-- gen:KIND TASK -->``
-  is replaced by the table, KIND one of ``obs``, ``global``, ``actions``, ``reward``,
+  is replaced by the table, KIND one of ``obs``, ``neighbors``, ``global``, ``actions``, ``reward``,
   ``reasons``, ``options``, ``dims``, ``reset``, ``termination``, ``failure_modes``, or
   ``policies`` (``<!-- gen:policies central_n3,shared_n3 -->``: the shipped policies' results
-  from their records) or ``throughput`` (their training time); ``<!-- gen:record PATH -->`` includes a run record
+  from their records), ``throughput`` (their training time) or ``team_sizes`` (success
+  against team size, ``experiments/team_sizes.py``'s record); ``<!-- gen:record PATH -->`` includes a run record
   (a Markdown report under ``experiments/results/``) with its headings demoted;
 * from the command line, ``python docs/gen_tables.py hover`` prints a task's tables.
 
@@ -52,7 +53,16 @@ NOTES = {
     "quad[i].attitude": "attitude `R_i`, row-major",
     "quad[i].rate": "body rate `Omega_i`, quad body frame, rad/s",
     "quad[i].last_action": "last action, normalized",
+    "payload_mass": "the payload's mass as the config gives it (nominal), kg",
+    "payload_dims": "the payload's box `dims` as the config gives it, m",
+    "team_size": "quads attached to the payload (a released quad leaves the team)",
+    "neighbors[k].relative_position": "k-th nearest other attached quad's position relative "
+                                      "to own, `R0^T (x_j - x_i)`, m",
+    "neighbors[k].relative_velocity": "its velocity relative to own, `R0^T (v_j - v_i)`, m/s",
+    "neighbors[k].present": "1 where slot k holds a quad; an empty slot is all zeros",
 }
+#: The neighbour slots the ``neighbors`` table shows (any K has the same rows per slot).
+K_EXAMPLE = 2
 
 
 def _task(name):
@@ -116,6 +126,18 @@ def obs_table(task: str, n: int = N_EXAMPLE) -> str:
     rows = [(f"`{k}`", f"{a}:{b}", b - a, _describe(k, comments))
             for k, a, b in _leaves(C.observation_structure(n))]
     return _md(["name", f"index (n = {n})", "size", "quantity"], rows)
+
+
+def neighbors_table(task: str) -> str:
+    """The observation with ``neighbors=K_EXAMPLE`` after the own part (the team block and
+    the slots), the same for every n."""
+    import slung_env.fields as F
+
+    C = _task(task)
+    structure = C.observation_structure(N_EXAMPLE, neighbors=K_EXAMPLE)
+    rows = [(f"`{k}`", f"{a}:{b}", b - a, _describe(k, {}))
+            for k, a, b in _leaves(structure) if a >= F.OBS_OWN_DIM]
+    return _md(["name", f"index (K = {K_EXAMPLE}, any n)", "size", "quantity"], rows)
 
 
 def global_table(task: str, n: int = N_EXAMPLE) -> str:
@@ -305,7 +327,39 @@ def throughput_table(names: str) -> str:
     return _md(header, rows)
 
 
-KINDS = {"obs": obs_table, "global": global_table, "reward": reward_table,
+def team_sizes_table(path: str | None = None) -> str:
+    """Success against team size from ``experiments/team_sizes.py``'s record
+    (``experiments/results/team_sizes/summary.json``): the policy, the geometric controller
+    and the n-specific shipped policies on the same protocol episodes, the sizes the policy
+    trained on marked; then its ``engine_out`` release rows, if any."""
+    import json
+
+    path = path or os.path.join("experiments", "results", "team_sizes", "summary.json")
+    with open(os.path.join(ROOT, path)) as fh:
+        s = json.load(fh)
+    pct = lambda v: f"{100 * v:.0f} %"          # noqa: E731
+    rows = []
+    for r in s["hover"]:
+        spec = ", ".join(f"{pct(v)} (`{k}`)" for k, v in r["n_specific"].items()) or "none shipped"
+        other = {k: v for k, v in r["policy_terminations"].items() if k != "time_limit"}
+        rows.append([r["n"], "trained on" if r["n"] in s["trained_on"] else "**unseen**",
+                     f"**{pct(r['policy'])}**", pct(r["geometric"]), spec,
+                     ", ".join(f"{k} {v}" for k, v in other.items()) or "-"])
+    out = _md(["n", "in training", f"`{s['policy']}`", "geometric", "n-specific policy",
+               "its terminations"], rows)
+    if s.get("engine_out"):
+        eo = [[r["n"], f"**{pct(r['policy'])}**", pct(r["geometric"]),
+               ", ".join(f"{k} {v}" for k, v in r["policy_terminations"].items()
+                         if k != "time_limit") or "-"] for r in s["engine_out"]]
+        st = s["engine_out_settings"]
+        out += (f"\n\n`engine_out`, `failure_mode={st['failure_mode']}`, "
+                f"`max_thrust={st['max_thrust']:g}`:\n\n"
+                + _md(["n", f"`{s['policy']}`", "geometric", "its terminations"], eo))
+    return out
+
+
+KINDS = {"obs": obs_table, "global": global_table, "neighbors": neighbors_table,
+         "team_sizes": team_sizes_table, "reward": reward_table,
          "reasons": reasons_table, "options": options_table, "actions": actions_table,
          "dims": dims, "reset": reset_table, "termination": termination_table,
          "failure_modes": failure_modes, "policies": policies_table,

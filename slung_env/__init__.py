@@ -26,6 +26,7 @@ _EXPORTS = {
     "envs.vector": ("SlungVecEnv", "SB3SharedVecEnv", "SB3CentralVecEnv", "SlungGymVectorEnv"),
     "envs.parallel_env": ("SlungParallelEnv", "raw_env", "env"),
     "envs.gym_env": ("SlungGymEnv",),
+    "envs.teams": ("SB3MixedTeamVecEnv",),
 }
 _WHERE = {name: mod for mod, names in _EXPORTS.items() for name in names}
 __all__ = sorted(_WHERE) + ["parallel_env", "register_envs"]

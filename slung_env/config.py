@@ -325,6 +325,10 @@ class RewardConfig:
         return np.array([getattr(self, f.name) for f in dataclasses.fields(self)], dtype=np.float64)
 
 
+#: The most neighbour slots an observation may have (``TaskOptions.neighbors``).
+MAX_NEIGHBORS = 32
+
+
 @dataclass(frozen=True)
 class TaskOptions:
     """Options every task has. A task with options of its own subclasses this (field names
@@ -336,11 +340,18 @@ class TaskOptions:
                                 ``slung_env.tasks.base``, "position integral"): the memory a
                                 feed-forward policy needs to cancel a steady disturbance
     ``position_integral_limit`` (m s) its anti-windup bound per axis, > 0
+    ``neighbors``               None (default: each quad sees every other quad, ``43 + 6 (n
+                                - 1)`` numbers) or K in [0, ``MAX_NEIGHBORS``]: an observation
+                                of one size for every n (``slung_env.fields``, "neighbors"),
+                                the K nearest other attached quads with a mask, and the
+                                payload's mass and box and the team size; one policy then
+                                flies any team size
     """
 
     target: tuple = (0.0, 0.0, 0.0)
     position_integral: bool = False
     position_integral_limit: float = 1.0
+    neighbors: Optional[int] = None
 
     def __post_init__(self):
         t = _vector(self, "target")
@@ -349,6 +360,10 @@ class TaskOptions:
                  "True or False", self.position_integral)
         _scalar(self, ["position_integral_limit"], "a finite number in (0, 100] (m s)",
                 lambda v: 0 < v <= 100)
+        k = self.neighbors
+        _require(k is None or (isinstance(k, (int, np.integer)) and not isinstance(k, bool)
+                               and 0 <= k <= MAX_NEIGHBORS),
+                 "neighbors", f"None or an integer in [0, {MAX_NEIGHBORS}]", k)
 
 
 # ---------------------------------------------------------------------------- realism
@@ -714,7 +729,10 @@ class EnvConfig:
     # ------------------------------------------------------------------ (de)serialisation
     def replace(self, **changes) -> "EnvConfig":
         """A copy with some fields changed: flat field names, whole groups, or ``task``
-        (a new task keeps the groups it shares with the old one's types)."""
+        (a new task keeps the groups it shares with the old one's types; of a group whose
+        type differs, e.g. the task options, it keeps the fields both types have where the
+        old value is not the old type's default: ``neighbors=4`` stays, the new task's own
+        defaults stand)."""
         task = changes.pop("task", self.task)
         groups = {name: changes.pop(name) for name in list(changes) if name in _GROUP_NAMES}
         current = {name: getattr(self, name) for name in _GROUP_NAMES}
@@ -722,7 +740,8 @@ class EnvConfig:
             current.pop("realism")
         if task != self.task:
             types = _group_types(_task_class(task))
-            current = {k: v for k, v in current.items() if type(v) is types[k]}
+            current = {k: v if type(v) is types[k] else _carried(v, types[k])
+                       for k, v in current.items()}
         current.update(groups)
         return EnvConfig(task, **current, **changes)
 
@@ -786,6 +805,21 @@ def _task_class(task):
     except (KeyError, TypeError) as exc:
         raise ValueError(f"EnvConfig.task must be a registered task name, got {task!r} "
                          f"({exc.args[0] if exc.args else ''})") from None
+
+
+def _carried(group, new_type):
+    """A ``new_type`` group with the fields of ``group`` that ``new_type`` also has and that
+    differ from their defaults in ``type(group)`` (the user's changes); the rest default."""
+    old = {f.name: f for f in dataclasses.fields(group)}
+    keep = {}
+    for f in dataclasses.fields(new_type):
+        o = old.get(f.name)
+        if o is None or o.default is dataclasses.MISSING:
+            continue
+        value = getattr(group, f.name)
+        if value != o.default:
+            keep[f.name] = value
+    return new_type(**keep)
 
 
 def _group_types(cls) -> dict:

@@ -20,6 +20,14 @@ Hover observation of quad i (``observation_structure(n)``, ``obs_dim(n) = 43 + 6
 and the global state (``global_state_structure(n)``, ``global_state_dim(n) = 18 + 22 n``)
 are documented with their frames and scales in ``slung_env.tasks.hover``.
 
+With ``neighbors=K`` (a task option, off by default) the observation has a size that does
+not depend on n (``obs_dim(n, K) = 43 + 5 + 7 K``): the same own part, then the team block
+(``TEAM_FIELDS``: the payload's nominal mass and box, the team size) and K neighbour slots
+(``NEIGHBOR_FIELDS``: the K nearest other attached quads, nearest first, with a mask)::
+
+    own part (43) | payload_mass (1) payload_dims (3) team_size (1)
+    | per neighbour slot k < K: relative_position (3) relative_velocity (3) present (1)
+
 External wrench per system (``wrench_dim(n) = 6 + 6 n``, see ``Task.wrench``)::
 
     payload force (3, inertial, N) payload torque (3, payload body frame, N m)
@@ -62,6 +70,13 @@ OBS_OWN_DIM = 43
 #: Per other quad k (j = (i + 1 + k) mod n), at ``OBS_OWN_DIM + OTHER_DIM k``.
 OTHER_FIELDS = {"relative_position": (0, 3), "relative_velocity": (3, 3)}
 OTHER_DIM = 6
+#: With ``neighbors=K``: the team block, at ``OBS_OWN_DIM``, ...
+TEAM_FIELDS = {"payload_mass": (0, 1), "payload_dims": (1, 3), "team_size": (4, 1)}
+TEAM_DIM = 5
+#: ... then neighbour slot k (the k-th nearest other attached quad) at
+#: ``OBS_OWN_DIM + TEAM_DIM + NEIGHBOR_DIM k``; an empty slot is zeros with present = 0.
+NEIGHBOR_FIELDS = {"relative_position": (0, 3), "relative_velocity": (3, 3), "present": (6, 1)}
+NEIGHBOR_DIM = 7
 
 #: The global state: the payload part (as in the observation), then per quad.
 GLOBAL_PAYLOAD_FIELDS = {"position_error": (0, 3), "velocity": (3, 3), "attitude": (6, 9),
@@ -88,8 +103,11 @@ def quad_offset(i: int) -> int:
     return PAYLOAD_DIM + QUAD_DIM * i
 
 
-def obs_dim(n: int) -> int:
-    """Length of one quad's hover observation: 43 + 6 (n - 1)."""
+def obs_dim(n: int, neighbors: int | None = None) -> int:
+    """Length of one quad's hover observation: 43 + 6 (n - 1); with ``neighbors=K``,
+    43 + 5 + 7 K whatever n."""
+    if neighbors is not None:
+        return OBS_OWN_DIM + TEAM_DIM + NEIGHBOR_DIM * neighbors
     return OBS_OWN_DIM + OTHER_DIM * (n - 1)
 
 
@@ -107,11 +125,24 @@ def _sl(offset: int, size: int) -> slice:
     return slice(offset, offset + size)
 
 
-def observation_structure(n: int) -> dict:
+def observation_structure(n: int, neighbors: int | None = None) -> dict:
     """``name -> slice`` of one quad's hover observation (as Gymnasium's ant_v5
     ``observation_structure``). Other quad k's fields are ``"others[k].relative_position"``
-    and ``"others[k].relative_velocity"``; ``"others"`` is their whole block."""
+    and ``"others[k].relative_velocity"``; ``"others"`` is their whole block. With
+    ``neighbors=K``: the team block's fields (``"payload_mass"``, ``"payload_dims"``,
+    ``"team_size"``; ``"team"`` the block), then ``"neighbors[k].<field>"`` of
+    ``NEIGHBOR_FIELDS`` per slot (``"neighbors"`` the block)."""
     out = {k: _sl(*v) for k, v in OBS_FIELDS.items()}
+    if neighbors is not None:
+        for name, (o, s) in TEAM_FIELDS.items():
+            out[name] = _sl(OBS_OWN_DIM + o, s)
+        out["team"] = _sl(OBS_OWN_DIM, TEAM_DIM)
+        base = OBS_OWN_DIM + TEAM_DIM
+        for k in range(neighbors):
+            for name, (o, s) in NEIGHBOR_FIELDS.items():
+                out[f"neighbors[{k}].{name}"] = _sl(base + NEIGHBOR_DIM * k + o, s)
+        out["neighbors"] = slice(base, obs_dim(n, neighbors))
+        return out
     for k in range(n - 1):
         base = OBS_OWN_DIM + OTHER_DIM * k
         for name, (o, s) in OTHER_FIELDS.items():

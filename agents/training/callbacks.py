@@ -66,13 +66,17 @@ class TrainingMonitor(BaseCallback):
     ``curriculum`` fraction of ``total_timesteps``; off if ``curriculum`` is 0 or
     ``perturb_scale`` >= 1); ``max_minutes``: stop after this wall time (0: never), and
     anneal a ``LinearLR`` learning rate over it. The first validation at or above
-    ``TIME_TO_SUCCESS`` is printed and kept as ``history["time_to_95"]``.
+    ``TIME_TO_SUCCESS`` is printed and kept as ``history["time_to_95"]``. ``team_configs``
+    (``--team-sizes``): validate on each of these configs (``eval_episodes`` each); the
+    success rate and mean return are the means over them, and the row keeps each size's.
     """
 
     def __init__(self, out: str, config, mode: str, history: dict, timed, env, *,
                  eval_freq: int, eval_episodes: int, total_timesteps: int,
-                 perturb_scale: float = 1.0, curriculum: float = 0.0, max_minutes: float = 0.0):
+                 perturb_scale: float = 1.0, curriculum: float = 0.0, max_minutes: float = 0.0,
+                 team_configs=None):
         super().__init__()
+        self.team_configs = list(team_configs) if team_configs else None
         self.out, self.config, self.mode = out, config, mode
         self.history, self.timed, self.env = history, timed, env
         self.eval_freq, self.eval_episodes = eval_freq, eval_episodes
@@ -124,7 +128,10 @@ class TrainingMonitor(BaseCallback):
         vn = self.model.get_vec_normalize_env()
         pol = PPOPolicy(self.model.policy, ObsNormalizer.from_vecnormalize(vn) if vn else None,
                         self.mode, residual=getattr(self, "residual", None))
-        m = evaluate(pol, self.config, episodes=self.eval_episodes, seed=VALIDATION_SEED)
+        if self.team_configs is None:
+            m = evaluate(pol, self.config, episodes=self.eval_episodes, seed=VALIDATION_SEED)
+        else:
+            m = self._validate_teams(pol)
         dt = time.perf_counter() - t
         self.eval_seconds += dt
         row = {"timesteps": int(self.num_timesteps),
@@ -133,6 +140,8 @@ class TrainingMonitor(BaseCallback):
                "mean_survival_time": m["mean_survival_time"],
                "mean_final_position_error": m["mean_final_position_error"],
                "terminations": m["terminations"]}
+        if "by_team_size" in m:
+            row["by_team_size"] = m["by_team_size"]
         history["evals"].append(row)
         if m["success_rate"] >= TIME_TO_SUCCESS and "time_to_95" not in history:
             history["time_to_95"] = {"wall_s": row["wall_s"], "timesteps": row["timesteps"]}
@@ -153,12 +162,32 @@ class TrainingMonitor(BaseCallback):
         print(f"[{row['wall_s']:7.1f} s] {self.num_timesteps:>10d} steps  validation "
               f"success {m['success_rate']:5.0%}  return {m['mean_return']:7.1f}  "
               f"survival {m['mean_survival_time']:5.2f} s  ({dt:.1f} s)"
-              + ("  *best*" if improved else ""), flush=True)
+              + ("  *best*" if improved else "")
+              + ("".join(f"  n={k}: {v:.0%}" for k, v in m["by_team_size"].items())
+                 if "by_team_size" in m else ""), flush=True)
         return m
+
+    def _validate_teams(self, pol) -> dict:
+        """The validation over every team size: means of the rates, returns and errors, the
+        terminations summed, and ``by_team_size`` ``{n: success rate}``."""
+        ms = [evaluate(pol, c, episodes=self.eval_episodes, seed=VALIDATION_SEED)
+              for c in self.team_configs]
+        out = {k: sum(m[k] for m in ms) / len(ms)
+               for k in ("success_rate", "mean_return", "mean_survival_time",
+                         "mean_final_position_error")}
+        terms = {}
+        for m in ms:
+            for r, c in m["terminations"].items():
+                terms[r] = terms.get(r, 0) + c
+        out["terminations"] = terms
+        out["by_team_size"] = {str(c.n): m["success_rate"] for c, m in zip(self.team_configs, ms)}
+        return out
 
     def stats(self) -> dict:
         """Throughput of the run so far (what throughput.json holds, before the extras)."""
         per_system = 1 if self.mode == "central" else self.config.n
+        if self.team_configs:            # equal systems per size: the mean team size
+            per_system = sum(c.n for c in self.team_configs) / len(self.team_configs)
         wall = time.perf_counter() - self.t0
         steps = self.num_timesteps - self.steps0
         env_s = self.timed.env_seconds - self.env0

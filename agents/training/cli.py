@@ -61,6 +61,10 @@ def _train_parser() -> argparse.ArgumentParser:
     g.add_argument("--task", default=None,
                    help="registered task name (slung_env.task_names(); default hover)")
     _number(g, "train", "--n-quads", text="number of quads (default 3)")
+    _number(g, "train", "--team-sizes", nargs="+", metavar="N",
+            text="train one shared policy on teams of these sizes at once (--mode shared, "
+                 "needs --set neighbors=K: one batch per size in one VecEnv, "
+                 "slung_env/envs/teams.py; validated on each size, evaluated on the first)")
     _number(g, "train", "--total-timesteps",
             text="SB3 timesteps (shared: n per system step); default per mode")
     _number(g, "train", "--num-envs", text="number of parallel systems B")
@@ -226,6 +230,17 @@ def _check_train(ap: argparse.ArgumentParser, args) -> None:
     elif args.init_from:
         ap.error("argument --teacher: not with --init-from (DAgger starts from a fresh "
                  "network)")
+    if args.team_sizes is not None:
+        if args.mode != "shared" or args.backend != "sb3":
+            ap.error("argument --team-sizes: only with --mode shared and --backend sb3 (one "
+                     "parameter-sharing policy over every team size)")
+        if args.n_quads is not None:
+            ap.error("argument --team-sizes: not with --n-quads (the sizes are the team sizes)")
+        if args.residual_scale is not None:
+            ap.error("argument --team-sizes: not with --residual-scale (a residual policy "
+                     "needs its teacher at execution, for one team size)")
+        if len(set(args.team_sizes)) != len(args.team_sizes):
+            ap.error(f"argument --team-sizes: the sizes must be distinct, got {args.team_sizes}")
     if args.init_from and args.out and \
             os.path.realpath(args.init_from) == os.path.realpath(args.out):
         ap.error(f"--out {args.out} is --init-from's directory: training would replace the "
@@ -265,7 +280,7 @@ def _dispatch(argv=None) -> int:
     if args.mode is None:
         args.mode = DEFAULT_MODE["rllib" if args.backend == "rllib" else "sb3"]
     if args.backend == "sb3" and args.out is None:
-        args.out = F.default_out(args.mode, args.n_quads)
+        args.out = F.default_out(args.mode, args.n_quads, args.team_sizes)
     _check_train(ap, args)
     if args.backend == "rllib":
         from slung_env.integrations import MissingExtraError

@@ -92,6 +92,7 @@ def _float(low, meaning, high=INF, low_open=False, high_open=False):
 NUMBERS = {
     "train": {
         "--n-quads": _int(1, "quads per system"),
+        "--team-sizes": _int(1, "quads per system, one batch per size"),
         "--total-timesteps": _int(1, "SB3 timesteps"),
         "--num-envs": _int(1, "parallel systems"),
         "--seed": _int(0, "numpy's seed range; SB3 seeds np.random with it", 2 ** 32 - 1),
@@ -242,8 +243,11 @@ TEACHER_FLAGS = ("--teacher-steps", "--teacher-iterations", "--teacher-epochs",
 DAGGER_FLAGS = ("--teacher-steps", "--teacher-iterations", "--teacher-epochs")
 
 
-def default_out(mode: str, n_quads: int | None) -> str:
-    """The output directory of a run without ``--out``: ``runs/<mode>_n<n>``."""
+def default_out(mode: str, n_quads: int | None, team_sizes=None) -> str:
+    """The output directory of a run without ``--out``: ``runs/<mode>_n<n>``, or
+    ``runs/<mode>_n<n0>-<n1>-...`` over ``--team-sizes``."""
+    if team_sizes:
+        return os.path.join("runs", f"{mode}_n" + "-".join(str(k) for k in team_sizes))
     return os.path.join("runs", f"{mode}_n{n_quads or 3}")
 
 

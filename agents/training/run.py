@@ -191,13 +191,23 @@ def train(args) -> int:
         hp["norm_reward"] = args.norm_reward
     args.total_timesteps = int(hp["total_timesteps"])
     args.num_envs = int(hp["num_envs"])
-    out = args.out or default_out(mode, args.n_quads)
+    sizes = getattr(args, "team_sizes", None)
+    out = args.out or default_out(mode, args.n_quads, sizes)
 
     # --- configuration and the equilibrium gate (before anything is written)
     try:
         if args.resume and not args.config and os.path.exists(os.path.join(out, "config.json")):
             args.config = os.path.join(out, "config.json")
         config = build_config(args)
+        teams = None
+        if sizes:                    # the first size's config is the evaluation config
+            from slung_env.envs.teams import team_configs
+
+            try:
+                teams = team_configs(config, sizes)
+            except ValueError as exc:
+                raise GateError(f"--team-sizes: {exc}") from None
+            config = teams[0]
         if not 0.0 < args.perturb_scale <= 1.0:
             raise GateError(f"--perturb-scale must be in (0, 1], got {args.perturb_scale}")
         ckpt = latest_checkpoint(out) if args.resume else None
@@ -207,12 +217,17 @@ def train(args) -> int:
             where = checkpoints.checkpoint_dir(out)
             raise GateError(FREEZE_NEEDS + (f" (--resume: none in {where})" if args.resume
                                             else ""))
-        _check_rollout(hp, args.num_envs * (1 if mode == "central" else config.n))
+        _check_rollout(hp, args.num_envs * (1 if mode == "central" else
+                                            sum(sizes) if sizes else config.n))
         if teacher_name and not ckpt:
-            _check_teacher_steps(args, args.num_envs * (1 if mode == "central" else config.n))
+            _check_teacher_steps(args, args.num_envs * (1 if mode == "central" else
+                                                        sum(sizes) if sizes else config.n))
         print(f"system: n = {config.n}, hover thrusts {np.round(config.hover_thrusts, 4).tolist()} N, "
               f"{config.control_hz:g} Hz control, {config.episode_seconds:g} s episodes")
         drift = equilibrium_gate(config)
+        for c in (teams or [])[1:]:
+            print(f"team of {c.n}: hover thrusts {np.round(c.hover_thrusts, 4).tolist()} N")
+            equilibrium_gate(c)
     except GateError as exc:
         print(f"\nREFUSING TO TRAIN: {exc}", file=sys.stderr)
         return 2
@@ -231,7 +246,8 @@ def train(args) -> int:
     residual = None
     if teacher_name and getattr(args, "residual_scale", None) is not None:
         residual = {"teacher": teacher_name, "scale": float(args.residual_scale)}
-    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed, residual)
+    venv, timed, raw = make_venv(train_config, mode, args.num_envs, args.seed, residual,
+                                 team_sizes=sizes)
     tb = importlib.util.find_spec("tensorboard") is not None
     tb_dir = os.path.join(out, "tb") if tb else None
     history = {"evals": [], "eval_episodes": args.eval_episodes, "validation_seed": VALIDATION_SEED}
@@ -288,7 +304,7 @@ def train(args) -> int:
     samples = hp["n_steps"] * venv.num_envs
     teacher_record, warmup = None, 0
     if teacher_name:
-        from .teacher import dagger, make_teacher
+        from .teacher import dagger, teachers_for
 
         t_steps = getattr(args, "teacher_steps", None) or 10 * samples
         t_iters = getattr(args, "teacher_iterations", None) or 5
@@ -311,7 +327,7 @@ def train(args) -> int:
         else:
             print(f"\nDAgger from the {teacher_name} teacher: {t_steps} timesteps in {t_iters} "
                   f"rounds, {t_epochs} epochs each", flush=True)
-            teacher_record = dagger(model, venv, raw, make_teacher(teacher_name, train_config),
+            teacher_record = dagger(model, venv, raw, teachers_for(teacher_name, raw, train_config),
                                     t_steps, t_iters, t_epochs, seed=args.seed)
             teacher_record.update(teacher=teacher_name, value_warmup=warmup)
             if getattr(args, "freeze_obs_norm", False):
@@ -320,6 +336,7 @@ def train(args) -> int:
                       "(--freeze-obs-norm)")
 
     meta = {"env": config.to_dict(), "mode": mode, "n_quads": config.n,
+            **({"team_sizes": list(sizes)} if sizes else {}),
             "train_env": train_config.to_dict() if train_config is not config else None,
             "hyperparameters": {k: (list(v) if isinstance(v, tuple) else v) for k, v in hp.items()},
             "train_args": {k: v for k, v in vars(args).items() if k != "func"},
@@ -337,7 +354,7 @@ def train(args) -> int:
                               eval_freq=args.eval_freq, eval_episodes=args.eval_episodes,
                               total_timesteps=args.total_timesteps,
                               perturb_scale=args.perturb_scale, curriculum=args.curriculum,
-                              max_minutes=args.max_minutes)
+                              max_minutes=args.max_minutes, team_configs=teams)
     ckpt_freq = int(args.checkpoint_freq or max(samples, args.total_timesteps // 10))
     interrupt = _InterruptFlag()
     monitor.residual = residual

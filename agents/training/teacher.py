@@ -63,10 +63,38 @@ def make_teacher(name: str, config):
 def teacher_labels(teacher, env, low: np.ndarray, high: np.ndarray) -> np.ndarray:
     """The teacher's actions for the current state of every system of the slung_env SB3
     vector env ``env``, in its sub-env layout: (num_envs, action size), clipped to
-    [low, high] (the policy's action box)."""
+    [low, high] (the policy's action box). Over several team sizes
+    (``SB3MixedTeamVecEnv``) ``teacher`` is a list, one per team, as ``teachers_for``
+    builds it."""
+    teams = getattr(env, "teams", None)
+    if teams is not None:
+        return np.concatenate([teacher_labels(t, e, low, high) for t, e in zip(teacher, teams)])
     a = np.asarray(teacher.act_task(env.task), dtype=np.float64)      # (B, n, 4)
     a = a.reshape(env.num_envs, -1)
     return np.clip(a, low, high).astype(np.float32)
+
+
+def teachers_for(name: str, env, config):
+    """The teacher ``name`` for the slung_env SB3 vector env ``env``: one built for
+    ``config``, or over several team sizes one per team (each for its own n)."""
+    teams = getattr(env, "teams", None)
+    if teams is not None:
+        return [make_teacher(name, e.config) for e in teams]
+    return make_teacher(name, config)
+
+
+def system_of_sub_env(env) -> np.ndarray:
+    """(num_envs,) index of the system each sub-env belongs to (sub-envs of one system
+    are consecutive: n with parameter sharing, 1 for central; over several team sizes,
+    each team's own n)."""
+    teams = getattr(env, "teams", None)
+    if teams is not None:
+        out, first = [], 0
+        for e in teams:
+            out.append(first + system_of_sub_env(e))
+            first += e.num_systems
+        return np.concatenate(out)
+    return np.repeat(np.arange(env.num_systems), env.num_envs // env.num_systems)
 
 
 def actor_parameters(policy) -> list:
@@ -141,7 +169,8 @@ def dagger(model, venv, env, teacher, steps: int, iterations: int, epochs: int,
     policy = model.policy
     low = np.asarray(model.action_space.low, dtype=np.float32)
     high = np.asarray(model.action_space.high, dtype=np.float32)
-    k = env.num_envs // env.num_systems                  # sub-envs per system
+    system = system_of_sub_env(env)                      # sub-env -> its system
+    first = np.flatnonzero(np.diff(system, prepend=-1))  # each system's first sub-env
     per_round = max(1, int(steps) // int(iterations) // venv.num_envs)
     raw_obs, labels, rounds = [], [], []
     optimizer = None
@@ -162,10 +191,10 @@ def dagger(model, venv, env, teacher, steps: int, iterations: int, epochs: int,
                     o = torch.as_tensor(venv.normalize_obs(raw), device=policy.device)
                     act = np.clip(mean_actions(policy, o).cpu().numpy(), low, high)
                 if beta > 0.0:
-                    use = np.repeat(rng.random(env.num_systems) < beta, k)
+                    use = (rng.random(env.num_systems) < beta)[system]
                     act = np.where(use[:, None], y, act)
             _, _, dones, infos = venv.step(act)
-            for i in np.flatnonzero(dones)[::k]:
+            for i in first[dones[first]]:
                 ended += 1
                 ep = infos[i].get("episode")
                 if ep is not None:
@@ -280,4 +309,4 @@ def make_frozen_actor_callback(warmup: int, on_release=None):
 
 __all__ = ["TEACHERS", "action_error", "actor_parameters", "dagger", "fit_actor",
            "make_frozen_actor_callback", "make_residual_venv", "make_teacher", "mean_actions",
-           "teacher_labels", "zero_action_head"]
+           "system_of_sub_env", "teacher_labels", "teachers_for", "zero_action_head"]

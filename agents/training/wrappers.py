@@ -44,16 +44,23 @@ class TimedVecEnv(VecEnvWrapper):
         return out
 
 
-def make_venv(config, mode: str, num_systems: int, seed: int, residual: dict | None = None):
-    """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv / SB3MAPPOVecEnv -> (with
+def make_venv(config, mode: str, num_systems: int, seed: int, residual: dict | None = None,
+              team_sizes=None):
+    """SB3 vector env: SB3SharedVecEnv / SB3CentralVecEnv / SB3MAPPOVecEnv (shared over
+    ``team_sizes``: ``SB3MixedTeamVecEnv``, ``num_systems`` per size) -> (with
     ``residual`` ``{"teacher": name, "scale": s}``: the residual actions,
     ``teacher.make_residual_venv``) -> timing -> VecMonitor. Returns ``(venv, timed,
     env)``: the outermost wrapper, the ``TimedVecEnv`` and the slung_env vector env
     itself."""
     from slung_env.envs.vector import SB3CentralVecEnv, SB3MAPPOVecEnv, SB3SharedVecEnv
 
-    cls = {"shared": SB3SharedVecEnv, "mappo": SB3MAPPOVecEnv}.get(mode, SB3CentralVecEnv)
-    env = cls(num_systems, config)
+    if team_sizes:
+        from slung_env.envs.teams import SB3MixedTeamVecEnv
+
+        env = SB3MixedTeamVecEnv(num_systems, config, team_sizes)
+    else:
+        cls = {"shared": SB3SharedVecEnv, "mappo": SB3MAPPOVecEnv}.get(mode, SB3CentralVecEnv)
+        env = cls(num_systems, config)
     env.seed(seed)
     inner = env
     if residual:

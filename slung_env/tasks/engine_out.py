@@ -52,6 +52,11 @@ the failure step is the first to show it: fault detection within one control per
 ``observe_failure=False`` the flags stay 1.0 (the same space; the policy is not told).
 ``observation_structure`` names them ``"health"`` (the block), ``"own_health"`` and
 ``"others[k].health"``. The global state appends ``health[0..n-1]`` (``"health"``).
+With ``neighbors=K`` (``slung_env.tasks.hover``) the observation is hover's of that size,
+with no flags (a policy for any team size flies this task as it is): losing a quad is a
+change of team, since a released quad leaves the others' neighbour slots and the team
+size from the failure step on; a dead-weight or partial quad stays a neighbour (its motion
+tells of it, no flag does). The global state keeps its flags.
 
 Termination: hover's reasons, adjusted for a failed quad k (documented unfairness):
 
@@ -96,7 +101,8 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from ..physics import kernel as K
 from ..physics.dynamics import advance
@@ -184,6 +190,23 @@ def check_window_in_episode(config) -> None:
 
 
 # ----------------------------------------------------------------------------- kernels
+def _obs_health(O, H, b, n, o_off, observed):
+    """The flags in each quad's observation of system b (``O`` None: the observation has
+    none, ``neighbors``)."""
+
+
+@overload(_obs_health, jit_options=BORROW)
+def _obs_health_impl(O, H, b, n, o_off, observed):
+    if isinstance(O, types.NoneType):
+        return lambda O, H, b, n, o_off, observed: None
+
+    def impl(O, H, b, n, o_off, observed):
+        for i in range(n):
+            for k in range(n):
+                O[b, i, o_off + k] = H[b, (i + k) % n] if observed else 1.0
+    return impl
+
+
 @njit(**BORROW)
 def health_rows(lo, hi, args):
     """Append the health flags to each quad's observation and to the global state."""
@@ -192,9 +215,7 @@ def health_rows(lo, hi, args):
     for b in range(lo, hi):
         if code[b] == 1:          # NON_FINITE: keep the last finite buffers
             continue
-        for i in range(n):
-            for k in range(n):
-                O[b, i, o_off + k] = H[b, (i + k) % n] if observed else 1.0
+        _obs_health(O, H, b, n, o_off, observed)
         for k in range(n):
             G[b, g_off + k] = H[b, k] if observed else 1.0
 
@@ -208,12 +229,14 @@ class EngineOutTask(HoverTask):
     _PER_SYSTEM = HoverTask._PER_SYSTEM + ("health",)
 
     @classmethod
-    def observation_dim(cls, n: int) -> int:
-        return F.obs_dim(n) + n
+    def observation_dim(cls, n: int, neighbors: int | None = None) -> int:
+        return F.obs_dim(n, neighbors) + (n if neighbors is None else 0)
 
     @classmethod
-    def observation_structure(cls, n: int) -> dict:
-        out = dict(F.observation_structure(n))
+    def observation_structure(cls, n: int, neighbors: int | None = None) -> dict:
+        out = dict(F.observation_structure(n, neighbors))
+        if neighbors is not None:              # no flags: the team changes instead
+            return out
         base = F.obs_dim(n)
         out["health"] = slice(base, base + n)
         out["own_health"] = slice(base, base + 1)
@@ -364,9 +387,11 @@ class EngineOutTask(HoverTask):
         self.failed[due] = True
 
     def observe(self, v):
+        # with ``neighbors`` the observation has no flags (module docstring): O is None
+        O = v.obs if self.neighbors is None else None
         return (*super().observe(v),
                 (health_rows, (v.health, bool(self.config.options.observe_failure), v.code,
-                               v.obs, v.global_state, F.obs_dim(self.n),
+                               O, v.global_state, F.obs_dim(self.n),
                                F.global_state_dim(self.n))))
 
     def terminate(self, v):

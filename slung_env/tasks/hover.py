@@ -38,7 +38,26 @@ Observation of quad i (float32, ``obs_dim = 43 + 6 (n - 1)``)
       +6        relative velocity ``R0^T (v_j - v_i)``               / 1 m/s
     ========= ===================================================== =================
     Only the payload's own attitude carries the world yaw (the target fixes the yaw it
-    must hold); every per-quad quantity is in the payload frame. With
+    must hold); every per-quad quantity is in the payload frame.
+
+    With ``neighbors=K`` (off by default; ``obs_dim = 43 + 5 + 7 K`` for every n) the
+    ``43+6k`` block gives way to the team block and K neighbour slots
+    (``slung_env.fields`` ``TEAM_FIELDS``, ``NEIGHBOR_FIELDS``):
+
+    ========= ===================================================== =================
+    index     quantity                                               frame / scale
+    ========= ===================================================== =================
+    43        payload mass (the config's, nominal)                   / 1 kg
+    44:47     payload box ``dims`` (the config's)                    payload, / 1 m
+    47        team size: the quads attached to the payload           / 1
+    48+7k:    slot k: the k-th nearest other attached quad j         payload,
+      +3        relative position ``R0^T (x_j - x_i)``               / 1 m
+      +6        relative velocity ``R0^T (v_j - v_i)``               / 1 m/s
+      +7        present: 1.0; an empty slot (fewer than K others)    -
+                is all zeros
+    ========= ===================================================== =================
+    Nearest by distance ``|x_j - x_i|``, ties by index. A released quad (``engine_out``,
+    ``release``) leaves the others' slots and the team size. With
     ``position_integral=True`` (off by default, any task) three more numbers follow, in
     the observation and in the global state: the clipped integral of the observed
     position error (m s; ``slung_env.tasks.base``, "position integral").
@@ -121,6 +140,11 @@ O_POS, O_VEL, O_ATT, O_RATE = _O["position_error"], _O["velocity"], _O["attitude
 O_LINK, O_LRATE, O_QATT, O_QRATE = _O["link"], _O["link_rate"], _O["quad_attitude"], _O["quad_rate"]
 O_RHO, O_ACT, O_OTHERS, O_OTHER = _O["rho"], _O["last_action"], F.OBS_OWN_DIM, F.OTHER_DIM
 O_RELP, O_RELV = F.OTHER_FIELDS["relative_position"][0], F.OTHER_FIELDS["relative_velocity"][0]
+O_MASS, O_DIMS, O_TEAM = (F.OBS_OWN_DIM + F.TEAM_FIELDS[k][0]
+                          for k in ("payload_mass", "payload_dims", "team_size"))
+O_SLOTS, O_SLOT = F.OBS_OWN_DIM + F.TEAM_DIM, F.NEIGHBOR_DIM
+N_RELP, N_RELV, N_PRESENT = (F.NEIGHBOR_FIELDS[k][0]
+                             for k in ("relative_position", "relative_velocity", "present"))
 _G = {k: v[0] for k, v in F.GLOBAL_PAYLOAD_FIELDS.items()}
 G_POS, G_VEL, G_ATT, G_RATE = _G["position_error"], _G["velocity"], _G["attitude"], _G["body_rate"]
 _GQ = {k: v[0] for k, v in F.GLOBAL_QUAD_FIELDS.items()}
@@ -137,8 +161,10 @@ def _put3(out, o, v, s):
 
 @njit(**BORROW)
 def observe_rows(lo, hi, args):
-    """Per-quad observations and the global state of rows [lo, hi) (not NON_FINITE ones)."""
-    S, An, P, TGT, code, O, G, X, V = args
+    """Per-quad observations and the global state of rows [lo, hi) (not NON_FINITE ones):
+    the own part, then ``ring`` other quads in ring order (n - 1; 0 with ``neighbors``,
+    whose block ``neighbor_rows`` writes)."""
+    S, An, P, TGT, code, O, G, X, V, ring = args
     n = K.n_quads(P[0])
     for b in range(lo, hi):
         if code[b] == NON_FINITE:
@@ -179,11 +205,59 @@ def observe_rows(lo, hi, args):
                 ob[O_ACT + k] = An[b, i, k]
             xi = K.v3(x[i], 0)
             vi = K.v3(v[i], 0)
-            for k in range(n - 1):
+            for k in range(ring):
                 j = (i + 1 + k) % n
                 oo = O_OTHERS + O_OTHER * k
                 _put3(ob, oo + O_RELP, K.mtv(R0, K.sub(K.v3(x[j], 0), xi)), 1.0 / POS_SCALE)
                 _put3(ob, oo + O_RELV, K.mtv(R0, K.sub(K.v3(v[j], 0), vi)), 1.0 / VEL_SCALE)
+
+
+@njit(**JIT)
+def neighbor_rows(lo, hi, args):
+    """The team block and the K neighbour slots of every quad's observation (rows [lo, hi),
+    not NON_FINITE ones; module docstring, ``neighbors``): ``team`` = (payload mass, its
+    3 dims), ``A`` the attached flags (None: all attached). The k-th slot holds the k-th
+    nearest other attached quad, by (distance, index): each pass takes the least pair
+    above the previous slot's, so nothing is allocated or sorted."""
+    S, code, O, X, V, A, team, K_ = args
+    n = X.shape[1]
+    for b in range(lo, hi):
+        if code[b] == NON_FINITE:
+            continue
+        att = K.row(A, b)
+        R0 = K.m9(S[b], K.R0_)
+        x, v = X[b], V[b]
+        size = 0
+        for j in range(n):
+            if K.is_attached(att, j):
+                size += 1
+        for i in range(n):
+            ob = O[b, i]
+            ob[O_MASS] = team[0]
+            for k in range(3):
+                ob[O_DIMS + k] = team[1 + k]
+            ob[O_TEAM] = size
+            xi, vi = K.v3(x[i], 0), K.v3(v[i], 0)
+            d_prev, j_prev = -1.0, -1
+            for slot in range(K_):
+                best, jb = math.inf, -1
+                for j in range(n):
+                    if j == i or not K.is_attached(att, j):
+                        continue
+                    dx = K.sub(K.v3(x[j], 0), xi)
+                    d = K.dot(dx, dx)
+                    after = d > d_prev or (d == d_prev and j > j_prev)
+                    if after and (d < best or (d == best and j < jb)):
+                        best, jb = d, j
+                oo = O_SLOTS + O_SLOT * slot
+                if jb < 0:
+                    for k in range(O_SLOT):
+                        ob[oo + k] = 0.0
+                    continue
+                d_prev, j_prev = best, jb
+                _put3(ob, oo + N_RELP, K.mtv(R0, K.sub(K.v3(x[jb], 0), xi)), 1.0 / POS_SCALE)
+                _put3(ob, oo + N_RELV, K.mtv(R0, K.sub(K.v3(v[jb], 0), vi)), 1.0 / VEL_SCALE)
+                ob[oo + N_PRESENT] = 1.0
 
 
 @njit(**BORROW)
@@ -462,12 +536,28 @@ class HoverTask(Task):
     REWARD_TERMS = REWARD_TERMS
 
     @classmethod
-    def observation_dim(cls, n: int) -> int:
-        return F.obs_dim(n)
+    def observation_dim(cls, n: int, neighbors: int | None = None) -> int:
+        return F.obs_dim(n, neighbors)
 
     @classmethod
-    def observation_structure(cls, n: int) -> dict:
-        return F.observation_structure(n)
+    def observation_structure(cls, n: int, neighbors: int | None = None) -> dict:
+        return F.observation_structure(n, neighbors)
+
+    def _layout(self) -> tuple:
+        n, k = self.n, self.neighbors
+        return (self.observation_dim(n, k), self.global_state_dim(n),
+                self.observation_structure(n, k), self.global_state_structure(n))
+
+    @property
+    def neighbors(self) -> int | None:
+        """The config's ``neighbors`` (None: the ring of every other quad)."""
+        return self.config.options.neighbors
+
+    @property
+    def hover_obs_dim(self) -> int:
+        """Length of the hover fields of this instance's observation (where a subclass's
+        own fields start)."""
+        return F.obs_dim(self.n, self.neighbors)
 
     def __init__(self, config, num_envs: int = 1):
         super().__init__(config, num_envs)
@@ -479,6 +569,9 @@ class HoverTask(Task):
             math.cos(math.radians(term.max_quad_tilt_deg)), term.collision_distance,
             1.0 if slack else 0.0, term.min_tension, term.quad_radius,
             *(0.5 * np.asarray(config.system.dims, dtype=np.float64))])
+        # the payload as the task knows it (``neighbors``): nominal mass (kg), dims (m)
+        self._team = np.array([config.system.payload_mass, *config.system.dims],
+                              dtype=np.float64)
 
     #: Extra distance (m) over ``collision_distance`` that a perturbed start keeps between
     #: every two quads (at most half the hover's own slack): closer starts are scaled down.
@@ -545,8 +638,14 @@ class HoverTask(Task):
         return c
 
     def observe(self, v):
-        return ((observe_rows, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
-                                v.global_state, v.quad_pos, v.quad_vel)),)
+        k = self.neighbors
+        jobs = ((observe_rows, (v.S, v.last_action, v.P, v.target, v.code, v.obs,
+                                v.global_state, v.quad_pos, v.quad_vel,
+                                self.n - 1 if k is None else 0)),)
+        if k is None:
+            return jobs
+        return (*jobs, (neighbor_rows, (v.S, v.code, v.obs, v.quad_pos, v.quad_vel,
+                                        v.attached, self._team, k)))
 
     def compute_reward(self, v):
         return ((reward_rows, (v.S, v.P, v.inputs, v.target, self._weights, v.hover_f, v.M_max,

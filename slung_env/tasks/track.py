@@ -331,13 +331,14 @@ class TrackTask(HoverTask):
         return 1 + 4 * horizon
 
     @classmethod
-    def observation_dim(cls, n: int, horizon: int = 4) -> int:
-        return F.obs_dim(n) + cls._extra(horizon)
+    def observation_dim(cls, n: int, horizon: int = 4, neighbors: int | None = None) -> int:
+        return F.obs_dim(n, neighbors) + cls._extra(horizon)
 
     @classmethod
-    def observation_structure(cls, n: int, horizon: int = 4) -> dict:
-        out = dict(F.observation_structure(n))
-        base = F.obs_dim(n)
+    def observation_structure(cls, n: int, horizon: int = 4,
+                              neighbors: int | None = None) -> dict:
+        out = dict(F.observation_structure(n, neighbors))
+        base = F.obs_dim(n, neighbors)
         out["reference"] = slice(base, base + cls._extra(horizon))
         out["reference.yaw"] = slice(base, base + 1)
         for k in range(horizon):
@@ -380,13 +381,13 @@ class TrackTask(HoverTask):
 
     def _layout(self):
         # the classmethods default to a horizon of 4: this instance's own
-        n, Kh = self.n, self._horizon
-        return (self.observation_dim(n, Kh), self.global_state_dim(n, Kh),
-                self.observation_structure(n, Kh), self.global_state_structure(n, Kh))
+        n, Kh, k = self.n, self._horizon, self.neighbors
+        return (self.observation_dim(n, Kh, k), self.global_state_dim(n, Kh),
+                self.observation_structure(n, Kh, k), self.global_state_structure(n, Kh))
 
     # the offsets of the reference block (after the hover fields)
     def _dims(self):
-        return F.obs_dim(self.n), F.global_state_dim(self.n)
+        return self.hover_obs_dim, F.global_state_dim(self.n)
 
     @property
     def reference_horizon(self) -> int:
