@@ -905,43 +905,125 @@ def row_scratch(S, P):
             (np.empty(n), np.empty((n, 3)), np.empty((n, 3))))
 
 
-@njit(**JIT)
-def step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, work1, h1, u1, ms1):
-    """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
-    scratch (``row_scratch``)."""
-    for b in range(lo, hi):
-        p, e, att = row(P, b), row(E, b), row(A, b)
-        for _ in range(substeps):
-            rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
-        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1)
+# ----------------------------------------------------------------------------- the block loop
+# One loop over blocks (``step_range``) and rows (``step_rows``) runs every stepper: the plain
+# physics and the realism pipeline's control period (``slung_env.realism.kernels``). They
+# differ only in where the inputs U and the wrench E of a physics step come from, which a
+# **hook** ``hk`` supplies through the five ``hook_*`` functions below, chosen by its type
+# at compile time (overloads): None (the plain path) holds U and E as they are; another
+# type (the realism models) registers its own overloads. Per block of rows [b0, b0 + cnt):
+# ``hook_begin``, then (a block of LANES) ``hook_gather`` with the state and parameters,
+# ``calls`` times ``hook_block`` and ``steps`` RK4 steps, and ``hook_end`` after the state
+# is scattered back, before the measurement; (a row of a tail) ``calls`` times ``hook_row``
+# and ``steps`` RK4 steps, then the measurement.
+def hook_begin(hk, b0, cnt):
+    """Before block [b0, b0 + cnt) (any size, rows or lanes)."""
 
 
-@njit(**JIT)
-def step_range(S, U, P, dt, substeps, E, A, lo, hi, M, scr):
-    """``substeps`` RK4 steps of rows [lo, hi) (block-aligned ``lo``), then ``measure``
-    (``M`` None: no measurement); ``scr`` from ``block_scratch``."""
-    n = n_quads(P[0])
-    sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = scr
-    first = True
-    for b0 in range(lo, hi, LANES):
-        cnt = min(LANES, hi - b0)
-        if cnt <= ROW_TAIL:
-            step_rows(S, U, P, dt, substeps, E, A, b0, b0 + cnt, M, work1, h1, u1, ms1)
-            continue
-        gather(S, sb, b0, cnt, True)
+@overload(hook_begin, jit_options=JIT)
+def _hook_begin(hk, b0, cnt):
+    if isinstance(hk, types.NoneType):
+        return lambda hk, b0, cnt: None
+
+
+def hook_gather(hk, U, E, ub, eb, b0, cnt, first):
+    """Fill the block's inputs ``ub`` and wrench ``eb`` for rows [b0, b0 + cnt) (padded
+    with the last row; ``first``: the block of a range, see ``gather``). None: from U and
+    E."""
+
+
+@overload(hook_gather, jit_options=JIT)
+def _hook_gather(hk, U, E, ub, eb, b0, cnt, first):
+    if not isinstance(hk, types.NoneType):
+        return None
+
+    def impl(hk, U, E, ub, eb, b0, cnt, first):
+        n = U.shape[1]
         for ln in range(LANES):
             Ur = U[b0 + min(ln, cnt - 1)]
             for i in range(n):
                 for k in range(4):
                     ub[i, k, ln] = Ur[i, k]
-        gather(P, pb, b0, cnt, first)
         gather(E, eb, b0, cnt, first)
+    return impl
+
+
+def hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
+    """Before call c's RK4 steps of block ``sb``: its inputs ``ub`` and wrench ``eb``.
+    None: nothing (held)."""
+
+
+@overload(hook_block, jit_options=JIT)
+def _hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
+    if isinstance(hk, types.NoneType):
+        return lambda hk, c, sb, ub, pb, eb, b0, cnt: None
+
+
+def hook_end(hk, U, ub, eb, b0, cnt):
+    """After block [b0, b0 + cnt) is stepped and its state scattered back. None: nothing."""
+
+
+@overload(hook_end, jit_options=JIT)
+def _hook_end(hk, U, ub, eb, b0, cnt):
+    if isinstance(hk, types.NoneType):
+        return lambda hk, U, ub, eb, b0, cnt: None
+
+
+def hook_row(hk, b, ln, c, s, Ub, p, e):
+    """Before call c's RK4 steps of row b (``ln``-th of its block): its inputs ``Ub`` and
+    wrench row ``e`` (``row(E, b)``), state ``s`` and parameters ``p``. None: nothing."""
+
+
+@overload(hook_row, jit_options=JIT)
+def _hook_row(hk, b, ln, c, s, Ub, p, e):
+    if isinstance(hk, types.NoneType):
+        return lambda hk, b, ln, c, s, Ub, p, e: None
+
+
+@njit(**JIT)
+def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, work1, h1, u1, ms1):
+    """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
+    scratch (``row_scratch``)."""
+    for b in range(lo, hi):
+        p, e, att = row(P, b), row(E, b), row(A, b)
+        for c in range(calls):
+            hook_row(hk, b, b - lo, c, S[b], U[b], p, e)
+            for _ in range(steps):
+                rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
+        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1)
+
+
+@njit(**JIT)
+def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, scr):
+    """``calls`` times the hook's inputs and ``steps`` RK4 steps (the plain path: one call
+    of every substep) of rows [lo, hi) (block-aligned ``lo``) under hook ``hk`` (see
+    above), then ``measure`` (``M`` None: no measurement); ``scr`` from
+    ``block_scratch``."""
+    sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = scr
+    first = True
+    for b0 in range(lo, hi, LANES):
+        cnt = min(LANES, hi - b0)
+        hook_begin(hk, b0, cnt)
+        if cnt <= ROW_TAIL:
+            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, work1, h1, u1,
+                      ms1)
+            continue
+        gather(S, sb, b0, cnt, True)
+        gather(P, pb, b0, cnt, first)
         gather(A, ab, b0, cnt, first)
+        hook_gather(hk, U, E, ub, eb, b0, cnt, first)
         first = False
-        for _ in range(substeps):
-            rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
+        for c in range(calls):
+            hook_block(hk, c, sb, ub, pb, eb, b0, cnt)
+            for _ in range(steps):
+                rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
         scatter(S, sb, b0, cnt)
+        hook_end(hk, U, ub, eb, b0, cnt)
         measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms)
+
+
+#: One call of every substep (the plain path's ``calls``), an int64 as ``FIRST`` is.
+ONE = np.int64(1)
 
 
 @njit(**JIT)
@@ -949,12 +1031,13 @@ def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M):
     if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
         _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M)
     else:
-        step_range(S, U, P, dt, substeps, E, A, lo, hi, M, block_scratch(S, U, P, E, A))
+        step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None,
+                   block_scratch(S, U, P, E, A))
 
 
 @njit(**JIT)
 def _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M):
-    step_rows(S, U, P, dt, substeps, E, A, lo, hi, M, *row_scratch(S, P))
+    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, *row_scratch(S, P))
 
 
 # Each batched stepping entry has a ``_rows`` twin that steps row by row only: the same

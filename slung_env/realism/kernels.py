@@ -14,7 +14,8 @@ import math
 from collections import namedtuple
 
 import numpy as np
-from numba import njit
+from numba import njit, types
+from numba.extending import overload
 
 from ..physics import kernel as K
 from ..physics.lanes import ld, st, vsqrt, zero_like
@@ -328,104 +329,151 @@ Wind = namedtuple("Wind", "keys ctr0 turb Ad G C x wmean heading wind")
 Loads = namedtuple("Loads", "W0 p_hit push_force coef crot")
 
 
+#: The realism models as a hook of ``kernel.step_range`` (this module's overloads of its
+#: ``hook_*`` functions): the control steps ``t`` (B,), the action map's inputs ``src``
+#: (B, n, 4; read at a block's start, before its rows hold the applied inputs), the
+#: ``Command``, ``Actuators``, ``Wind`` and ``Loads``, the wrench ``Wc`` the models compute
+#: (None: none, the physics reads the task's), and scratch: the block's commands ``c``
+#: (LANES, n, 7), pushes ``pushes`` and winds ``wl`` (3, LANES), the gathered ``W0`` block
+#: ``w0b``, ``Xb``, ``Vb`` (n, 3, LANES), ``Xs``, ``Vs`` (n, 3), ``xi`` (5,), ``us`` (4,),
+#: ``d3`` (3,).
+Models = namedtuple("Models", "t src cmd act wind loads Wc c pushes wl w0b Xb Vb Xs Vs xi us d3")
+
+
+def _models(hk):
+    """Whether numba type ``hk`` is a ``Models`` hook, and then whether it computes the
+    wrench (``Wc`` not None: a constant of the compiled version)."""
+    if not (isinstance(hk, types.BaseNamedTuple) and hk.instance_class is Models):
+        return None
+    return not isinstance(hk.types[Models._fields.index("Wc")], types.NoneType)
+
+
+@overload(K.hook_begin, jit_options=JIT)
+def _begin(hk, b0, cnt):
+    """Each system's command (``command_row``) and push (``push_row``; the padding lanes
+    copy the last system's), both held over the period."""
+    if _models(hk) is None:
+        return None
+
+    def impl(hk, b0, cnt):
+        for b in range(b0, b0 + cnt):
+            command_row(b, hk.t[b], hk.src, hk.cmd, hk.c[b - b0])
+        loads, pushes = hk.loads, hk.pushes
+        if loads.p_hit > 0:
+            for ln in range(K.LANES):
+                if ln < cnt:
+                    push_row(hk.wind.keys[b0 + ln], hk.t[b0 + ln], loads.p_hit,
+                             loads.push_force, pushes[:, ln], hk.d3)
+                else:
+                    for j in range(3):
+                        pushes[j, ln] = pushes[j, cnt - 1]
+    return impl
+
+
+@overload(K.hook_gather, jit_options=JIT)
+def _gather(hk, U, E, ub, eb, b0, cnt, first):
+    """The task's own wrench ``W0`` where the models add theirs to it (``hook_block``),
+    else the wrench E; the inputs are the models' (``hook_block``)."""
+    wrench = _models(hk)
+    if wrench is None:
+        return None
+
+    def impl(hk, U, E, ub, eb, b0, cnt, first):
+        if wrench:
+            K.gather(hk.loads.W0, hk.w0b, b0, cnt, first)
+        else:
+            K.gather(E, eb, b0, cnt, first)
+    return impl
+
+
+@overload(K.hook_block, jit_options=JIT)
+def _block(hk, c, sb, ub, pb, eb, b0, cnt):
+    """Physics step c's inputs of each system (``inputs_row``) and, with the wrench, its
+    wind (``wind_row``) and the block's wind/drag/push wrench (``drag_wrench`` over the
+    lanes) from its current state; the padding lanes copy the last system's."""
+    wrench = _models(hk)
+    if wrench is None:
+        return None
+
+    def impl(hk, c, sb, ub, pb, eb, b0, cnt):
+        n, wl = ub.shape[0], hk.wl
+        for ln in range(K.LANES):
+            if ln >= cnt:                       # padding: a copy of the last system
+                for i in range(n):
+                    for k in range(4):
+                        ub[i, k, ln] = ub[i, k, cnt - 1]
+                for j in range(3):
+                    wl[j, ln] = wl[j, cnt - 1]
+                continue
+            b = b0 + ln
+            inputs_row(b, sb[:, ln], hk.c[ln], ub[:, :, ln], hk.cmd.inner, hk.act, hk.us)
+            if wrench:
+                w = wind_at(b, c, hk.wind, hk.xi)
+                wl[0, ln], wl[1, ln], wl[2, ln] = w[0], w[1], w[2]
+        if wrench:
+            loads = hk.loads
+            drag_wrench(sb, pb, K.v3(wl, 0), K.v3(hk.pushes, 0), hk.w0b, loads.coef,
+                        loads.crot, eb, hk.Xb, hk.Vb)
+    return impl
+
+
+@overload(K.hook_end, jit_options=JIT)
+def _end(hk, U, ub, eb, b0, cnt):
+    """The last physics step's inputs (and wrench) back to the systems' rows."""
+    wrench = _models(hk)
+    if wrench is None:
+        return None
+
+    def impl(hk, U, ub, eb, b0, cnt):
+        for ln in range(cnt):
+            b = b0 + ln
+            for i in range(U.shape[1]):
+                for k in range(4):
+                    U[b, i, k] = ub[i, k, ln]
+            if wrench:
+                for j in range(eb.shape[0]):
+                    hk.Wc[b, j] = eb[j, ln]
+    return impl
+
+
+@overload(K.hook_row, jit_options=JIT)
+def _row(hk, b, ln, c, s, Ub, p, e):
+    """``hook_block`` of one row: its inputs into ``Ub`` and, with the wrench, its wrench
+    into ``e`` (its row of ``Wc``)."""
+    wrench = _models(hk)
+    if wrench is None:
+        return None
+
+    def impl(hk, b, ln, c, s, Ub, p, e):
+        inputs_row(b, s, hk.c[ln], Ub, hk.cmd.inner, hk.act, hk.us)
+        if wrench:
+            loads, pushes = hk.loads, hk.pushes
+            wv = wind_at(b, c, hk.wind, hk.xi)
+            drag_wrench(s, p, wv, (pushes[0, ln], pushes[1, ln], pushes[2, ln]),
+                        K.row(loads.W0, b), loads.coef, loads.crot, e, hk.Xs, hk.Vs)
+    return impl
+
+
 @njit(**JIT)
 def physics_rows(lo, hi, args):
     """One control period of rows [lo, hi) with the realism models at the physics rate,
     then the measurement (a row job: the first job of ``Task.step``'s pass): ``args =
     (Period, Command, Actuators, Wind, Loads, Wc, (code, T, X, V))``, ``Wc`` None or (B, W)
-    (written with the wind/drag/push wrench; an argument of its own, so that numba drops its
-    branches where it is None); see ``realism_blocks``."""
-    per, cmd, act, wind, loads, Wc, M = args
-    realism_blocks(lo, hi, per, cmd, act, wind, loads, Wc, M)
-
-
-@njit(**JIT)
-def realism_blocks(lo, hi, per, cmd, act, wind, loads, Wc, M):
-    """Per block of ``LANES`` systems (as ``kernel.step_range``, whose pieces it uses): the
-    state, parameters and flags gathered once; each system's command (``command_row``:
-    ``per.U`` holds the action map's on entry) and push (both held over the period); then
-    per physics step each system's inputs (``inputs_row``) and, where ``Wc`` is not None
-    (then ``per.E`` is ``Wc``), its wind (``wind_row``) and the block's wind/drag/push
-    wrench (``drag_wrench`` over the lanes) from its current state, and one RK4 step of the
-    block. ``per.per`` False (nothing changes within the period): the inputs once, then
+    (written with the wind/drag/push wrench; then ``Period.E`` is ``Wc``). The kernel's
+    block loop (``kernel.step_range``) with the models as its hook (``Models``): per block
+    of ``LANES`` systems each system's command and push, then per physics step its inputs
+    (``inputs_row``) and wind/drag/push wrench from its current state, and one RK4 step of
+    the block. ``per.per`` False (nothing changes within the period): the inputs once, then
     every substep. Afterwards ``per.U`` and ``Wc`` hold the last physics step's inputs
     and wrench, and ``M = (code, T, X, V)`` the measurement."""
-    S, P, A, U, E, dt = per.S, per.P, per.A, per.U, per.E, per.dt
-    W0 = loads.W0
+    per, cmd, act, wind, loads, Wc, M = args
+    S, P, A, U, E = per.S, per.P, per.A, per.U, per.E
     n = K.n_quads(P[0])
-    sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = K.block_scratch(S, U, P, E, A)
-    w0b = K.new_block(W0)
-    Xb, Vb = np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES))
-    Xs, Vs = np.empty((n, 3)), np.empty((n, 3))
-    xi = np.empty(5)
-    us = np.empty(4)
-    d3 = np.empty(3)
-    pushes = np.zeros((3, K.LANES))
-    wl = np.empty((3, K.LANES))
-    c = np.empty((K.LANES, n, 7))
+    hk = Models(per.t, U, cmd, act, wind, loads, Wc, np.empty((K.LANES, n, 7)),
+                np.zeros((3, K.LANES)), np.empty((3, K.LANES)), K.new_block(loads.W0),
+                np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES)), np.empty((n, 3)),
+                np.empty((n, 3)), np.empty(5), np.empty(4), np.empty(3))
     calls = per.substeps if per.per else 1
     steps = 1 if per.per else per.substeps
-    first = True
-    for b0 in range(lo, hi, K.LANES):
-        cnt = min(K.LANES, hi - b0)
-        for b in range(b0, b0 + cnt):
-            command_row(b, per.t[b], U, cmd, c[b - b0])
-        if loads.p_hit > 0:
-            for ln in range(K.LANES):
-                if ln < cnt:
-                    push_row(wind.keys[b0 + ln], per.t[b0 + ln], loads.p_hit,
-                             loads.push_force, pushes[:, ln], d3)
-                else:
-                    for j in range(3):
-                        pushes[j, ln] = pushes[j, cnt - 1]
-        if cnt <= K.ROW_TAIL:
-            for b in range(b0, b0 + cnt):
-                ln = b - b0
-                p, att = K.row(P, b), K.row(A, b)
-                for s in range(calls):
-                    inputs_row(b, S[b], c[ln], U[b], cmd.inner, act, us)
-                    if Wc is not None:
-                        wv = wind_at(b, s, wind, xi)
-                        drag_wrench(S[b], p, wv, (pushes[0, ln], pushes[1, ln], pushes[2, ln]),
-                                    K.row(W0, b), loads.coef, loads.crot, Wc[b], Xs, Vs)
-                    for _ in range(steps):
-                        K.rk4_row(S[b], U[b], p, dt, work1, h1, u1, K.row(E, b), att)
-                K.measure(S[b], U[b], p, K.row(E, b), att, M, S, b, 1, h1, u1, ms1)
-            continue
-        K.gather(S, sb, b0, cnt, True)
-        K.gather(P, pb, b0, cnt, first)
-        K.gather(A, ab, b0, cnt, first)
-        if Wc is None:
-            K.gather(E, eb, b0, cnt, first)
-        else:
-            K.gather(W0, w0b, b0, cnt, first)
-        first = False
-        for s in range(calls):
-            for ln in range(K.LANES):
-                if ln >= cnt:                       # padding: a copy of the last system
-                    for i in range(n):
-                        for k in range(4):
-                            ub[i, k, ln] = ub[i, k, cnt - 1]
-                    for j in range(3):
-                        wl[j, ln] = wl[j, cnt - 1]
-                    continue
-                b = b0 + ln
-                inputs_row(b, sb[:, ln], c[ln], ub[:, :, ln], cmd.inner, act, us)
-                if Wc is not None:
-                    w = wind_at(b, s, wind, xi)
-                    wl[0, ln], wl[1, ln], wl[2, ln] = w[0], w[1], w[2]
-            if Wc is not None:
-                drag_wrench(sb, pb, K.v3(wl, 0), K.v3(pushes, 0), w0b, loads.coef, loads.crot,
-                            eb, Xb, Vb)
-            for _ in range(steps):
-                K.rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
-        K.scatter(S, sb, b0, cnt)
-        for ln in range(cnt):
-            b = b0 + ln
-            for i in range(n):
-                for k in range(4):
-                    U[b, i, k] = ub[i, k, ln]
-            if Wc is not None:
-                for j in range(eb.shape[0]):
-                    Wc[b, j] = eb[j, ln]
-        K.measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms)
+    K.step_range(S, U, P, per.dt, calls, steps, E, A, lo, hi, M, hk,
+                 K.block_scratch(S, U, P, E, A))
