@@ -131,7 +131,7 @@ def test_dryden_spectra_match_the_model_psd():
     PSD (and the variances within 10 % of sigma^2). Numpy only, no env."""
     from slung_env.realism.disturbances import Dryden
 
-    from .realism_reference import psd
+    from .realism_reference import dryden_step, psd
 
     B, N, dt, V = 64, 32768, 0.05, 3.0
     sigma, L = (1.0, 0.8, 0.5), (36.0, 36.0, 5.0)
@@ -140,7 +140,7 @@ def test_dryden_spectra_match_the_model_psd():
     d.reset(np.arange(B), keys)
     x = np.empty((N, B, 3))
     for k in range(N):
-        x[k] = d.step(keys, np.full(B, k))
+        x[k] = dryden_step(d, keys, np.full(B, k))
     w = np.hanning(N)
     X = np.fft.rfft((x - x.mean(axis=0)) * w[:, None, None], axis=0)
     P = (dt / (math.pi * N * np.mean(w ** 2))) * np.abs(X) ** 2      # one-sided, per rad/s
@@ -159,7 +159,9 @@ def test_dryden_spectra_match_the_model_psd():
 
 
 def test_payload_drag_against_its_definition():
-    from slung_env.realism.disturbances import face_areas, payload_drag
+    from slung_env.realism.disturbances import face_areas
+
+    from .realism_reference import payload_drag
 
     A = face_areas((1.0, 0.8, 0.2))
     np.testing.assert_allclose(A, [0.16, 0.2, 0.8])
@@ -258,7 +260,7 @@ def test_observation_latency_shifts_the_stream_by_k(k):
 def test_sensor_noise_statistics():
     from slung_env.realism import sensors
 
-    from .realism_reference import measure
+    from .realism_reference import measure, wrench, wrench_numpy
 
     rc = RealismConfig(noise_position=0.01, noise_velocity=0.02)
     t = make_task(num_envs=1)
@@ -459,12 +461,14 @@ def test_geometric_with_the_realistic_preset(mode):
 def test_pushes_are_poisson_with_the_set_impulse():
     """Per control step a push arrives with probability 1 - exp(-rate dt); it is a
     constant force of impulse / dt (random direction) over that control period."""
+    from .realism_reference import push_force
+
     t = make_task(num_envs=4000, push_rate=5.0, push_impulse=0.3)
     t.reset(seeds=range(4000), perturb=False)
     hits = []
     for step in range(5):
         t.t[:] = step
-        Fp = t.realism._push_force()
+        Fp = push_force(t.realism)
         mag = np.linalg.norm(Fp, axis=1)
         hit = mag > 0
         np.testing.assert_allclose(mag[hit] * t.config.control_dt, 0.3, rtol=1e-12)
@@ -477,7 +481,7 @@ def test_compiled_kernels_match_the_numpy_definitions():
     """``realism.kernels``: the sensor measurement equals its numpy reference
     (``realism_reference.measure``) and the wind/drag/push wrench equals the
     ``disturbances`` reference, to rounding."""
-    from .realism_reference import measure
+    from .realism_reference import measure, wrench, wrench_numpy
 
     t = make_task(num_envs=5, preset="realistic", obs_latency=0)
     t.reset(seeds=range(5))
@@ -489,10 +493,10 @@ def test_compiled_kernels_match_the_numpy_definitions():
     ctr = t.t * t.config.timing.substeps
     x0 = r._x.copy()
     push = np.tile([[1.0, -2.0, 0.5]], (5, 1))
-    W1 = r._wrench(None, push, ctr)
+    W1 = wrench(r, None, push, ctr)
     w1 = r.wind.copy()
     r._x[:] = x0
-    W2 = r._wrench_numpy(None, push, ctr)
+    W2 = wrench_numpy(r, None, push, ctr)
     np.testing.assert_allclose(r.wind, w1, rtol=0, atol=1e-13)
     np.testing.assert_allclose(W1, W2, rtol=0, atol=1e-12)
     assert np.all(np.abs(W1[:, 0:3]) > 0) and np.any(W1[:, 6:9] != 0)
@@ -505,6 +509,8 @@ def test_fused_physics_matches_the_numpy_reference(mode, B):
     or a 2-system row tail) against ``advance_reference`` (numpy + ``dynamics.advance``)
     over 40 steps with every per-substep model on: the same states, inputs and wrench to
     rounding."""
+    from .realism_reference import advance_reference
+
     kw = dict(preset="realistic", push_rate=5.0, push_impulse=0.3)
     runs = []
     for reference in (False, True):
@@ -517,7 +523,7 @@ def test_fused_physics_matches_the_numpy_reference(mode, B):
             if reference:
                 t.apply_actions(a)
                 t.before_physics()
-                t.realism.advance_reference()
+                advance_reference(t.realism)
                 t.t += 1
                 t.update(None)
             else:

@@ -915,12 +915,13 @@ def row_scratch(S, P):
 # ``hook_begin``, then (a block of LANES) ``hook_gather`` with the state and parameters,
 # ``calls`` times ``hook_block`` and ``steps`` RK4 steps, and ``hook_end`` after the state
 # is scattered back, before the measurement; (a row of a tail) ``calls`` times ``hook_row``
-# and ``steps`` RK4 steps, then the measurement.
+# and ``steps`` RK4 steps, then the measurement. The hook functions are ``jit.BORROW``
+# (called per block and per call, they take no reference of the hook's arrays).
 def hook_begin(hk, b0, cnt):
     """Before block [b0, b0 + cnt) (any size, rows or lanes)."""
 
 
-@overload(hook_begin, jit_options=JIT)
+@overload(hook_begin, jit_options=BORROW)
 def _hook_begin(hk, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, b0, cnt: None
@@ -932,7 +933,7 @@ def hook_gather(hk, U, E, ub, eb, b0, cnt, first):
     E."""
 
 
-@overload(hook_gather, jit_options=JIT)
+@overload(hook_gather, jit_options=BORROW)
 def _hook_gather(hk, U, E, ub, eb, b0, cnt, first):
     if not isinstance(hk, types.NoneType):
         return None
@@ -953,7 +954,7 @@ def hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
     None: nothing (held)."""
 
 
-@overload(hook_block, jit_options=JIT)
+@overload(hook_block, jit_options=BORROW)
 def _hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, c, sb, ub, pb, eb, b0, cnt: None
@@ -963,7 +964,7 @@ def hook_end(hk, U, ub, eb, b0, cnt):
     """After block [b0, b0 + cnt) is stepped and its state scattered back. None: nothing."""
 
 
-@overload(hook_end, jit_options=JIT)
+@overload(hook_end, jit_options=BORROW)
 def _hook_end(hk, U, ub, eb, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, U, ub, eb, b0, cnt: None
@@ -974,7 +975,7 @@ def hook_row(hk, b, ln, c, s, Ub, p, e):
     wrench row ``e`` (``row(E, b)``), state ``s`` and parameters ``p``. None: nothing."""
 
 
-@overload(hook_row, jit_options=JIT)
+@overload(hook_row, jit_options=BORROW)
 def _hook_row(hk, b, ln, c, s, Ub, p, e):
     if isinstance(hk, types.NoneType):
         return lambda hk, b, ln, c, s, Ub, p, e: None

@@ -19,7 +19,8 @@ import numpy as np
 
 
 class CommandDelay:
-    """k-step delay of command arrays (B, ...): ``push`` returns the delayed one."""
+    """The ring of a k-step delay of command arrays (B, ...): ``buf`` (k + 1, B, ...),
+    written at slot t and read at slot t - k (``kernels.command_row``)."""
 
     def __init__(self, k: int, shape: tuple):
         self.k = int(k)
@@ -27,16 +28,6 @@ class CommandDelay:
 
     def reset(self, idx, value: np.ndarray) -> None:
         self.buf[:, idx] = value[None]
-
-    def push(self, t: np.ndarray, cmd: np.ndarray) -> np.ndarray:
-        """Store ``cmd`` sent at steps ``t`` (B,) (before the increment); return the command
-        sent k steps earlier (the reset's hover command for the first k steps)."""
-        if self.k == 0:
-            return cmd
-        rows = np.arange(cmd.shape[0])
-        self.buf[t % (self.k + 1), rows] = cmd
-        out = self.buf[(t - self.k) % (self.k + 1), rows].copy()
-        return out
 
 
 def lag_factor(dt: float, tau: np.ndarray) -> np.ndarray:

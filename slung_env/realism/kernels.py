@@ -1,11 +1,11 @@
 """Compiled row kernels of the realism pipeline (``slung_env.realism``): one control
 period of physics with the models at the physics rate (``physics_rows``, the first job of
-``Task.step``'s pass), the sensor measurement with its delay line (``sense_rows``), and the
-wind/drag/push wrench (``wrench_rows``). Each is the compiled form of a numpy reference
-(``Realism.advance_reference``, ``tests/realism_reference.measure``,
-``disturbances.Dryden`` / ``drag``), which the tests compare it with; both draw the same counter-based normals
-(``disturbances.noise``). Row kernels ``fn(lo, hi, args)`` over rows [lo, hi), run with
-``slung_env.batch.run_jobs``.
+``Task.step``'s pass: the kernel's block loop with the models as its hook, ``Models``) and
+the sensor measurement with its delay line (``sense_rows``). Each is the compiled form of a
+numpy reference in ``tests/realism_reference`` (``advance_reference``, with the wind/drag/
+push wrench of ``wind_row`` and ``drag_wrench``; ``measure``), which the tests compare it
+with; both draw the same counter-based normals (``disturbances.noise``). Row kernels
+``fn(lo, hi, args)`` over rows [lo, hi), run with ``slung_env.batch.run_jobs``.
 """
 
 from __future__ import annotations
@@ -205,41 +205,16 @@ def wind_at(b, s, w, xi):
                     w.heading, w.wind, xi)
 
 
-@njit(**JIT)
-def wrench_rows(lo, hi, args):
-    """Wind (mean + Dryden, stepped once per call at the systems' counters), drag and
-    push of rows [lo, hi) into ``W`` (B, 6 + 6 n), plus the task's own wrench ``W0``
-    (1 or B rows) and the wind into ``wind``. ``dry``: (on, Ad (3, 2, 2), G (3, 2, 2),
-    C (3, 2)) packed; ``coef``: 1/2 rho C_d A per payload axis; ``crot``: rotor drag."""
-    (S, P, keys, ctr, turb, Ad, G, C, x, wmean, heading, W0, push, coef, crot, W, wind) = args
-    n = K.n_quads(P[0])
-    X = np.empty((n, 3))
-    V = np.empty((n, 3))
-    xi = np.empty(5)
-    for b in range(lo, hi):
-        wv = wind_row(b, keys[b], ctr[b], turb, Ad, G, C, x, wmean, heading, wind, xi)
-        pb = K.row(push, b)
-        drag_wrench(S[b], K.row(P, b), wv, (pb[0], pb[1], pb[2]), K.row(W0, b), coef, crot,
-                    W[b], X, V)
-
-
 @njit(**BORROW)
 def push_row(key, t, p_hit, force, out, d):
     """The push of control step t into ``out`` (3,): with probability ``p_hit`` a force of
-    magnitude ``force`` (N) in a uniformly random direction, else zero (``Realism.
-    _push_force``); ``d`` (3,) is scratch."""
+    magnitude ``force`` (N) in a uniformly random direction, else zero; ``d`` (3,) is
+    scratch."""
     u = uniform_from(base_hash(key, t, PUSH), 0)
     fill_normals(key, t, PUSH + 100, d)
     nd = max(math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]), 1e-12)
     for j in range(3):
         out[j] = d[j] / nd * force if u < p_hit else 0.0
-
-
-@njit(**JIT)
-def push_batch(keys, t, p_hit, force, out):
-    d = np.empty(3)
-    for b in range(keys.shape[0]):
-        push_row(keys[b], t[b], p_hit, force, out[b], d)
 
 
 @njit(inline="always", **JIT)
@@ -262,7 +237,7 @@ def inputs_row(b, s_, cmd, Uo, inner, act, u):
             Ji = K.m9(J[i], 0)
             e = (gain[0] * (c[4] - Om[0]), gain[1] * (c[5] - Om[1]), gain[2] * (c[6] - Om[2]))
             M = K.add(K.mv(Ji, e), K.cross(Om, K.mv(Ji, Om)))
-            lim = K.row(Mmax, b)
+            lim = Mmax[K.ri(Mmax, b)]
             for k in range(3):
                 lk = lim[i, k]
                 if mcap.shape[0] > 0:
@@ -336,7 +311,8 @@ Loads = namedtuple("Loads", "W0 p_hit push_force coef crot")
 #: (None: none, the physics reads the task's), and scratch: the block's commands ``c``
 #: (LANES, n, 7), pushes ``pushes`` and winds ``wl`` (3, LANES), the gathered ``W0`` block
 #: ``w0b``, ``Xb``, ``Vb`` (n, 3, LANES), ``Xs``, ``Vs`` (n, 3), ``xi`` (5,), ``us`` (4,),
-#: ``d3`` (3,).
+#: ``d3`` (3,). The overloads are ``jit.BORROW`` functions: they only read and write the
+#: hook's arrays, so a call takes no reference of each (``slung_env.physics.jit``).
 Models = namedtuple("Models", "t src cmd act wind loads Wc c pushes wl w0b Xb Vb Xs Vs xi us d3")
 
 
@@ -348,7 +324,7 @@ def _models(hk):
     return not isinstance(hk.types[Models._fields.index("Wc")], types.NoneType)
 
 
-@overload(K.hook_begin, jit_options=JIT)
+@overload(K.hook_begin, jit_options=BORROW)
 def _begin(hk, b0, cnt):
     """Each system's command (``command_row``) and push (``push_row``; the padding lanes
     copy the last system's), both held over the period."""
@@ -370,7 +346,7 @@ def _begin(hk, b0, cnt):
     return impl
 
 
-@overload(K.hook_gather, jit_options=JIT)
+@overload(K.hook_gather, jit_options=BORROW)
 def _gather(hk, U, E, ub, eb, b0, cnt, first):
     """The task's own wrench ``W0`` where the models add theirs to it (``hook_block``),
     else the wrench E; the inputs are the models' (``hook_block``)."""
@@ -386,7 +362,7 @@ def _gather(hk, U, E, ub, eb, b0, cnt, first):
     return impl
 
 
-@overload(K.hook_block, jit_options=JIT)
+@overload(K.hook_block, jit_options=BORROW)
 def _block(hk, c, sb, ub, pb, eb, b0, cnt):
     """Physics step c's inputs of each system (``inputs_row``) and, with the wrench, its
     wind (``wind_row``) and the block's wind/drag/push wrench (``drag_wrench`` over the
@@ -417,7 +393,7 @@ def _block(hk, c, sb, ub, pb, eb, b0, cnt):
     return impl
 
 
-@overload(K.hook_end, jit_options=JIT)
+@overload(K.hook_end, jit_options=BORROW)
 def _end(hk, U, ub, eb, b0, cnt):
     """The last physics step's inputs (and wrench) back to the systems' rows."""
     wrench = _models(hk)
@@ -436,7 +412,7 @@ def _end(hk, U, ub, eb, b0, cnt):
     return impl
 
 
-@overload(K.hook_row, jit_options=JIT)
+@overload(K.hook_row, jit_options=BORROW)
 def _row(hk, b, ln, c, s, Ub, p, e):
     """``hook_block`` of one row: its inputs into ``Ub`` and, with the wrench, its wrench
     into ``e`` (its row of ``Wc``)."""
@@ -450,7 +426,7 @@ def _row(hk, b, ln, c, s, Ub, p, e):
             loads, pushes = hk.loads, hk.pushes
             wv = wind_at(b, c, hk.wind, hk.xi)
             drag_wrench(s, p, wv, (pushes[0, ln], pushes[1, ln], pushes[2, ln]),
-                        K.row(loads.W0, b), loads.coef, loads.crot, e, hk.Xs, hk.Vs)
+                        loads.W0[K.ri(loads.W0, b)], loads.coef, loads.crot, e, hk.Xs, hk.Vs)
     return impl
 
 

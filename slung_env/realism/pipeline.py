@@ -18,8 +18,9 @@ is exactly the plain one. Its three entry points, called by ``Task``:
     step the CTBR rate loop, the motor lag and thrust coefficients, the wind (Dryden) and
     the drag from the current state, and one RK4 step; then the measurement. With no
     per-substep model on, one RK4 call with every substep. Afterwards ``task.inputs``
-    holds the inputs applied in the last physics step. ``advance_reference()`` is the same
-    period in numpy with ``dynamics.advance`` (its definition, for the tests).
+    holds the inputs applied in the last physics step. ``tests/realism_reference.
+    advance_reference`` is the same period in numpy with ``dynamics.advance`` (its
+    definition, for the tests).
 ``observe_view(v, rows)``
     with sensors on: the measured state (``slung_env.realism.sensors``) that the observation is
     built from (also ``task.S_measured``, which the baselines read).
@@ -35,15 +36,11 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from ..batch import run_rows
-from ..physics import kernel as K
 from .actuators import CommandDelay, lag_factor
-from .disturbances import Dryden, face_areas, noise, payload_drag, rotor_drag
-from ..physics.dynamics import advance
+from .disturbances import Dryden, face_areas, noise
 from .. import fields as F
 from . import randomization, sensors
-from .kernels import (Actuators, Command, Loads, Period, Wind, physics_rows, push_batch,
-                      sense_rows, wrench_rows)
+from .kernels import Actuators, Command, Loads, Period, Wind, physics_rows, sense_rows
 
 
 class Realism:
@@ -80,7 +77,6 @@ class Realism:
         else:
             self._x = np.zeros((B, 5))
         self._W0 = np.zeros((1, F.wrench_dim(n)))
-        self._nopush = np.zeros((1, 3))
         # randomisation
         self.randomize = rc.randomization_on
         self._line = randomization.hull_line(np.asarray(task.params.rho)[:, :2])
@@ -190,87 +186,12 @@ class Realism:
             self.delay.reset(idx, hover)
 
     # ------------------------------------------------------------------ physics
-    def _wind_now(self, counters) -> np.ndarray:
-        w = self.wind_mean.copy()
-        if self.dryden is not None:
-            g = self.dryden.step(self.keys, counters)
-            c, s = np.cos(self.heading), np.sin(self.heading)
-            mw = self.wind_mean[:, :2]
-            nm = np.linalg.norm(mw, axis=1)
-            c = np.where(nm > 0, mw[:, 0] / np.where(nm > 0, nm, 1.0), c)
-            s = np.where(nm > 0, mw[:, 1] / np.where(nm > 0, nm, 1.0), s)
-            w[:, 0] += c * g[:, 0] - s * g[:, 1]
-            w[:, 1] += s * g[:, 0] + c * g[:, 1]
-            w[:, 2] += g[:, 2]
-        self.wind = w
-        return w
-
-    def _push_force(self) -> np.ndarray | None:
-        """The push force (B, 3) of this control step (N, inertial; None: pushes off)."""
-        if not self.push_on:
-            return None
-        out = np.empty((self.B, 3))
-        push_batch(self.keys, np.ascontiguousarray(self.task.t, dtype=np.int64),
-                   *self._push_args(), out)
-        return out
-
     def _push_args(self) -> tuple:
         """(probability of a push in one control step, its force (N))."""
         if not self.push_on:
             return 0.0, 0.0
         return (-math.expm1(-self.rc.push_rate * self.control_dt),
                 self.rc.push_impulse / self.control_dt)
-
-    def _wrench(self, base, push, counters):
-        """The wrench of this physics step (compiled: ``realism_kernels.wrench_rows``)."""
-        if not (self.drag_on or push is not None):
-            return base
-        W = np.empty((self.B, F.wrench_dim(self.n)))
-        ctr = np.zeros(self.B, dtype=np.int64) if counters is None else counters
-        turb = self.dryden is not None and counters is not None
-        run_rows(wrench_rows, self.B, (
-            self.task.S, self.task.P, self.keys, ctr, turb, self._Ad, self._G, self._C,
-            self._x, self.wind_mean, self.heading, self._W0 if base is None else base,
-            self._nopush if push is None else push, self._coef,
-            float(self.rc.rotor_drag), W, self.wind))
-        return W
-
-    def _wrench_numpy(self, base, push, counters):
-        """The numpy reference of ``_wrench`` (``disturbances``), for the tests."""
-        if not (self.drag_on or push is not None):
-            return base
-        W = np.zeros((self.B, F.wrench_dim(self.n))) if base is None else np.array(
-            np.broadcast_to(base, (self.B, base.shape[1])))
-        if push is not None:
-            W[:, 0:3] += push
-        if self.drag_on:
-            task = self.task
-            wind = self._wind_now(counters) if self.wind_on else np.zeros((self.B, 3))
-            S = task.S
-            if self.rc.payload_drag > 0:
-                R0 = S[:, K.R0_:K.R0_ + 9].reshape(self.B, 3, 3)
-                W[:, 0:3] += payload_drag(R0, S[:, K.V0:K.V0 + 3], wind, self.rc.payload_drag,
-                                          self.areas, self.rc.air_density)
-            if self.rc.rotor_drag > 0:
-                X = np.empty((self.B, self.n, 3))
-                V = np.empty((self.B, self.n, 3))
-                K.quad_pos_vel_batch(S, task.P, X, V)
-                R = F.quad_field(S, "R", self.n).reshape(self.B, self.n, 3, 3)
-                Fq = rotor_drag(R, V, wind, self.rc.rotor_drag)
-                Wq = W[:, F.WRENCH_PAYLOAD_DIM:].reshape(self.B, self.n, F.WRENCH_QUAD_DIM)
-                Wq[..., 0:3] += Fq
-        return W
-
-    def _command(self) -> np.ndarray:
-        """The command (B, n, 4, or 7 with an inner loop's body rates) that acts during
-        this control period: the action map's, through the action latency."""
-        task = self.task
-        cmd = task.inputs
-        if self.inner:
-            cmd = np.concatenate([cmd, task.action_map.rate_cmd], axis=-1)
-        if self.delay is not None:
-            return self.delay.push(task.t, cmd)
-        return cmd.copy() if cmd is task.inputs else cmd
 
     def physics_job(self, code, T, X, V) -> tuple:
         """The compiled job (``kernels.physics_rows``) that advances every system
@@ -304,35 +225,6 @@ class Realism:
                   self._coef, float(self.rc.rotor_drag)),
             self._applied if need_w else None, (code, T, X, V))
         return physics_rows, args
-
-    def advance_reference(self) -> None:
-        """One control period with numpy and ``dynamics.advance`` (the definition the
-        compiled ``physics_job`` is tested against; not used by the task)."""
-        task = self.task
-        cmd = self._command()
-        base = task.wrench
-        push = self._push_force()
-        k = None if self.thrust_coeff is None else self.thrust_coeff[..., None]
-        if not self.per_substep:
-            U = np.ascontiguousarray(cmd[..., :4])
-            if k is not None:
-                U = U * k
-            W = self._wrench(base, push, None)
-            advance(task.S, U, task.P, self.dt, self.substeps, W, task.attached)
-        else:
-            for s in range(self.substeps):
-                U = np.array(cmd[..., :4])
-                if self.inner:
-                    U[..., 1:] = task.action_map.rate_loop(task.S, cmd[..., 4:7], task)
-                if self.lag:
-                    self.U_act += self._alpha * (U - self.U_act)
-                    U = self.U_act.copy()
-                if k is not None:
-                    U *= k
-                W = self._wrench_numpy(base, push, task.t * self.substeps + s)
-                advance(task.S, U, task.P, self.dt, 1, W, task.attached)
-        task.inputs[:] = U
-        self.applied_wrench = W
 
     # ------------------------------------------------------------------ sensing
     def observe_view(self, v, rows):

@@ -10,7 +10,7 @@
 * ``noise``: the counter-based per-system random streams they draw from.
 """
 
-from .drag import face_areas, payload_drag, rotor_drag
+from .drag import face_areas
 from .wind import Dryden
 
-__all__ = ["Dryden", "face_areas", "payload_drag", "rotor_drag"]
+__all__ = ["Dryden", "face_areas"]

@@ -8,6 +8,9 @@ the centre of mass (no torque), inertial ``R0 F_b``.
 
 Quads: rotor drag (the H-force), linear in the air-relative velocity and in the rotor
 plane: ``F_i = -c R_i diag(1, 1, 0) R_i^T (v_i - w)`` (N; ``c`` = ``rotor_drag``, kg/s).
+
+Both are computed in the physics pass (``slung_env.realism.kernels.drag_wrench``); their
+numpy definitions, which the tests compare it with, are in ``tests/realism_reference``.
 """
 
 from __future__ import annotations
@@ -19,18 +22,3 @@ def face_areas(dims) -> np.ndarray:
     """(A_x, A_y, A_z) of a box of ``dims`` (m^2)."""
     dx, dy, dz = (float(d) for d in dims)
     return np.array([dy * dz, dx * dz, dx * dy])
-
-
-def payload_drag(R0: np.ndarray, v0: np.ndarray, wind: np.ndarray, cd: float, areas,
-                 rho_air: float) -> np.ndarray:
-    """Inertial drag force (B, 3) on the payload."""
-    vb = np.einsum("bji,bj->bi", R0, v0 - wind)
-    Fb = -0.5 * rho_air * cd * np.asarray(areas) * np.linalg.norm(vb, axis=1, keepdims=True) * vb
-    return np.einsum("bij,bj->bi", R0, Fb)
-
-
-def rotor_drag(R: np.ndarray, v: np.ndarray, wind: np.ndarray, c: float) -> np.ndarray:
-    """Inertial rotor-drag forces (B, n, 3) on the quads."""
-    vb = np.einsum("bnji,bnj->bni", R, v - wind[:, None, :])
-    vb[..., 2] = 0.0
-    return -c * np.einsum("bnij,bnj->bni", R, vb)

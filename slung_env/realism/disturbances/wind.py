@@ -56,7 +56,9 @@ def _filter(sigma: float, L: float, V: float, axis: str, dt: float):
 
 
 class Dryden:
-    """Dryden turbulence for B systems, stepped at ``dt`` (5 filter states per system)."""
+    """Dryden turbulence for B systems at step ``dt``: per axis the exact discrete filter
+    ``f[k] = (Ad, Gd, C, chol P_inf)`` and the filter states ``x`` (B, 5), stepped in the
+    physics pass (``slung_env.realism.kernels.wind_row``)."""
 
     def __init__(self, sigma, L, V: float, dt: float, B: int):
         self.sigma = np.asarray(sigma, dtype=np.float64)
@@ -71,17 +73,3 @@ class Dryden:
         xi = noise.normals(keys, np.full(len(idx), -1), noise.WIND, 5)
         for k, sl in enumerate(self._sl):
             self.x[idx, sl] = xi[:, sl] @ self.f[k][3].T
-
-    def step(self, keys: np.ndarray, counters: np.ndarray) -> np.ndarray:
-        """Advance every system one step; return the gusts (B, 3) in (u, v, w) axes."""
-        xi = noise.normals(keys, counters, noise.WIND, 5)
-        out = np.empty((self.x.shape[0], 3))
-        for k, sl in enumerate(self._sl):
-            Ad, G, C, _ = self.f[k]
-            self.x[:, sl] = self.x[:, sl] @ Ad.T + xi[:, sl] @ G.T
-            out[:, k] = self.x[:, sl] @ C
-        return out
-
-    def gust(self) -> np.ndarray:
-        """The current gusts (B, 3), (u, v, w) axes."""
-        return np.stack([self.x[:, sl] @ self.f[k][2] for k, sl in enumerate(self._sl)], axis=1)
