@@ -100,13 +100,12 @@ def run_jobs(jobs, B: int) -> None:
     ``PARALLEL_MIN_BATCH`` on every thread (``slung_env.threads``: one range of rows per
     thread), else in this thread. Each ``fn`` must be a module-level numba function (the
     runner imports it by name) that writes only the rows it is given."""
-    fns = tuple(job[0] for job in jobs)
-    if not 1 <= len(fns) <= MAX_JOBS:
-        raise ValueError(f"an update runs 1 to {MAX_JOBS} jobs, got {len(fns)}")
+    if not 1 <= len(jobs) <= MAX_JOBS:
+        raise ValueError(f"an update runs 1 to {MAX_JOBS} jobs, got {len(jobs)}")
+    fns, args = zip(*jobs)              # one C-level pass (the B = 1 step is per-call bound)
     runner = _RUNNERS.get(fns)
     if runner is None:
         runner = _RUNNERS[fns] = _make_runner(fns)
-    args = tuple(job[1] for job in jobs)
     if B >= PARALLEL_MIN_BATCH:
         run_ranges(runner, B, args)
     else:

@@ -142,3 +142,26 @@ def test_set_reset_ranges_changes_the_draws_not_the_config():
         task.set_reset_ranges({"payload_offset": 0.1})
     with pytest.raises(ValueError, match="reset scale"):
         ResetConfig().scaled(-1.0)
+
+
+def test_step_counts_and_ends_episodes():
+    """``Task.step``: ``t`` counts the steps since reset; ``terminated`` where a system's
+    code is not OK, ``truncated`` at the time limit only where not terminated; both fresh
+    boolean arrays each step (a caller may keep them)."""
+    t = make_task(num_envs=3, episode_seconds=0.05, control_hz=100.0)     # 5 steps
+    t.reset(seeds=range(3), perturb=False)
+    a = np.zeros((3, t.n, 4))
+    kept = []
+    for k in range(1, 6):
+        if k == 5:
+            t.S[1, F.PAYLOAD_FIELDS["v0"][0]] = np.nan     # system 1 blows up in the last step
+        term, trunc = t.step(a)
+        assert term.dtype == np.bool_ and trunc.dtype == np.bool_
+        np.testing.assert_array_equal(t.t, [k, k, k])
+        kept.append((term, trunc))
+    for k, (term, trunc) in enumerate(kept[:-1], start=1):
+        assert not term.any() and not trunc.any(), k
+    term, trunc = kept[-1]
+    np.testing.assert_array_equal(term, [False, True, False])
+    np.testing.assert_array_equal(trunc, [True, False, True])
+    assert t.reason(1) == "non_finite" and t.reason(0, truncated=True) == "time_limit"

@@ -126,6 +126,28 @@ def emit_info_rows(lo, hi, args):
             Po[b, k] = S[b, x0 + k]
 
 
+# ----------------------------------------------------------------------------- counting steps
+# Compiled: at B = 1 a step is bound by per-call costs, and numpy's ufuncs cost more per
+# call than a compiled function on these (B,) arrays.
+@njit(**JIT)
+def count_step(t):
+    """``t += 1`` in place (the systems' step counters, (B,) int64)."""
+    for b in range(t.shape[0]):
+        t[b] += 1
+
+
+@njit(**JIT)
+def episode_ends(code, t, max_steps):
+    """``(terminated, truncated)``, new (B,) booleans: ``code != OK``, and ``t >=
+    max_steps`` where not terminated."""
+    term = np.empty(code.shape[0], dtype=np.bool_)
+    trunc = np.empty(code.shape[0], dtype=np.bool_)
+    for b in range(code.shape[0]):
+        term[b] = code[b] != OK
+        trunc[b] = t[b] >= max_steps and not term[b]
+    return term, trunc
+
+
 # ----------------------------------------------------------------------------- position integral
 _O_POS = F.OBS_FIELDS["position_error"][0]
 
@@ -556,11 +578,9 @@ class Task:
         self.apply_actions(actions)
         self.before_physics()
         physics = self._physics_job()
-        self.t += 1
+        count_step(self.t)
         self.update(None, physics=physics, emit=emit)
-        terminated = self.code != OK
-        truncated = (self.t >= self._max_steps) & ~terminated
-        return terminated, truncated
+        return episode_ends(self.code, self.t, self._max_steps)
 
     def update(self, rows=None, physics=None, emit: tuple = ()) -> None:
         """Measure, observe, reward and terminate every system (rows None) or the index
