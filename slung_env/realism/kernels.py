@@ -317,8 +317,9 @@ Models = namedtuple("Models", "t src cmd act wind loads Wc c pushes wl w0b Xb Vb
 
 
 def _models(hk):
-    """Whether numba type ``hk`` is a ``Models`` hook, and then whether it computes the
-    wrench (``Wc`` not None: a constant of the compiled version)."""
+    """None where numba type ``hk`` is not a ``Models`` hook (the overload does not apply);
+    else whether it computes the wrench (``Wc`` not None), a constant of the compiled
+    version."""
     if not (isinstance(hk, types.BaseNamedTuple) and hk.instance_class is Models):
         return None
     return not isinstance(hk.types[Models._fields.index("Wc")], types.NoneType)
