@@ -95,29 +95,31 @@ def main() -> None:
     adapters = Box(ax, L, 7.45, R - L, 1.6,
                    "adapters   thin; every constructor takes task=\"<name>\" (default \"hover\")",
                    "parallel_env / env (PettingZoo)  ·  SlungPayload-v0 (Gymnasium)  ·  rendering\n"
-                   "vector: SlungVecEnv, SB3SharedVecEnv, SB3CentralVecEnv, SlungGymVectorEnv\n"
+                   "vector: SlungVecEnv, SB3SharedVecEnv, SB3CentralVecEnv, SlungGymVectorEnv;\n"
+                   "teams: SB3MixedTeamVecEnv (several n)  ·  "
                    "evaluation.evaluate", C_ADAPT)
-    tasks = Box(ax, L, 4.75, 5.9, 2.2, "tasks/   Task template + registry",
+    tasks = Box(ax, L, 4.75, 5.9, 2.2, "tasks/   Task template (registry.py)",
                 "make_task(config, B) = task_class(config.task)(config, B)\n"
                 "hooks: sample_systems, sample_state, before_physics,\n"
                 "observe, compute_reward, terminate\n"
                 "REASONS, REWARD_TERMS, Options, Reward\n"
-                "registered: hover (HoverTask)", C_TASK)
-    actions = Box(ax, L + 6.65, 4.75, R - L - 6.65, 2.2, "actions/   ActionMap registry",
+                "registered: hover, track, engine_out", C_TASK)
+    actions = Box(ax, L + 6.65, 4.75, R - L - 6.65, 2.2, "actions/   ActionMap",
                   "bounds(), apply(actions, task)\n"
                   "writes task.inputs (f, M)\nand task.last_action\n"
-                  "registered: normalized,\nphysical", C_TASK)
+                  "registered: normalized,\nphysical, ctbr, ctatt,\nrotor_thrusts", C_TASK)
     config = Box(ax, L, 3.05, M - L, 1.2, "config.py   EnvConfig",
-                 "system · timing · actuation · reset · termination · reward · options\n"
+                 "system · timing · actuation · reset · termination · reward · options · realism\n"
                  "flat keywords: parallel_env(n=4, w_position=4.0, target=(0, 0, -1))", C_TABLE)
     design = Box(ax, S, 3.05, R - S, 1.2, "design/",
                  "layouts · sizing\nengine-out LP", C_SIDE)
-    dynamics = Box(ax, L, 1.65, M - L, 0.95, "dynamics.py   SlungState API",
+    dynamics = Box(ax, L, 1.65, M - L, 0.95, "physics/dynamics.py   SlungState API",
                    "advance(S, U, P, dt, substeps, wrench, attached)  ·  step, tensions, hover_*",
                    C_CORE)
-    kernel = Box(ax, L, 0.15, M - L, 1.05, "kernel.py   compiled physics (numba)",
-                 "pure functions over packed arrays: RK4, re-projection onto SO(3) and S²\n"
-                 "P with 1 or B rows  ·  optional external wrench E, attached flags A", C_CORE)
+    kernel = Box(ax, L, 0.15, M - L, 1.05, "physics/kernel.py   compiled physics (numba)",
+                 "pure functions over packed arrays: RK4, re-projection onto SO(3) and S²;\n"
+                 "rigid links or cables  ·  "
+                 "P: 1 or B rows  ·  wrench E, attached flags A", C_CORE)
     Box(ax, S, 0.15, R - S, 2.45, "fields.py",
         "the one table of\narray layouts, read\nby every layer:\nstate, obs, global\n"
         "state, wrench", C_TABLE)

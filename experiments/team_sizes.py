@@ -57,6 +57,28 @@ def n_specific(n: int, directory: str) -> dict:
     return out
 
 
+def early_collisions(policy, config, episodes: int, seed: int = 10000,
+                     within_s: float = 0.32) -> list:
+    """The protocol seeds whose episode under ``policy`` ends in ``quad_collision`` within
+    ``within_s`` seconds of the start (8 control steps at 25 Hz)."""
+    import numpy as np
+
+    from slung_env.tasks import make_task
+
+    task = make_task(config, episodes)
+    task.reset(seeds=list(range(seed, seed + episodes)))
+    policy.reset(task)
+    ended = np.zeros(episodes, bool)
+    hit = np.zeros(episodes, bool)
+    coll = task.REASONS.index("quad_collision")
+    for _ in range(int(round(within_s * config.control_hz))):
+        term, _trunc = task.step(policy.act_task(task))
+        new = term & ~ended
+        hit |= new & (task.code == coll)
+        ended |= term
+    return [seed + int(b) for b in np.flatnonzero(hit)]
+
+
 def _eval(directory, sets, path, episodes, task=None) -> dict:
     from agents.training.evaluate import run_eval
 
@@ -74,7 +96,7 @@ def plot(summary: dict, path: str) -> None:
 
     rows = summary["hover"]
     ns = [r["n"] for r in rows]
-    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=120)
+    fig, ax = plt.subplots(figsize=(6.4, 4.4), dpi=120)
     for n in summary["trained_on"]:
         ax.axvspan(n - 0.3, n + 0.3, color="0.9", lw=0)
     ax.plot(ns, [100 * r["policy"] for r in rows], "o-", color="C0",
@@ -95,7 +117,7 @@ def plot(summary: dict, path: str) -> None:
     ax.set_ylabel("success (%)")
     ax.set_xticks(ns)
     ax.set_ylim(-3, 103)
-    ax.legend(loc="lower left", fontsize=8)
+    ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), ncol=2, fontsize=8)
     ax.set_title(f"hover, {summary['episodes']} protocol episodes per point", fontsize=9)
     fig.tight_layout()
     fig.savefig(path)
@@ -112,7 +134,14 @@ def main(argv=None) -> int:
     ap.add_argument("--engine-out-sizes", type=int, nargs="+", default=[4, 5, 6])
     ap.add_argument("--out", default=os.path.join(HERE, "results", "team_sizes"))
     ap.add_argument("--plot", default=os.path.join(ROOT, "docs", "team_sizes.png"))
+    ap.add_argument("--plot-only", action="store_true",
+                    help="redraw the plot from the record's summary.json, evaluating nothing")
     args = ap.parse_args(argv)
+    if args.plot_only:
+        with open(os.path.join(args.out, "summary.json")) as fh:
+            plot(json.load(fh), args.plot)
+        print(f"wrote {args.plot}")
+        return 0
     if args.episodes < 1 or any(k < 1 for k in args.sizes + args.engine_out_sizes):
         ap.error("--episodes and every size must be >= 1")
     with open(os.path.join(args.directory, "config.json")) as fh:
@@ -129,6 +158,17 @@ def main(argv=None) -> int:
                      "policy_terminations": res[key]["terminations"],
                      "n_specific": n_specific(n, args.directory)})
         print(rows[-1], flush=True)
+    # the largest size: the starts that collide at once, under the policy and the controller
+    from agents import GeometricController
+    from agents.ppo import PPOPolicy
+    from slung_env import EnvConfig
+
+    big = EnvConfig.from_dict(meta["env"]).replace(n=max(args.sizes))
+    early = {"n": big.n, "within_s": 0.32,
+             "policy": early_collisions(PPOPolicy.load(args.directory), big, args.episodes),
+             "geometric": early_collisions(GeometricController(big), big, args.episodes)}
+    early["both"] = sorted(set(early["policy"]) & set(early["geometric"]))
+    print("early collisions", early, flush=True)
     engine = []
     if args.engine_out:
         for n in args.engine_out_sizes:
@@ -142,7 +182,8 @@ def main(argv=None) -> int:
             print(engine[-1], flush=True)
     summary = {"policy": os.path.basename(os.path.normpath(args.directory)),
                "trained_on": meta.get("team_sizes", [meta["env"]["system"]["n"]]),
-               "episodes": args.episodes, "seed": 10000, "hover": rows, "engine_out": engine,
+               "episodes": args.episodes, "seed": 10000, "hover": rows,
+               "early_collisions": early, "engine_out": engine,
                "engine_out_settings": {"failure_mode": "release", "max_thrust": 20.0},
                "seconds": round(time.time() - t0, 1), "machine": machine_info()}
     write_record(os.path.join(args.out, "summary.json"), json.dumps(summary, indent=2))
