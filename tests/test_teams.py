@@ -120,3 +120,23 @@ def test_dagger_labels_each_team_with_its_own_teacher():
                            for e in mixed.teams])
     np.testing.assert_array_equal(got, want)
     assert system_of_sub_env(mixed).tolist() == [0] * 3 + [1] * 3 + [2] * 4 + [3] * 4
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [4, 7])
+def test_the_shipped_any_n_policy_flies_sizes_as_recorded(n, tmp_path):
+    """``train.py eval agents/pretrained/shared_any_n --set n=K`` on the protocol's first 10
+    seeds: within binomial noise of the record ``experiments/team_sizes.py`` wrote."""
+    import math
+    import os
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    run = os.path.join(root, "agents", "pretrained", "shared_any_n")
+    with open(os.path.join(root, "experiments", "results", "team_sizes", "summary.json")) as fh:
+        rec = {r["n"]: r for r in json.load(fh)["hover"]}[n]
+    path = tmp_path / f"n{n}.json"
+    assert main(["eval", run, "--episodes", "10", "--no-baselines", "--set", f"n={n}",
+                 "--json", str(path)]) == 0
+    got = json.loads(path.read_text())["ppo_shared"]["success_rate"]
+    p = rec["policy"]
+    assert abs(got - p) <= 3 * math.sqrt(max(p * (1 - p), 0.05 * 0.95) / 10) + 1e-9
