@@ -63,7 +63,7 @@ class TaskRow:
     the info dict built from them: the adapters' cheap read path."""
 
     __slots__ = ("task", "obs", "state", "tensions", "inputs", "quad_pos", "x0", "reward",
-                 "code", "target", "terms", "pos_err")
+                 "code", "target", "terms", "pos_err", "term_names", "episode_hook")
 
     def __init__(self, task: Task):
         self.task = task
@@ -78,6 +78,9 @@ class TaskRow:
         self.code = task.code
         self.target = task.target[0]
         self.terms = task.reward_terms[0]
+        self.term_names = task.REWARD_TERMS
+        # the task's own info keys for system 0 (e.g. engine_out's LP verdict), or None
+        self.episode_hook = getattr(task, "episode_info", None)
 
     def __reduce__(self):  # rebuild the views on unpickling (pickled views would detach)
         return (TaskRow, (self.task,))
@@ -89,18 +92,13 @@ class TaskRow:
             x0 = self.pos_err.astype(np.float64) + self.target
         else:
             x0 = self.x0.copy()
-        return {"reason": reason, "tensions": self.tensions.copy(), "thrusts": U[:, 0],
+        info = {"reason": reason, "tensions": self.tensions.copy(), "thrusts": U[:, 0],
                 "moments": U[:, 1:], "quad_positions": self.quad_pos.copy(),
                 "payload_position": x0,
-                "reward_terms": dict(zip(self.task.REWARD_TERMS, self.terms.tolist())),
-                **_episode_info(self.task)}
-
-
-def _episode_info(task) -> dict:
-    """A task's own info keys for system 0 (its optional ``episode_info(b)``, e.g.
-    ``engine_out``'s LP verdict); {} for tasks without one."""
-    hook = getattr(task, "episode_info", None)
-    return {} if hook is None else hook(0)
+                "reward_terms": dict(zip(self.term_names, self.terms.tolist()))}
+        if self.episode_hook is not None:
+            info.update(self.episode_hook(0))
+        return info
 
 
 class TaskRendering:
@@ -256,12 +254,14 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         n = cfg.n
         self.possible_agents = [f"quad_{i}" for i in range(n)]
         self.agents: list[str] = []
+        self._names = tuple(self.possible_agents)
         self._pairs = tuple(enumerate(self.possible_agents))
         self.observation_spaces = {a: observation_box(self.task) for a in self.possible_agents}
         self.action_spaces = {a: action_box(self.task) for a in self.possible_agents}
         self.state_space = state_box(self.task)
         self._k = self.task.action_map.action_dim
         self._A = np.zeros((1, n, self._k))
+        self._A0 = self._A[0]
         self._row = TaskRow(self.task)
 
     # ------------------------------------------------------------------ spaces
@@ -277,7 +277,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         self.task.reset(seeds=None if seed is None else [seed], state=opts.get("state"),
                         perturb=bool(opts.get("perturb", True)))
         self.agents = list(self.possible_agents)
-        obs = dict(zip(self.possible_agents, self._row.obs.copy()))
+        obs = dict(zip(self._names, self._row.obs.copy()))
         if self.render_mode == "human":
             self.render()
         return obs, self._infos("")
@@ -289,7 +289,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         self._read_actions(actions)
         terminated, truncated = self.task.step(self._A)
         term, trunc = bool(terminated[0]), bool(truncated[0])
-        agents = self.possible_agents  # all agents live and end together
+        agents = self._names  # all agents live and end together
         row = self._row
         obs = dict(zip(agents, row.obs.copy()))
         rewards = dict.fromkeys(agents, row.reward.item())
@@ -305,12 +305,25 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         return obs, rewards, terminations, truncations, infos
 
     def _read_actions(self, actions) -> None:
-        """Copy the actions dict into the (1, n, 4) buffer, checking keys and shapes (the
-        task checks finiteness and clips)."""
+        """Copy the actions dict into the (1, n, k) buffer, checking keys and shapes (the
+        task checks finiteness and clips): one stacked copy when every agent's action is
+        k real numbers, else the per-agent checks, which name the first bad agent."""
         if not isinstance(actions, dict):
             raise ValueError(f"actions must be a dict {{agent: action}}, got "
                              f"{type(actions).__name__}")
-        A = self._A[0]
+        if len(actions) == len(self._names):
+            try:
+                X = np.array([actions[agent] for agent in self._names])
+            except Exception:  # a missing agent or a ragged action: checked one by one below
+                X = None
+            if X is not None and X.shape == self._A0.shape and X.dtype.kind in "fiub":
+                self._A0[...] = X
+                return
+        self._check_actions(actions)
+
+    def _check_actions(self, actions: dict) -> None:
+        """The per-agent copy of ``_read_actions``, raising on the first bad key or action."""
+        A = self._A0
         for i, agent in self._pairs:
             try:
                 a = actions[agent]
@@ -329,10 +342,16 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
                              f"{self.possible_agents}")
 
     def _infos(self, reason: str) -> dict:
+        """One info dict per agent: the team's (its arrays shared) plus the agent's own
+        ``tension`` and ``thrust``."""
         common = self._row.info(reason)
-        T = common["tensions"].tolist()
-        f = common["thrusts"].tolist()
-        return {agent: {**common, "tension": T[i], "thrust": f[i]} for i, agent in self._pairs}
+        infos = {}
+        for agent, tension, thrust in zip(self._names, common["tensions"].tolist(),
+                                          common["thrusts"].tolist()):
+            info = infos[agent] = common.copy()
+            info["tension"] = tension
+            info["thrust"] = thrust
+        return infos
 
     def state(self) -> np.ndarray:
         """The global state (``state_space``), a copy."""
