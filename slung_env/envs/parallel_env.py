@@ -261,7 +261,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         self.state_space = state_box(self.task)
         self._k = self.task.action_map.action_dim
         self._A = np.zeros((1, n, self._k))
-        self._A0 = self._A[0]
+        self._shape = (n, self._k)  # one agent's action per row of ``_A[0]``
         self._row = TaskRow(self.task)
 
     # ------------------------------------------------------------------ spaces
@@ -316,14 +316,14 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
                 X = np.array([actions[agent] for agent in self._names])
             except Exception:  # a missing agent or a ragged action: checked one by one below
                 X = None
-            if X is not None and X.shape == self._A0.shape and X.dtype.kind in "fiub":
-                self._A0[...] = X
+            if X is not None and X.shape == self._shape and X.dtype.kind in "fiub":
+                self._A[0] = X
                 return
         self._check_actions(actions)
 
     def _check_actions(self, actions: dict) -> None:
         """The per-agent copy of ``_read_actions``, raising on the first bad key or action."""
-        A = self._A0
+        A = self._A[0]
         for i, agent in self._pairs:
             try:
                 a = actions[agent]
