@@ -158,8 +158,9 @@ def test_fuzz_train_numbers_accept_in_range_or_refuse_by_name(flag, text):
         assert exc.code == 2 and f"argument {flag}: must be " in exc.message
         return
     value = getattr(args, flag.lstrip("-").replace("-", "_"))
-    assert math.isfinite(value) and spec.contains(value)
-    assert isinstance(value, int) == (spec.kind == "int")
+    for v in value if isinstance(value, list) else [value]:     # nargs="+": --team-sizes
+        assert math.isfinite(v) and spec.contains(v)
+        assert isinstance(v, int) == (spec.kind == "int")
 
 
 class _Refused(Exception):
