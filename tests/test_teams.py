@@ -50,6 +50,17 @@ def test_the_mixed_env_is_each_teams_own_env_end_to_end():
     # the streams of every system, team after team (what a checkpoint saves)
     assert mixed.task.rngs == [g for e in mixed.teams for g in e.task.rngs]
     assert mixed.get_attr("n", [0, B * 3, mixed.num_envs - 1]) == [3, 5, 2]
+    calls = []
+    for e in mixed.teams:
+        e.count_me = lambda e=e: calls.append(e.n) or e.n
+    assert mixed.env_method("count_me") == [n for n in SIZES for _ in range(B * n)]
+    assert calls == list(SIZES)                  # once per team, not once per sub-env
+    mixed.set_attr("tag", 7, list(range(B * 3)))             # all of the first team
+    assert mixed.teams[0].tag == 7 and not hasattr(mixed.teams[1], "tag")
+    with pytest.raises(ValueError, match="share one task"):
+        mixed.set_attr("tag", 8, [0])                        # a strict part of a team
+    with pytest.raises(IndexError, match="out of range"):
+        mixed.get_attr("n", [mixed.num_envs])
     with pytest.raises(ValueError, match="actions must have shape"):
         mixed.step_async(np.zeros((mixed.num_envs - 1, 4)))
 

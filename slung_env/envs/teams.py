@@ -113,22 +113,38 @@ class SB3MixedTeamVecEnv(VecEnv):
         for t in self.teams:
             t.close()
 
-    def _team_of(self, indices) -> list[int]:
+    def _team_of(self, indices) -> list[tuple[int, int]]:
+        """(team, its own sub-env index) of each requested sub-env."""
         idx = range(self.num_envs) if indices is None else \
             ([int(indices)] if isinstance(indices, (int, np.integer)) else list(indices))
-        return [int(np.searchsorted(self._edges, i % self.num_envs, side="right")) - 1
-                for i in idx]
+        out = []
+        for i in idx:
+            if not -self.num_envs <= i < self.num_envs:
+                raise IndexError(f"sub-env index {i} out of range for {self.num_envs} sub-envs")
+            i %= self.num_envs
+            k = int(np.searchsorted(self._edges, i, side="right")) - 1
+            out.append((k, i - int(self._edges[k])))
+        return out
 
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [getattr(self.teams[k], attr_name) for k in self._team_of(indices)]
+        return [getattr(self.teams[k], attr_name) for k, _ in self._team_of(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
-        for k in sorted(set(self._team_of(indices))):
-            self.teams[k].set_attr(attr_name, value)
+        """Set it on each team named by ``indices`` through that team's own ``set_attr``
+        (which refuses a strict subset of its sub-envs: they share one task)."""
+        local = {}
+        for k, j in self._team_of(indices):
+            local.setdefault(k, []).append(j)
+        for k, js in local.items():
+            self.teams[k].set_attr(attr_name, value, js)
 
     def env_method(self, method_name: str, *method_args, indices=None, **method_kwargs):
-        return [getattr(self.teams[k], method_name)(*method_args, **method_kwargs)
-                for k in self._team_of(indices)]
+        """The method called once per team named by ``indices`` (as each team's own
+        ``env_method``), its result returned once per requested sub-env."""
+        pairs = self._team_of(indices)
+        out = {k: getattr(self.teams[k], method_name)(*method_args, **method_kwargs)
+               for k in dict.fromkeys(k for k, _ in pairs)}
+        return [out[k] for k, _ in pairs]
 
     def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
         return [False for _ in self._team_of(indices)]
