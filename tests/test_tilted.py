@@ -441,8 +441,8 @@ def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
     task.reset(seeds=range(50))
     assert np.all(quad_clearance(task.S, task.P) >= need)
     # the raw draws from the same seeds: the rows that were too close came back as the
-    # same draw with the link-tilt angles times 0.9^k (one k per start, same axes) and every
-    # other draw unchanged (payload offset, velocity, rate; quad attitudes and rates)
+    # same draw with every relative range times 0.9^k (one k per start, same axes: link
+    # and quad tilts, payload and quad rates) and the team's offset and velocity unchanged
     from slung_env.physics.dynamics import SlungState, vector_angle
 
     raw = sample_perturbed(cfg.reset, task.hover_start(np.arange(50)),
@@ -451,12 +451,18 @@ def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
     assert 0 < close.sum() < 50
     np.testing.assert_array_equal(task.S[~close], raw[~close])
     a, b = SlungState.from_array(task.S[close]), SlungState.from_array(raw[close])
-    for f in ("x0", "v0", "R0", "Omega0", "R", "Omega"):
+    for f in ("x0", "v0", "R0"):                       # R0: the default payload tilt is 0
         np.testing.assert_array_equal(getattr(a, f), getattr(b, f))
     ratio = vector_angle(a.q, E3) / vector_angle(b.q, E3)
     k = np.log(ratio) / np.log(0.9)
     np.testing.assert_allclose(k, np.round(k[:, :1]) * np.ones_like(k), atol=1e-6)
     assert np.all(np.round(k) >= 1)
+    s = 0.9 ** np.round(k[:, 0])
+    thrust = lambda st: np.einsum("...ij,j->...i", st.R, E3)  # noqa: E731
+    np.testing.assert_allclose(vector_angle(thrust(a), E3),
+                               s[:, None] * vector_angle(thrust(b), E3), rtol=1e-9)
+    np.testing.assert_allclose(a.Omega0, s[:, None] * b.Omega0, rtol=1e-12, atol=1e-16)
+    np.testing.assert_allclose(a.Omega, s[:, None, None] * b.Omega, rtol=1e-12, atol=1e-16)
     # deterministic: the same seeds give the same starts; the streams advance as for one draw
     again = make_task(cfg, 50)
     again.reset(seeds=range(50))
@@ -465,6 +471,23 @@ def test_reset_keeps_quads_apart_by_scaling_the_same_draws_down():
     for g in nxt:
         g.random(11 + 10 * 6)
     assert all(a.random() == b.random() for a, b in zip(task.rngs, nxt))
+
+
+def test_crowded_starts_leave_a_controller_time_to_react():
+    """At n = 8 the vertical hover has 5.6 cm between rotor discs. A start scaled down to
+    clear them must also scale its thrust tilts and rates: with full 5 deg quad tilts, the
+    geometric controller lost 5 of these 40 seeded starts to a collision within 0.24 s."""
+    from agents.geometric import GeometricController
+    from slung_env.tasks import make_task
+
+    task = make_task(_cfg(8), 40)
+    task.reset(seeds=range(10000, 10040))
+    pol = GeometricController(task.config)
+    pol.reset(task)
+    coll = task.REASONS.index("quad_collision")
+    for _ in range(25):                                # the first second, at 25 Hz
+        term, _trunc = task.step(pol.act_task(task))
+        assert not np.any(term & (task.code == coll))
 
 
 @pytest.mark.parametrize("n", [6, 8])

@@ -452,14 +452,16 @@ def sample_perturbed(ranges, S: np.ndarray, rngs) -> np.ndarray:
     return perturbed_from(ranges, S, perturbation_draws(rngs, n))
 
 
-def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, tilt_scale: float = 1.0) -> np.ndarray:
+def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, relative_scale: float = 1.0) -> np.ndarray:
     """``sample_perturbed`` from its draws ``d`` (E, draws_per_reset(n)), in place on S;
-    ``tilt_scale`` (a number, or one per row) multiplies the link and payload tilt ranges
-    (the only draws that move quads relative to each other; ``HoverTask._keep_quads_apart``)."""
+    ``relative_scale`` (a number, or one per row) multiplies the ranges of the draws that
+    move quads relative to one another: the payload's tilt and rate, each link's tilt and
+    rate, each quad's tilt and body rate (``HoverTask._keep_quads_apart``). The payload
+    offset and velocity, the whole team's motion, keep their ranges."""
     c = ranges
     E = S.shape[0]
     n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
-    sc = np.broadcast_to(np.asarray(tilt_scale, dtype=np.float64), (E,))
+    sc = np.broadcast_to(np.asarray(relative_scale, dtype=np.float64), (E,))
     u = lambda scale, k: scale * (2.0 * d[:, k:k + 3] - 1.0)  # noqa: E731  (U[-scale, scale])
     S[:, K.X0:K.X0 + 3] += u(c.payload_offset, 0)
     S[:, K.V0:K.V0 + 3] = u(c.payload_velocity, 3)
@@ -467,20 +469,20 @@ def perturbed_from(ranges, S: np.ndarray, d: np.ndarray, tilt_scale: float = 1.0
     j = 11 + 10 * np.arange(n)
     ang = np.concatenate([np.radians(c.payload_tilt_deg * sc) * d[:, 6],
                           (np.radians(c.link_tilt_deg * sc)[:, None] * d[:, j]).T.ravel(),
-                          (math.radians(c.quad_tilt_deg) * d[:, j + 5]).T.ravel()])
+                          (np.radians(c.quad_tilt_deg * sc)[:, None] * d[:, j + 5]).T.ravel()])
     phi = 2.0 * math.pi * np.concatenate([d[:, 7], d[:, j + 1].T.ravel(), d[:, j + 6].T.ravel()])
     rot = _rodrigues(ang, phi)
     links, quads = rot[E:E + n * E].reshape(n, E, 3, 3), rot[E + n * E:].reshape(n, E, 3, 3)
     S[:, K.R0_:K.R0_ + 9] = rot[:E].reshape(E, 9)
-    S[:, K.OM0:K.OM0 + 3] = u(c.payload_rate, 8)
+    S[:, K.OM0:K.OM0 + 3] = u(c.payload_rate * sc[:, None], 8)
     for i in range(n):
         o, j = K.PAYLOAD + K.QUAD * i, 11 + 10 * i
         q = links[i][:, :, 2]
-        w = u(c.link_rate, j + 2)
+        w = u(c.link_rate * sc[:, None], j + 2)
         S[:, o + K.Q:o + K.Q + 3] = q
         S[:, o + K.W:o + K.W + 3] = w - np.sum(w * q, axis=1, keepdims=True) * q
         S[:, o + K.R_:o + K.R_ + 9] = quads[i].reshape(E, 9)
-        S[:, o + K.OM:o + K.OM + 3] = u(c.quad_rate, j + 7)
+        S[:, o + K.OM:o + K.OM + 3] = u(c.quad_rate * sc[:, None], j + 7)
     return S
 
 
@@ -590,8 +592,8 @@ class HoverTask(Task):
     def _perturbed_start(self, idx, d, scale: float = 1.0):
         """Perturbed hover starts of systems ``idx`` from their draws ``d``
         (``perturbation_draws``; ``sample_perturbed``), about the tilted hover
-        (``about_hover``) where the config tilts the links; ``scale`` multiplies the link
-        and payload tilt ranges (the only draws that move quads relative to each other)."""
+        (``about_hover``) where the config tilts the links; ``scale`` multiplies the ranges
+        of the draws that move quads relative to one another (``perturbed_from``)."""
         S = perturbed_from(self.reset_ranges, self.hover_start(idx, rigid=True), d, scale)
         if self.config.system.link_tilt:
             about_hover(S, self.rigid_hover())
@@ -600,12 +602,16 @@ class HoverTask(Task):
     def _keep_quads_apart(self, idx, S, d):
         """Scale down the starts in which two quads are closer than ``start_clearance``
         (``collision_distance + min(START_MARGIN, slack / 2)``, slack = the hover spacing
-        minus the collision distance): the SAME draws ``d`` with the link and payload tilt
-        ranges times ``START_SHRINK**k`` (every other draw unchanged), for the least k >= 1
-        that clears; after 60 tries the links and payload start untilted (the hover geometry,
-        spacing >= the clearance). The streams themselves advance as for one draw, so
-        seeded resets repeat. It never triggers where no draw comes that close (the
-        paper's n = 3 start stays >= 0.45 m apart)."""
+        minus the collision distance): the SAME draws ``d`` with the ranges of every draw
+        that moves quads relative to one another (tilts and rates of the payload, links and
+        quads; ``perturbed_from``) times ``START_SHRINK**k``, the payload offset and
+        velocity unchanged, for the least k >= 1 that clears; after 60 tries the team
+        starts in its hover geometry (spacing >= the clearance), offset and moving as drawn.
+        The thrust tilts and rates shrink with the link tilts: a quad tilted 5 deg towards a
+        neighbour 3 cm away closes that gap in about 0.2 s, faster than a controller turns
+        its thrust. The streams themselves advance as for one draw, so seeded resets
+        repeat. It never triggers where no draw comes that close (the paper's n = 3 start
+        stays >= 0.45 m apart)."""
         need = self.start_clearance
         P = self.P if self.P.shape[0] == 1 else self.P[idx]
         bad = np.flatnonzero(quad_clearance(S, P) < need)
