@@ -118,6 +118,40 @@ def test_a_released_quad_leaves_the_others_slots_and_the_team_size():
     assert task.obs_dim == F.obs_dim(5, 4)                      # no health flags
 
 
+@pytest.mark.parametrize("neighbors", [4, None])
+def test_a_release_gives_the_others_the_hover_shares_of_the_smaller_team(neighbors):
+    """With ``neighbors`` the survivors' hover shares (the normalized thrust's zero) become
+    the static hover shares of the team without the released quad: the zero action then
+    holds that team's statics (a net payload force and moment of zero from the survivors'
+    tensions). A reset restores the nominal shares. Without ``neighbors`` nothing moves."""
+    from slung_env.physics.dynamics import hover_thrusts
+
+    cfg = EnvConfig.make(task="engine_out", n=6, neighbors=neighbors, failure_mode="release",
+                         failure_quad=1, failure_window=(0.2, 0.2))
+    task = make_task(cfg, num_envs=2)
+    task.reset(seeds=[1, 2])
+    nominal = np.broadcast_to(task.hover_f, (2, 6)).copy()
+    for _ in range(int(0.4 * cfg.control_hz)):
+        task.step(np.zeros((2, 6, 4)))
+    hf = np.broadcast_to(task.hover_f, (2, 6))
+    if neighbors is None:
+        np.testing.assert_array_equal(hf, nominal)
+        return
+    keep = [0, 2, 3, 4, 5]
+    p = task.params
+    sub = p.replace(rho=p.rho[keep], m=p.m[keep], J=p.J[keep], l=p.l[keep])
+    want = hover_thrusts(sub)
+    np.testing.assert_allclose(hf[:, keep], np.broadcast_to(want, (2, 5)), rtol=1e-12)
+    assert np.all(hf[:, keep].sum(1) > nominal[:, keep].sum(1))   # they carry the lost share
+    np.testing.assert_array_equal(task.inputs[:, keep, 0], hf[:, keep])   # the zero action
+    T = want - sub.m * sub.g                                       # the survivors' tensions
+    np.testing.assert_allclose(T.sum(), p.m0 * p.g, rtol=1e-12)
+    np.testing.assert_allclose(T @ sub.rho[:, :2], 0.0, atol=1e-9)
+    task.reset(idx=[0], seeds=[3])
+    np.testing.assert_array_equal(np.broadcast_to(task.hover_f, (2, 6))[0], nominal[0])
+    np.testing.assert_array_equal(np.broadcast_to(task.hover_f, (2, 6))[1, keep], want)
+
+
 @pytest.mark.parametrize("bad", [-1, 33, 2.5, True, "4"])
 def test_bad_neighbors_are_refused_by_name(bad):
     with pytest.raises(ValueError, match=r"neighbors must be None or an integer in \[0, 32\]"):

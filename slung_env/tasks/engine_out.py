@@ -55,8 +55,11 @@ the failure step is the first to show it: fault detection within one control per
 With ``neighbors=K`` (``slung_env.tasks.hover``) the observation is hover's of that size,
 with no flags (a policy for any team size flies this task as it is): losing a quad is a
 change of team, since a released quad leaves the others' neighbour slots and the team
-size from the failure step on; a dead-weight or partial quad stays a neighbour (its motion
-tells of it, no flag does). The global state keeps its flags.
+size from the failure step on, and the others' hover shares (``hover_f``, the zero of the
+normalized thrust) become the static hover shares of the team without it
+(``EngineOutTask._move_hover_shares``; kept where that team has no static hover). A
+dead-weight or partial quad stays a neighbour (its motion tells of it, no flag does) and
+the shares stay. The global state keeps its flags.
 
 Termination: hover's reasons, adjusted for a failed quad k (documented unfairness):
 
@@ -105,7 +108,7 @@ from numba import njit, types
 from numba.extending import overload
 
 from ..physics import kernel as K
-from ..physics.dynamics import advance
+from ..physics.dynamics import advance, hover_thrusts
 from ..config import TaskOptions
 from ..physics.jit import BORROW
 from .hover import HoverTask, terminate_rows
@@ -287,10 +290,52 @@ class EngineOutTask(HoverTask):
         self.failed = np.zeros(B, dtype=bool)
         self._verdicts = {}
         self._failures_on = True
+        #: (B, n) each system's hover shares before a release moved them
+        #: (``_move_hover_shares``; None until one does), and which systems' did move
+        self._nominal_hover_f = None
+        self._moved = np.zeros(B, dtype=bool)
 
     def disable_disturbances(self) -> None:
         """No failure from the next reset on (the training gate's hover check)."""
         self._failures_on = False
+
+    def reset(self, idx=None, seeds=None, state=None, perturb: bool = True) -> None:
+        rows = np.arange(self.B) if idx is None else np.asarray(idx, dtype=np.int64).ravel()
+        back = rows[self._moved[rows]]
+        if back.size:                       # the shares a release moved return with the quad
+            self.hover_f[back] = self._nominal_hover_f[back]
+            self._moved[back] = False
+        super().reset(idx, seeds=seeds, state=state, perturb=perturb)
+
+    def _move_hover_shares(self, b: int, k: int) -> None:
+        """With ``neighbors``, a release of quad k makes system b's others a team of
+        n - 1: their hover shares (``hover_f``, the zero of the normalized thrust) become
+        that team's static hover shares (``hover_thrusts`` of the system without quad k, at
+        the config's link tilt and nominal masses). Where that team has no static hover
+        (``ValueError``: the payload's centre of mass is outside its attachment points'
+        hull, e.g. n = 3), the shares stay. The released quad's own share stays (its
+        thrust is capped at 0). A reset restores them."""
+        shares = self.__dict__.setdefault("_survivor_shares", {})
+        if k not in shares:
+            p, keep = self.params, np.array([j for j in range(self.n) if j != k])
+            try:
+                sub = p.replace(rho=p.rho[keep], m=p.m[keep], J=p.J[keep], l=p.l[keep],
+                                cable_stiffness=p.cable_stiffness[keep],
+                                cable_damping=p.cable_damping[keep])
+                shares[k] = (keep, hover_thrusts(sub, link_tilt=self.config.system.link_tilt))
+            except ValueError:
+                shares[k] = None
+        if shares[k] is None:
+            return
+        if np.shape(self.hover_f)[0] != self.B:
+            self.hover_f = np.repeat(np.asarray(self.hover_f, dtype=np.float64), self.B, axis=0)
+        if self._nominal_hover_f is None:
+            self._nominal_hover_f = np.empty((self.B, self.n))
+        if not self._moved[b]:
+            self._nominal_hover_f[b] = self.hover_f[b]
+        keep, f = shares[k]
+        self.hover_f[b, keep] = f
+        self._moved[b] = True
 
     # --- hooks
     def sample_systems(self, idx):
@@ -373,6 +418,8 @@ class EngineOutTask(HoverTask):
                 self.health[b, k] = 0.0
             elif mode == "release":
                 self.release(b, k)
+                if self.neighbors is not None:
+                    self._move_hover_shares(b, k)
                 self.cap_quads(b, k, 0.0, 0.0)
                 self.inputs[b, k] = 0.0
                 self.health[b, k] = 0.0
