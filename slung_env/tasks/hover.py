@@ -108,6 +108,13 @@ Termination (all quads together), checked after every step, first reason reporte
     model resolves), ``link_slack`` (rigid links: a tension below ``min_tension``, if
     ``terminate_on_slack``; a cable's slack is a state and ends nothing). The time limit is
     ``truncated`` (reason ``time_limit``).
+
+Start (``reset``; seeded per system, ranges ``ResetConfig``)
+    The hover at the target with uniform draws on it (``sample_perturbed``): the payload's
+    offset, velocity, tilt and rate, and per quad its link's tilt and rate and its own tilt
+    and body rate. Where two quads would start closer than ``start_clearance`` (crowded
+    layouts: from n = 5 at the paper's), every draw that moves quads relative to one
+    another is scaled down together (``HoverTask._keep_quads_apart``).
 """
 
 from __future__ import annotations
