@@ -113,8 +113,9 @@ Start (``reset``; seeded per system, ranges ``ResetConfig``)
     The hover at the target with uniform draws on it (``sample_perturbed``): the payload's
     offset, velocity, tilt and rate, and per quad its link's tilt and rate and its own tilt
     and body rate. Where two quads would start closer than ``start_clearance`` (crowded
-    layouts: from n = 5 at the paper's), every draw that moves quads relative to one
-    another is scaled down together (``HoverTask._keep_quads_apart``).
+    layouts: at the paper's, under 1 % of the starts at n = 4 and most from n = 7), every
+    draw that moves quads relative to one another is scaled down together
+    (``HoverTask._keep_quads_apart``).
 """
 
 from __future__ import annotations
