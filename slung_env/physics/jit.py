@@ -17,6 +17,13 @@ buffer. The arithmetic, and so every bit, is the same. Rules for a ``BORROW`` fu
 * it takes no array from a reference-counting call, whose reference it would never release:
   it reads a per-system row as ``X[kernel.ri(X, b)]``, not through ``kernel.row``.
 
+``INNER``: ``BORROW`` without the CPython wrapper, for the equations' helpers that only
+compiled code calls (``inner``); ``JIT`` and so every option set also drop the C-callback
+(cfunc) wrapper, which nothing here uses. numba builds both wrappers for every function by
+default: boxing and unboxing code for each argument and result, lowered and compiled
+for each signature, about half the cold compile of the physics. The equations' own code,
+and so every bit, is the same.
+
 ``tests/test_borrow.py`` checks that stepping every task leaks no reference and (slow suite,
 in a process with an empty numba cache: a caller loaded from the cache compiles none of its
 callees) the results of every compiled ``BORROW`` signature.
@@ -33,8 +40,30 @@ import functools
 import hashlib
 import os
 
-JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy")
+from numba import njit
+from numba.core.registry import CPUDispatcher
+
+JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy", no_cfunc_wrapper=True)
 BORROW = dict(JIT, _nrt=False)
+INNER = dict(BORROW, no_cpython_wrapper=True)
+
+
+class CompiledOnlyDispatcher(CPUDispatcher):
+    """A dispatcher compiled without its CPython wrapper (``INNER``): callable from
+    compiled code only. A call from Python raises ``TypeError`` (numba would jump to the
+    missing wrapper)."""
+
+    def __call__(self, *args, **kwargs):
+        raise TypeError(f"{self.py_func.__qualname__} is compiled without a Python entry "
+                        "(jit.INNER): call it from a compiled function")
+
+
+def inner(fn):
+    """``njit(**INNER)``: a ``BORROW`` function that only compiled code calls."""
+    disp = njit(**INNER)(fn)
+    if isinstance(disp, CPUDispatcher):         # not under NUMBA_DISABLE_JIT
+        disp.__class__ = CompiledOnlyDispatcher
+    return disp
 
 
 @functools.lru_cache(maxsize=None)

@@ -56,7 +56,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from .. import fields as _L
-from .jit import BORROW, JIT
+from .jit import BORROW, INNER, JIT, inner
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vmax, vsqrt, where_positive, zero_like)
 
@@ -73,21 +73,24 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 #: Newton-Schulz iterations after each RK4 step (quadratic convergence: 2 take an
 #: orthogonality error of 1e-6, far above what one RK4 step leaves, to machine precision).
 NS_ITERS = 2
+# The offsets below are int64 numbers, not Python ints: numba types a Python int constant
+# handed to a compiled function as a literal (``Literal[int](15)``) and compiles that function
+# once per value (``v3(s, OM0)``, ``v3(s, V0)``, ...); an int64 is one type for all offsets.
 #: Offsets inside a packed row (from the one table, ``slung_env.fields``).
-X0, V0, R0_, OM0 = (_L.PAYLOAD_FIELDS[k][0] for k in ("x0", "v0", "R0", "Omega0"))
-Q, W, R_, OM = (_L.QUAD_FIELDS[k][0] for k in ("q", "omega", "R", "Omega"))
+X0, V0, R0_, OM0 = (np.int64(_L.PAYLOAD_FIELDS[k][0]) for k in ("x0", "v0", "R0", "Omega0"))
+Q, W, R_, OM = (np.int64(_L.QUAD_FIELDS[k][0]) for k in ("q", "omega", "R", "Omega"))
 #: The cable model's per-quad offsets (its attitude fields are at R_ and OM too).
-QX, QV = (_L.CABLE_QUAD_FIELDS[k][0] for k in ("x", "v"))
-PAYLOAD, QUAD = _L.PAYLOAD_DIM, _L.QUAD_DIM
+QX, QV = (np.int64(_L.CABLE_QUAD_FIELDS[k][0]) for k in ("x", "v"))
+PAYLOAD, QUAD = np.int64(_L.PAYLOAD_DIM), np.int64(_L.QUAD_DIM)
 #: Offsets inside an external-wrench row.
-EF0, EM0 = _L.WRENCH_PAYLOAD_FIELDS["force"][0], _L.WRENCH_PAYLOAD_FIELDS["torque"][0]
-EQUADS, EQUAD = _L.WRENCH_PAYLOAD_DIM, _L.WRENCH_QUAD_DIM
-EF, EM = _L.WRENCH_QUAD_FIELDS["force"][0], _L.WRENCH_QUAD_FIELDS["torque"][0]
+EF0, EM0 = (np.int64(_L.WRENCH_PAYLOAD_FIELDS[k][0]) for k in ("force", "torque"))
+EQUADS, EQUAD = np.int64(_L.WRENCH_PAYLOAD_DIM), np.int64(_L.WRENCH_QUAD_DIM)
+EF, EM = (np.int64(_L.WRENCH_QUAD_FIELDS[k][0]) for k in ("force", "torque"))
 
 
 #: Offsets inside the packed parameters.
-PM0, PG, PJ0, PJ0I, PLINK, PQUADS = 0, 1, 2, 11, 20, 21
-PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = 0, 3, 4, 5, 14, 23, 24, 25
+PM0, PG, PJ0, PJ0I, PLINK, PQUADS = (np.int64(o) for o in (0, 1, 2, 11, 20, 21))
+PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = (np.int64(o) for o in (0, 3, 4, 5, 14, 23, 24, 25))
 #: ``P[PLINK]``: the link model (``LINK_MODELS[code]``; one model per batch).
 LINK_MODELS = ("rigid", "cable")
 CABLE = LINK_MODELS.index("cable")
@@ -107,25 +110,25 @@ def pack_params(p) -> np.ndarray:
 # ----------------------------------------------------------------------------- tuples
 # ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.physics.lanes``):
 # every function below that reads arrays through them is one source for both.
-@njit(**BORROW)
+@inner
 def v3(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2))
 
 
-@njit(**BORROW)
+@inner
 def m9(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2), ld(a, o + 3), ld(a, o + 4), ld(a, o + 5),
             ld(a, o + 6), ld(a, o + 7), ld(a, o + 8))
 
 
-@njit(**BORROW)
+@inner
 def put3(a, o, x):
     """``a[o:o + 3] = x`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(3):
         emit(a, o + k, x[k])
 
 
-@njit(**BORROW)
+@inner
 def put9(a, o, X):
     """``a[o:o + 9] = X`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(9):
@@ -143,7 +146,7 @@ def emit(ds, j, d):
     y = s + c d; ``STAGE_LAST``: s = s + c (acc + d)."""
 
 
-@overload(emit, jit_options=BORROW)
+@overload(emit, jit_options=INNER)
 def _emit(ds, j, d):
     if not isinstance(ds, types.BaseTuple):
         return lambda ds, j, d: st(ds, j, d)
@@ -161,45 +164,45 @@ def _emit(ds, j, d):
     return impl
 
 
-@njit(**BORROW)
+@inner
 def v3r(a, i):
     """Row i of an (n, 3) array (or block) as a 3-tuple."""
     return (ld2(a, i, 0), ld2(a, i, 1), ld2(a, i, 2))
 
 
-@njit(**BORROW)
+@inner
 def put3r(a, i, x):
     """Row i of an (n, 3) array (or block) ``= x``."""
     for k in range(3):
         st2(a, i, k, x[k])
 
 
-@njit(**BORROW)
+@inner
 def add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(**BORROW)
+@inner
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(**BORROW)
+@inner
 def scl(s, a):
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(**BORROW)
+@inner
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(**BORROW)
+@inner
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(**BORROW)
+@inner
 def mv(A, x):
     """A x."""
     return (A[0] * x[0] + A[1] * x[1] + A[2] * x[2],
@@ -207,7 +210,7 @@ def mv(A, x):
             A[6] * x[0] + A[7] * x[1] + A[8] * x[2])
 
 
-@njit(**BORROW)
+@inner
 def mtv(A, x):
     """A^T x."""
     return (A[0] * x[0] + A[3] * x[1] + A[6] * x[2],
@@ -215,7 +218,7 @@ def mtv(A, x):
             A[2] * x[0] + A[5] * x[1] + A[8] * x[2])
 
 
-@njit(**BORROW)
+@inner
 def mm(A, B):
     """A B."""
     return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
@@ -226,7 +229,7 @@ def mm(A, B):
             A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
 
 
-@njit(**BORROW)
+@inner
 def mtm(A, B):
     """A^T B."""
     return (A[0] * B[0] + A[3] * B[3] + A[6] * B[6], A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
@@ -237,25 +240,25 @@ def mtm(A, B):
             A[2] * B[2] + A[5] * B[5] + A[8] * B[8])
 
 
-@njit(**BORROW)
+@inner
 def madd(A, B, s):
     """A + s B."""
     return (A[0] + s * B[0], A[1] + s * B[1], A[2] + s * B[2], A[3] + s * B[3], A[4] + s * B[4],
             A[5] + s * B[5], A[6] + s * B[6], A[7] + s * B[7], A[8] + s * B[8])
 
 
-@njit(**BORROW)
+@inner
 def outer(a, b):
     return (a[0] * b[0], a[0] * b[1], a[0] * b[2], a[1] * b[0], a[1] * b[1], a[1] * b[2],
             a[2] * b[0], a[2] * b[1], a[2] * b[2])
 
 
-@njit(**BORROW)
+@inner
 def hat(a):
     return (0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0)
 
 
-@njit(**BORROW)
+@inner
 def mhat(A, w):
     """A hat(w): row i is (row i of A) x w."""
     r0 = cross((A[0], A[1], A[2]), w)
@@ -264,7 +267,7 @@ def mhat(A, w):
     return (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
 
 
-@njit(**BORROW)
+@inner
 def inv3(A):
     """Inverse of a 3x3 (adjugate / determinant)."""
     c00 = A[4] * A[8] - A[5] * A[7]
@@ -278,7 +281,7 @@ def inv3(A):
 
 
 # ----------------------------------------------------------------------------- parameters
-@njit(**BORROW)
+@inner
 def n_quads(P):
     return (P.shape[0] - PQUADS) // PQUAD
 
@@ -288,14 +291,14 @@ def is_cable(P):
     return P[PLINK] == CABLE
 
 
-@overload(is_cable, jit_options=BORROW)
+@overload(is_cable, jit_options=INNER)
 def _is_cable(P):
     if P.ndim == 2:                     # a block: every lane has the batch's one model
         return lambda P: P[PLINK, 0] == CABLE
     return lambda P: P[PLINK] == CABLE
 
 
-@njit(**BORROW)
+@inner
 def quad_params(P, i):
     """(rho_i, m_i, l_i) of quad i."""
     o = PQUADS + PQUAD * i
@@ -306,7 +309,7 @@ def quad_params(P, i):
 # The optional inputs (wrench row ``e``, attached flags ``att``) may be None. These helpers
 # take them as arguments, so numba compiles the None case to nothing (dead-branch pruning)
 # and the plain path is exactly the equations without them.
-@njit(**BORROW)
+@inner
 def is_attached(att, i):
     """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
     if att is None:
@@ -314,7 +317,7 @@ def is_attached(att, i):
     return att[i] != 0.0
 
 
-@njit(**BORROW)
+@inner
 def if_attached(att, i, x, y):
     """Number ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -323,7 +326,7 @@ def if_attached(att, i, x, y):
     return pick(ld(att, i), x, y)
 
 
-@njit(**BORROW)
+@inner
 def if_attached3(att, i, x, y):
     """3-tuple ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -333,7 +336,7 @@ def if_attached3(att, i, x, y):
     return (pick(f, x[0], y[0]), pick(f, x[1], y[1]), pick(f, x[2], y[2]))
 
 
-@njit(**BORROW)
+@inner
 def if_attached9(att, i, X, Y):
     """``if_attached3`` of 9-tuples."""
     if att is None:
@@ -344,7 +347,7 @@ def if_attached9(att, i, X, Y):
             pick(f, X[8], Y[8]))
 
 
-@njit(**BORROW)
+@inner
 def with_quad_force(ui, e, i):
     """``ui`` plus the external force on quad i (inertial), if any."""
     if e is None:
@@ -352,7 +355,7 @@ def with_quad_force(ui, e, i):
     return add(ui, v3(e, EQUADS + EQUAD * i + EF))
 
 
-@njit(**BORROW)
+@inner
 def with_quad_torque(Mi, e, i):
     """``Mi`` plus the external torque on quad i (quad body frame), if any."""
     if e is None:
@@ -360,7 +363,7 @@ def with_quad_torque(Mi, e, i):
     return add(Mi, v3(e, EQUADS + EQUAD * i + EM))
 
 
-@njit(**BORROW)
+@inner
 def with_payload_force(r, e):
     """``r`` plus the external force on the payload (inertial), if any."""
     if e is None:
@@ -368,7 +371,7 @@ def with_payload_force(r, e):
     return add(r, v3(e, EF0))
 
 
-@njit(**BORROW)
+@inner
 def with_payload_torque(r, e):
     """``r`` plus the external torque on the payload (payload frame), if any."""
     if e is None:
@@ -380,7 +383,7 @@ def with_payload_torque(r, e):
 # Written once over ``ld``/``st`` (``slung_env.physics.lanes``): ``s`` is a packed row (D,) or a
 # block (D, LANES), ``U`` (n, 4) or (n, 4, LANES), ``P`` a parameter row or block, ``h``,
 # ``u`` (n, 3) or (n, 3, LANES) scratch, ``e`` / ``att`` a row, a block or None.
-@njit(**BORROW)
+@inner
 def payload_accel(s, U, P, h, u, e, att):
     """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
 
@@ -430,7 +433,7 @@ def payload_accel(s, U, P, h, u, e, att):
     return a, dOm0
 
 
-@njit(**BORROW)
+@inner
 def link_accel(s, P, i, a, dOm0, h):
     """``c_i = a + R0 hat(Omega0)^2 rho_i - R0 hat(rho_i) dOmega0`` (inertial)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
@@ -445,7 +448,7 @@ def link_accel(s, P, i, a, dOm0, h):
 # pulling the quad towards p_i (force -T_i r_i / d_i) and the payload towards the quad
 # (+T_i r_i / d_i at p_i). A slack cable (d_i <= l_i) carries nothing, so its direction is
 # never needed: nothing divides by d_i there (the division is by max(d_i, l_i)).
-@njit(**BORROW)
+@inner
 def attachment(s, P, i):
     """Attachment point p_i = x0 + R0 rho_i (m, inertial) and its velocity (m/s)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
@@ -454,7 +457,7 @@ def attachment(s, P, i):
             add(v3(s, V0), mv(R0, cross(v3(s, OM0), rh))))
 
 
-@njit(**BORROW)
+@inner
 def cable_force(s, P, i):
     """``(T_i, F_i)``: the tension (N, >= 0) of cable i and its force on the payload
     (N, inertial, at the attachment point; minus it acts on the quad). ``s`` a cable-model
@@ -473,7 +476,7 @@ def cable_force(s, P, i):
     return T, scl(T * inv, r)
 
 
-@njit(**BORROW)
+@inner
 def cable_derivatives(s, U, P, ds, e, att):
     """``derivatives_row`` of the cable model: Newton-Euler for the payload and for each
     quad under gravity, thrust, the external wrench ``e`` and the cable forces (a released
@@ -514,7 +517,7 @@ def cable_derivatives(s, U, P, ds, e, att):
     return a, dOm0
 
 
-@njit(**BORROW)
+@inner
 def link_row(s, P, i):
     """Link i as the observations and controllers see it, for either model:
     ``(q_i, omega_i)`` (inertial). Rigid links: the state's unit direction and angular
@@ -532,7 +535,7 @@ def link_row(s, P, i):
     return q, cross(q, dq)
 
 
-@njit(**BORROW)
+@inner
 def derivatives_row(s, U, P, ds, h, u, e, att):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
@@ -588,7 +591,7 @@ def tensions_row(s, U, P, T, h, u, e, att):
         st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
 
 
-@njit(**BORROW)
+@inner
 def quad_pos_vel_row(s, P, x, v):
     """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial); the
     cable model's are states."""
@@ -611,7 +614,7 @@ def quad_pos_vel_row(s, P, x, v):
         put3r(v, i, sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q))))
 
 
-@njit(**BORROW)
+@inner
 def energy_row(s, P, x, v):
     """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays. Cables add their
     elastic energy ``k_i (d_i - l_i)^2 / 2`` where taut."""
@@ -638,7 +641,7 @@ def energy_row(s, P, x, v):
     return E
 
 
-@njit(**BORROW)
+@inner
 def project_rotation(s, o):
     """Newton-Schulz polar iterations X <- X (3 I - X^T X) / 2 on the 3x3 at offset o."""
     X = m9(s, o)
@@ -671,7 +674,7 @@ def project_row(s, P):
         project_rotation(s, o + R_)
 
 
-@njit(**BORROW)
+@inner
 def fold(stage, k):
     """``emit`` every entry of a stored derivative ``k`` into an RK4 stage."""
     for j in range(k.shape[0]):
@@ -694,7 +697,7 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
     """
 
 
-@overload(rk4_row, jit_options=BORROW)
+@overload(rk4_row, jit_options=INNER)
 def _rk4_row(s, U, P, dt, work, h, u, e, att):
     fused = s.ndim == 2
 
@@ -742,7 +745,7 @@ def _row(X, b):
     return lambda X, b: X[ri(X, b)]
 
 
-@njit(**BORROW)
+@inner
 def ri(X, b):
     """The index of the row of per-system array X (1 or B rows) that system b reads: a
     ``BORROW`` function (``slung_env.physics.jit``) takes the row as ``X[ri(X, b)]``, since it may
@@ -921,7 +924,7 @@ def hook_begin(hk, b0, cnt):
     """Before block [b0, b0 + cnt) (any size, rows or lanes)."""
 
 
-@overload(hook_begin, jit_options=BORROW)
+@overload(hook_begin, jit_options=INNER)
 def _hook_begin(hk, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, b0, cnt: None
@@ -933,7 +936,7 @@ def hook_gather(hk, U, E, ub, eb, b0, cnt, first):
     E."""
 
 
-@overload(hook_gather, jit_options=BORROW)
+@overload(hook_gather, jit_options=INNER)
 def _hook_gather(hk, U, E, ub, eb, b0, cnt, first):
     if not isinstance(hk, types.NoneType):
         return None
@@ -954,7 +957,7 @@ def hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
     None: nothing (held)."""
 
 
-@overload(hook_block, jit_options=BORROW)
+@overload(hook_block, jit_options=INNER)
 def _hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, c, sb, ub, pb, eb, b0, cnt: None
@@ -964,7 +967,7 @@ def hook_end(hk, U, ub, eb, b0, cnt):
     """After block [b0, b0 + cnt) is stepped and its state scattered back. None: nothing."""
 
 
-@overload(hook_end, jit_options=BORROW)
+@overload(hook_end, jit_options=INNER)
 def _hook_end(hk, U, ub, eb, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, U, ub, eb, b0, cnt: None
@@ -975,7 +978,7 @@ def hook_row(hk, b, ln, c, s, Ub, p, e):
     wrench row ``e`` (``row(E, b)``), state ``s`` and parameters ``p``. None: nothing."""
 
 
-@overload(hook_row, jit_options=BORROW)
+@overload(hook_row, jit_options=INNER)
 def _hook_row(hk, b, ln, c, s, Ub, p, e):
     if isinstance(hk, types.NoneType):
         return lambda hk, b, ln, c, s, Ub, p, e: None
