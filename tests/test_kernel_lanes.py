@@ -94,9 +94,10 @@ def test_step_measure_equals_step_then_measure(B):
            np.full((B, n, 3), -1.0)]
     ref = [x.copy() for x in out]
     S1, S2 = S.copy(), S.copy()
-    kernel.step_measure(0, B, (S1, U, P, 0.005, 2, E, A, *out))
+    cab = kernel.link_arg_of(P)
+    kernel.step_measure(0, B, (S1, U, P, 0.005, 2, E, A, *out, cab))
     kernel.step_serial(S2, U, P, 0.005, 2, E, A)
-    kernel.step_measure_rows(0, B, (S2, U, P, 0.005, 0, E, A, *ref))   # 0 steps: measure
+    kernel.step_measure_rows(0, B, (S2, U, P, 0.005, 0, E, A, *ref, cab))   # 0 steps: measure
     np.testing.assert_array_equal(S1, S2)
     for x, y in zip(out, ref):
         np.testing.assert_array_equal(x, y)

@@ -306,10 +306,12 @@ def packed_params(params: SystemParams) -> np.ndarray:
 
 
 def _one_system(params: SystemParams) -> tuple:
-    """``(packed_params, state shape, f shape, M shape)`` of one unbatched system (the
+    """``(packed_params, state shape, f shape, M shape, kernel.link_arg)`` of one
+    unbatched system (the
     checks of ``step``'s one-system path; cached on the frozen params object)."""
     n = params.n
-    one = (packed_params(params), (_L.physics_state_dim(n),), (n,), (n, 3))
+    one = (packed_params(params), (_L.physics_state_dim(n),), (n,), (n, 3),
+           kernel.link_arg(params.link_model))
     object.__setattr__(params, "_one_system", one)
     return one
 
@@ -324,15 +326,17 @@ def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: in
     parameters (``packed_params``); ``wrench`` (1 or B, 6 + 6 n) external forces and
     torques (``slung_env.fields`` "wrench"); ``attached`` (1 or B, n) 1.0 / 0.0 per quad.
     None (the default) means no external wrench / every quad attached. All C-contiguous
-    float64; everything is held constant over the call.
+    float64; everything is held constant over the call. The link model is ``P``'s
+    (``kernel.link_arg_of``: rigid links compile no cable code).
     """
     B = S.shape[0]
+    cab = kernel.link_arg_of(P)
     if B >= PARALLEL_MIN_BATCH:
-        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached)
+        kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached, cab)
     elif kernel.rows_only(B):
-        kernel.step_serial_rows(S, U, P, dt, substeps, wrench, attached)
+        kernel.step_serial_rows(S, U, P, dt, substeps, wrench, attached, cab)
     else:
-        kernel.step_serial(S, U, P, dt, substeps, wrench, attached)
+        kernel.step_serial(S, U, P, dt, substeps, wrench, attached, cab)
 
 
 def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
@@ -371,7 +375,7 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
             raise ValueError(f"f must have shape {one[2]}, got {f.shape}")
         if M.shape != one[3]:
             raise ValueError(f"M must have shape {one[3]}, got {M.shape}")
-        return _wrap(kernel.step_copy1(data, f, M, one[0], dt, int(substeps)), params)
+        return _wrap(kernel.step_copy1(data, f, M, one[0], dt, int(substeps), one[4]), params)
     S = _rows(state, params)
     f, M = _checked_inputs(params, state, f, M)
     n = params.n
@@ -383,7 +387,7 @@ def step(params: SystemParams, state: SlungState, f, M, dt: float = DEFAULT_DT,
     else:                                       # one compiled call: copy, pack, step
         S = kernel.step_copy(S, np.ascontiguousarray(f.reshape(B, n)),
                              np.ascontiguousarray(M.reshape(B, n, 3)), packed_params(params),
-                             dt, int(substeps))
+                             dt, int(substeps), kernel.link_arg(params.link_model))
     return _wrap(S.reshape(state.data.shape), params)  # the kernel's fresh float64 array
 
 
@@ -394,7 +398,8 @@ def derivatives(params: SystemParams, state: SlungState, f, M) -> SlungState:
     U = _inputs(params, state, f, M, S.shape[0])
     _finite_inputs(S, U[..., 0], U[..., 1:])
     dS = np.empty_like(S)
-    kernel.derivatives_batch(S, U, packed_params(params), dS, None, None)
+    kernel.derivatives_batch(S, U, packed_params(params), dS, None, None,
+                             kernel.link_arg(params.link_model))
     return SlungState.from_array(dS.reshape(state.data.shape), params.link_model)
 
 
@@ -411,7 +416,8 @@ def tensions(params: SystemParams, state: SlungState, f, M=None) -> np.ndarray:
     U = _inputs(params, state, f, M, S.shape[0])
     _finite_inputs(S, U[..., 0], U[..., 1:])
     T = np.empty((S.shape[0], params.n))
-    kernel.tensions_batch(S, U, packed_params(params), T, None, None)
+    kernel.tensions_batch(S, U, packed_params(params), T, None, None,
+                          kernel.link_arg(params.link_model))
     return T.reshape(state.batch_shape + (params.n,))
 
 
@@ -426,7 +432,7 @@ def quad_positions_velocities(params: SystemParams, state: SlungState):
     S = _rows(state, params)
     X = np.empty((S.shape[0], params.n, 3))
     V = np.empty_like(X)
-    kernel.quad_pos_vel_batch(S, packed_params(params), X, V)
+    kernel.quad_pos_vel_batch(S, packed_params(params), X, V, kernel.link_arg(params.link_model))
     shape = state.batch_shape + (params.n, 3)
     return X.reshape(shape), V.reshape(shape)
 
@@ -437,7 +443,7 @@ def energy(params: SystemParams, state: SlungState):
     cables, their elastic energy ``sum k_i max(0, d_i - l_i)^2 / 2``."""
     S = _rows(state, params)
     E = np.empty(S.shape[0])
-    kernel.energy_batch(S, packed_params(params), E)
+    kernel.energy_batch(S, packed_params(params), E, kernel.link_arg(params.link_model))
     return E.reshape(state.batch_shape) if state.batched else float(E[0])
 
 
@@ -494,7 +500,7 @@ def links(params: SystemParams, state: SlungState):
     S = _rows(state, params)
     Q = np.empty((S.shape[0], params.n, 3))
     W = np.empty_like(Q)
-    kernel.links_batch(S, packed_params(params), Q, W)
+    kernel.links_batch(S, packed_params(params), Q, W, kernel.link_arg(params.link_model))
     shape = state.batch_shape + (params.n, 3)
     return Q.reshape(shape), W.reshape(shape)
 

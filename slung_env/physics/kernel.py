@@ -94,6 +94,24 @@ PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = (np.int64(o) for o in (0, 3, 4, 5, 14, 23
 #: ``P[PLINK]``: the link model (``LINK_MODELS[code]``; one model per batch).
 LINK_MODELS = ("rigid", "cable")
 CABLE = LINK_MODELS.index("cable")
+#: The ``cab`` argument of the functions whose equations depend on the link model: the
+#: model as a compile-time choice. ``RIGID_LINKS`` (None) where every system of the call has
+#: rigid links: a None argument is a type, so numba prunes the cable branches before typing
+#: them, and a rigid-link step never compiles the cable equations. ``ANY_LINKS`` (True, the
+#: entries' default) reads the model from ``P`` at run time (one branch per call), both
+#: compiled. ``link_arg`` gives the one for a link model.
+RIGID_LINKS = None
+ANY_LINKS = True
+
+
+def link_arg(link_model: str):
+    """The ``cab`` argument for systems of ``link_model`` ("rigid" or "cable")."""
+    return RIGID_LINKS if link_model == "rigid" else ANY_LINKS
+
+
+def link_arg_of(P: np.ndarray):
+    """The ``cab`` argument for packed parameters ``P`` (1 or B rows, one model)."""
+    return ANY_LINKS if P[0, PLINK] == CABLE else RIGID_LINKS
 
 
 def pack_params(p) -> np.ndarray:
@@ -518,15 +536,15 @@ def cable_derivatives(s, U, P, ds, e, att):
 
 
 @inner
-def link_row(s, P, i):
+def link_row(s, P, i, cab=ANY_LINKS):
     """Link i as the observations and controllers see it, for either model:
     ``(q_i, omega_i)`` (inertial). Rigid links: the state's unit direction and angular
     velocity. Cables: the quad-to-attachment vector in units of the rest length,
     ``q_i = (p_i - x_i) / l_i`` (unit when the cable is just taut, shorter when slack;
     finite everywhere, also at ``x_i = p_i``), and ``omega_i = q_i x dq_i/dt`` (the
-    angular velocity of a taut cable)."""
+    angular velocity of a taut cable). ``cab``: ``RIGID_LINKS`` or ``ANY_LINKS``."""
     o = PAYLOAD + QUAD * i
-    if not is_cable(P):
+    if cab is None or not is_cable(P):
         return v3(s, o + Q), v3(s, o + W)
     il = 1.0 / ld(P, PQUADS + PQUAD * i + PL)
     p, pd = attachment(s, P, i)
@@ -536,13 +554,14 @@ def link_row(s, P, i):
 
 
 @inner
-def derivatives_row(s, U, P, ds, h, u, e, att):
+def derivatives_row(s, U, P, ds, h, u, e, att, cab):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
     ``h`` and ``u`` are (n, 3) scratch arrays; ``e``, ``att`` as in ``payload_accel``.
-    The cable model (``is_cable(P)``): ``cable_derivatives``.
+    The cable model (``is_cable(P)``, unless ``cab`` is ``RIGID_LINKS``):
+    ``cable_derivatives``.
     """
-    if is_cable(P):
+    if cab is not None and is_cable(P):
         return cable_derivatives(s, U, P, ds, e, att)
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     put3(ds, X0, v3(s, V0))
@@ -572,10 +591,11 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
 
 
 @njit(**BORROW)
-def tensions_row(s, U, P, T, h, u, e, att):
+def tensions_row(s, U, P, T, h, u, e, att, cab=ANY_LINKS):
     """Link tensions T_i (N, positive = pulling) at state s under inputs U (0 for a
-    released quad). A cable's tension is a function of the state alone."""
-    if is_cable(P):
+    released quad). A cable's tension is a function of the state alone. ``cab``:
+    ``RIGID_LINKS`` or ``ANY_LINKS``."""
+    if cab is not None and is_cable(P):
         for i in range(n_quads(P)):
             Ti, _ = cable_force(s, P, i)
             st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
@@ -592,10 +612,10 @@ def tensions_row(s, U, P, T, h, u, e, att):
 
 
 @inner
-def quad_pos_vel_row(s, P, x, v):
+def quad_pos_vel_row(s, P, x, v, cab=ANY_LINKS):
     """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial); the
-    cable model's are states."""
-    if is_cable(P):
+    cable model's are states. ``cab``: ``RIGID_LINKS`` or ``ANY_LINKS``."""
+    if cab is not None and is_cable(P):
         for i in range(n_quads(P)):
             o = PAYLOAD + QUAD * i
             put3r(x, i, v3(s, o + QX))
@@ -615,12 +635,12 @@ def quad_pos_vel_row(s, P, x, v):
 
 
 @inner
-def energy_row(s, P, x, v):
+def energy_row(s, P, x, v, cab=ANY_LINKS):
     """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays. Cables add their
     elastic energy ``k_i (d_i - l_i)^2 / 2`` where taut."""
     g = P[PG]
     m0 = P[PM0]
-    quad_pos_vel_row(s, P, x, v)
+    quad_pos_vel_row(s, P, x, v, cab)
     v0 = v3(s, V0)
     Om0 = v3(s, OM0)
     E = 0.5 * m0 * dot(v0, v0) + 0.5 * dot(Om0, mv(m9(P, PJ0), Om0)) - g * m0 * s[X0 + 2]
@@ -631,7 +651,7 @@ def energy_row(s, P, x, v):
         vi = v3(v[i], 0)
         Ji = m9(P, PQUADS + PQUAD * i + PJ)
         E += 0.5 * mi * dot(vi, vi) + 0.5 * dot(Om, mv(Ji, Om)) - g * mi * x[i, 2]
-    if is_cable(P):
+    if cab is not None and is_cable(P):
         for i in range(n_quads(P)):
             op = PQUADS + PQUAD * i
             p, _ = attachment(s, P, i)
@@ -654,12 +674,12 @@ def project_rotation(s, o):
 
 
 @njit(**BORROW)
-def project_row(s, P):
+def project_row(s, P, cab=ANY_LINKS):
     """Put a packed state back on SO(3) x (TS^2 x SO(3))^n (rigid links) or
     SO(3) x (R^6 x SO(3))^n (cables: only the attitudes)."""
     project_rotation(s, R0_)
     n = n_quads(P)
-    if is_cable(P):
+    if cab is not None and is_cable(P):
         for i in range(n):
             project_rotation(s, PAYLOAD + QUAD * i + R_)
         return
@@ -681,11 +701,12 @@ def fold(stage, k):
         emit(stage, j, ld(k, j))
 
 
-def rk4_row(s, U, P, dt, work, h, u, e, att):
+def rk4_row(s, U, P, dt, work, h, u, e, att, cab):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
     ``work`` is a (4, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
-    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). The stages
+    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step), ``cab`` the link
+    model (``RIGID_LINKS`` or ``ANY_LINKS``). The stages
     (``emit``) alternate y between two rows and sum acc = k1 + 2 k2 + 2 k3; the last one
     writes s + dt/6 (acc + k4).
 
@@ -698,31 +719,31 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
 
 
 @overload(rk4_row, jit_options=INNER)
-def _rk4_row(s, U, P, dt, work, h, u, e, att):
+def _rk4_row(s, U, P, dt, work, h, u, e, att, cab):
     fused = s.ndim == 2
 
-    def impl(s, U, P, dt, work, h, u, e, att):
+    def impl(s, U, P, dt, work, h, u, e, att, cab):
         y1, y2, acc = work[0], work[1], work[2]
         stage1 = (STAGE_FIRST, y1, acc, s, 0.5 * dt)   # acc = k1, y1 = s + dt/2 k1
         stage2 = (STAGE_MID, y2, acc, s, 0.5 * dt)     # acc += 2 k2, y2 = s + dt/2 k2
         stage3 = (STAGE_MID, y1, acc, s, dt)           # acc += 2 k3, y1 = s + dt k3
         stage4 = (STAGE_LAST, y1, acc, s, dt / 6.0)    # s += dt/6 (acc + k4)
         if fused:
-            derivatives_row(s, U, P, stage1, h, u, e, att)
-            derivatives_row(y1, U, P, stage2, h, u, e, att)
-            derivatives_row(y2, U, P, stage3, h, u, e, att)
-            derivatives_row(y1, U, P, stage4, h, u, e, att)
+            derivatives_row(s, U, P, stage1, h, u, e, att, cab)
+            derivatives_row(y1, U, P, stage2, h, u, e, att, cab)
+            derivatives_row(y2, U, P, stage3, h, u, e, att, cab)
+            derivatives_row(y1, U, P, stage4, h, u, e, att, cab)
         else:
             k = work[3]
-            derivatives_row(s, U, P, k, h, u, e, att)
+            derivatives_row(s, U, P, k, h, u, e, att, cab)
             fold(stage1, k)
-            derivatives_row(y1, U, P, k, h, u, e, att)
+            derivatives_row(y1, U, P, k, h, u, e, att, cab)
             fold(stage2, k)
-            derivatives_row(y2, U, P, k, h, u, e, att)
+            derivatives_row(y2, U, P, k, h, u, e, att, cab)
             fold(stage3, k)
-            derivatives_row(y1, U, P, k, h, u, e, att)
+            derivatives_row(y1, U, P, k, h, u, e, att, cab)
             fold(stage4, k)
-        project_row(s, P)
+        project_row(s, P, cab)
     return impl
 
 
@@ -838,7 +859,7 @@ def _as_lanes(like, X):
     return lambda like, X: X.reshape((X.shape[0], X.shape[1], 1))
 
 
-def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
+def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
     """After a step of row or block ``s`` (rows b0 .. b0 + cnt of S): the tensions and
     quad positions/velocities, written to ``M = (code, T, X, V)`` (see ``step_measure``);
     ``M`` None: nothing. ``h``, ``u`` are the step's scratch (free after it), ``ms`` the
@@ -846,16 +867,16 @@ def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
 
 
 @overload(measure, jit_options=JIT)
-def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
+def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
     if isinstance(M, types.NoneType):
-        return lambda s, U, p, e, att, M, S, b0, cnt, h, u, ms: None
+        return lambda s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab: None
 
-    def impl(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
+    def impl(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
         code, T, X, V = M
         n = T.shape[1]
         Ts, xs, vs = ms
-        tensions_row(s, U, p, Ts, h, u, e, att)
-        quad_pos_vel_row(s, p, xs, vs)
+        tensions_row(s, U, p, Ts, h, u, e, att, cab)
+        quad_pos_vel_row(s, p, xs, vs, cab)
         Tb, xb, vb = as_lanes(s, Ts), as_lanes(s, xs), as_lanes(s, vs)
         for ln in range(cnt):
             b = b0 + ln
@@ -985,7 +1006,7 @@ def _hook_row(hk, b, ln, c, s, Ub, p, e):
 
 
 @njit(**JIT)
-def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, work1, h1, u1, ms1):
+def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, work1, h1, u1, ms1):
     """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
     scratch (``row_scratch``)."""
     for b in range(lo, hi):
@@ -993,24 +1014,24 @@ def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, work1, h1, u1, ms1
         for c in range(calls):
             hook_row(hk, b, b - lo, c, S[b], U[b], p, e)
             for _ in range(steps):
-                rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
-        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1)
+                rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att, cab)
+        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1, cab)
 
 
 @njit(**JIT)
-def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, scr):
+def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
     """``calls`` times the hook's inputs and ``steps`` RK4 steps (the plain path: one call
     of every substep) of rows [lo, hi) (block-aligned ``lo``) under hook ``hk`` (see
-    above), then ``measure`` (``M`` None: no measurement); ``scr`` from
-    ``block_scratch``."""
+    above), then ``measure`` (``M`` None: no measurement), for link model ``cab``
+    (``RIGID_LINKS`` or ``ANY_LINKS``); ``scr`` from ``block_scratch``."""
     sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = scr
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
         hook_begin(hk, b0, cnt)
         if cnt <= ROW_TAIL:
-            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, work1, h1, u1,
-                      ms1)
+            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, cab, work1, h1,
+                      u1, ms1)
             continue
         gather(S, sb, b0, cnt, True)
         gather(P, pb, b0, cnt, first)
@@ -1020,10 +1041,10 @@ def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, scr):
         for c in range(calls):
             hook_block(hk, c, sb, ub, pb, eb, b0, cnt)
             for _ in range(steps):
-                rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
+                rk4_row(sb, ub, pb, dt, work, h, u, eb, ab, cab)
         scatter(S, sb, b0, cnt)
         hook_end(hk, U, ub, eb, b0, cnt)
-        measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms)
+        measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms, cab)
 
 
 #: One call of every substep (the plain path's ``calls``), an int64 as ``FIRST`` is.
@@ -1031,22 +1052,20 @@ ONE = np.int64(1)
 
 
 @njit(**JIT)
-def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M):
+def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M, cab):
     if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
-        _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M)
+        step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab, *row_scratch(S, P))
     else:
-        step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None,
+        step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab,
                    block_scratch(S, U, P, E, A))
-
-
-@njit(**JIT)
-def _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M):
-    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, *row_scratch(S, P))
 
 
 # Each batched stepping entry has a ``_rows`` twin that steps row by row only: the same
 # bits (``ROW_TAIL``), for callers whose whole batch is at most ``ROW_TAIL`` systems
-# (``rows_only``), which then never compile the block instantiation.
+# (``rows_only``), which then never compile the block instantiation. The entries call
+# ``step_rows`` / ``step_range`` directly: every compiled layer between an entry and the
+# equations is compiled again with all it calls (LLVM optimises and emits each layer's
+# whole call tree).
 def rows_only(B: int) -> bool:
     """Whether a batch of B systems takes the ``_rows`` entries."""
     return B <= ROW_TAIL
@@ -1056,32 +1075,35 @@ def rows_only(B: int) -> bool:
 def step_measure(lo, hi, args):
     """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
     ``slung_env.batch.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
-    V)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the state
-    and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold the
-    tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep
-    their last values)."""
-    S, U, P, dt, substeps, E, A, code, T, X, V = args
-    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
+    V, cab)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the
+    state and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold
+    the tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep
+    their last values). ``cab``: ``link_arg`` of the systems' link model."""
+    S, U, P, dt, substeps, E, A, code, T, X, V, cab = args
+    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V), cab)
 
 
 @njit(**JIT)
 def step_measure_rows(lo, hi, args):
     """``step_measure`` row by row (``rows_only``)."""
-    S, U, P, dt, substeps, E, A, code, T, X, V = args
-    _step_rows(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
+    S, U, P, dt, substeps, E, A, code, T, X, V, cab = args
+    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, (code, T, X, V), None, cab,
+              *row_scratch(S, P))
 
 
 @njit(**JIT)
-def step_serial(S, U, P, dt, substeps, E=None, A=None):
+def step_serial(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
-    E (wrench) and A (attached flags) optional (None: absent)."""
-    _step_blocks(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None)
+    E (wrench) and A (attached flags) optional (None: absent); ``cab`` the link model
+    (``link_arg``; the default reads it from P)."""
+    _step_blocks(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None, cab)
 
 
 @njit(**JIT)
-def step_serial_rows(S, U, P, dt, substeps, E=None, A=None):
+def step_serial_rows(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``step_serial`` row by row (``rows_only``)."""
-    _step_rows(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None)
+    step_rows(S, U, P, dt, ONE, substeps, E, A, FIRST, S.shape[0], None, None, cab,
+              *row_scratch(S, P))
 
 
 @njit(**JIT)
@@ -1119,80 +1141,81 @@ def pack_inputs(f, M):
 
 
 @njit(**JIT)
-def step_copy1(s0, f, M, P, dt, substeps):
+def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
     """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
     (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
     inputs raise ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(s0, f, M)
     S = s0.copy().reshape((1, s0.shape[0]))
     U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
-    _step_rows(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None)
+    step_rows(S, U, P, dt, ONE, substeps, None, None, FIRST, S.shape[0], None, None, cab,
+              *row_scratch(S, P))
     return S[0]
 
 
 @njit(**JIT)
-def step_copy(S0, f, M, P, dt, substeps):
+def step_copy(S0, f, M, P, dt, substeps, cab=ANY_LINKS):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
     moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy.
     Non-finite inputs raise ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(S0, f, M)
     S = S0.copy()
     U = pack_inputs(f, M)
-    _step_blocks(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None)
+    _step_blocks(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None, cab)
     return S
 
 
 @njit(parallel=True, **JIT)
-def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
+def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None, cab=ANY_LINKS):
     """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
     bounds on whole blocks of LANES systems)."""
     nb = (S.shape[0] + LANES - 1) // LANES
     for c in prange(nchunks):
         lo = min(S.shape[0], LANES * ((c * nb) // nchunks))
         hi = min(S.shape[0], LANES * (((c + 1) * nb) // nchunks))
-        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None)
+        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None, cab)
 
 
 @njit(**JIT)
-def derivatives_batch(S, U, P, dS, E, A):
+def derivatives_batch(S, U, P, dS, E, A, cab=ANY_LINKS):
     n = n_quads(P[0])
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(S.shape[0]):
-        derivatives_row(S[b], U[b], row(P, b), dS[b], h, u, row(E, b), row(A, b))
+        derivatives_row(S[b], U[b], row(P, b), dS[b], h, u, row(E, b), row(A, b), cab)
 
 
 @njit(**JIT)
-def tensions_batch(S, U, P, T, E, A):
+def tensions_batch(S, U, P, T, E, A, cab=ANY_LINKS):
     n = n_quads(P[0])
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(S.shape[0]):
-        tensions_row(S[b], U[b], row(P, b), T[b], h, u, row(E, b), row(A, b))
+        tensions_row(S[b], U[b], row(P, b), T[b], h, u, row(E, b), row(A, b), cab)
 
 
 @njit(**JIT)
-def quad_pos_vel_batch(S, P, X, V):
+def quad_pos_vel_batch(S, P, X, V, cab=ANY_LINKS):
     for b in range(S.shape[0]):
-        quad_pos_vel_row(S[b], row(P, b), X[b], V[b])
+        quad_pos_vel_row(S[b], row(P, b), X[b], V[b], cab)
 
 
 @njit(**JIT)
-def links_batch(S, P, Q_, W_):
+def links_batch(S, P, Q_, W_, cab=ANY_LINKS):
     """``link_row`` of every quad of every row: Q_, W_ (B, n, 3)."""
     for b in range(S.shape[0]):
         p = row(P, b)
         for i in range(n_quads(p)):
-            q, w = link_row(S[b], p, i)
+            q, w = link_row(S[b], p, i, cab)
             for k in range(3):
                 Q_[b, i, k] = q[k]
                 W_[b, i, k] = w[k]
 
 
 @njit(**JIT)
-def energy_batch(S, P, out):
+def energy_batch(S, P, out, cab=ANY_LINKS):
     n = n_quads(P[0])
     x = np.empty((n, 3))
     v = np.empty((n, 3))
     for b in range(S.shape[0]):
-        out[b] = energy_row(S[b], row(P, b), x, v)
+        out[b] = energy_row(S[b], row(P, b), x, v, cab)

@@ -284,8 +284,9 @@ def command_row(b, t, src, cmd, c):
 #: inputs ``U`` (B, n, 4: the action map's on entry, the last physics step's after), the
 #: wrench ``E`` the physics reads (the job's ``Wc`` where one is computed, else the task's),
 #: the physics step ``dt`` and ``substeps`` per period, ``per`` (models re-evaluated every
-#: physics step) and the control step ``t`` (B,).
-Period = namedtuple("Period", "S P A U E dt substeps per t")
+#: physics step), the control step ``t`` (B,) and ``cab``, the link model
+#: (``kernel.link_arg``).
+Period = namedtuple("Period", "S P A U E dt substeps per t cab")
 #: The command: ``inner`` (a body-rate inner loop, ``actions.ctbr``), its rate commands
 #: ``rate`` (B, n, 3), the action latency ``dk`` steps and its ring ``dbuf``.
 Command = namedtuple("Command", "inner rate dk dbuf")
@@ -452,5 +453,5 @@ def physics_rows(lo, hi, args):
                 np.empty((n, 3)), np.empty(5), np.empty(4), np.empty(3))
     calls = per.substeps if per.per else 1
     steps = 1 if per.per else per.substeps
-    K.step_range(S, U, P, per.dt, calls, steps, E, A, lo, hi, M, hk,
+    K.step_range(S, U, P, per.dt, calls, steps, E, A, lo, hi, M, hk, per.cab,
                  K.block_scratch(S, U, P, E, A))

@@ -39,6 +39,7 @@ import numpy as np
 from .actuators import CommandDelay, lag_factor
 from .disturbances import Dryden, face_areas, noise
 from .. import fields as F
+from ..physics import kernel as K
 from . import randomization, sensors
 from .kernels import Actuators, Command, Loads, Period, Wind, physics_rows, sense_rows
 
@@ -210,7 +211,7 @@ class Realism:
         delay = self.delay is not None and self.delay.k > 0
         args = (
             Period(task.S, task.P, task.attached, task.inputs, E, self.dt, self.substeps,
-                   self.per_substep, t),
+                   self.per_substep, t, K.link_arg(task.params.link_model)),
             Command(inner, am.rate_cmd if inner else d["rate"], self.delay.k if delay else 0,
                     self.delay.buf if delay else d["dbuf"]),
             Actuators(self._J if inner else d["J"], am.gain if inner else d["gain"],

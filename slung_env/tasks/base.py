@@ -346,10 +346,10 @@ class Task:
         measurement alone, a reset's). One compiled entry for both, so a reset's pass and a
         step's run the same jobs and share one compiled runner: the row-by-row entry where
         the task's whole batch is at most ``kernel.ROW_TAIL`` systems, else the blocked one
-        (the same bits)."""
+        (the same bits), for the task's link model (rigid links compile no cable code)."""
         entry = K.step_measure_rows if K.rows_only(self.B) else K.step_measure
         return (entry, (v.S, v.inputs, v.P, self._dt, substeps, E, v.attached, v.code,
-                        v.tensions, v.quad_pos, v.quad_vel))
+                        v.tensions, v.quad_pos, v.quad_vel, K.link_arg(self.params.link_model)))
 
     # ------------------------------------------------------------------ per-system setters
     def set_reset_ranges(self, ranges) -> None:
