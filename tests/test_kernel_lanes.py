@@ -9,6 +9,7 @@ import pytest
 from numba import njit
 from scipy.spatial.transform import Rotation
 
+from slung_env.batch import run_rows
 from slung_env.physics import dynamics as dyn
 from slung_env.physics import kernel
 from slung_env.params import SystemParams
@@ -95,9 +96,9 @@ def test_step_measure_equals_step_then_measure(B):
     ref = [x.copy() for x in out]
     S1, S2 = S.copy(), S.copy()
     cab = kernel.link_arg_of(P)
-    kernel.step_measure(0, B, (S1, U, P, 0.005, 2, E, A, *out, cab))
+    run_rows(kernel.step_measure, B, (S1, U, P, 0.005, 2, E, A, *out, cab))
     kernel.step_serial(S2, U, P, 0.005, 2, E, A)
-    kernel.step_measure_rows(0, B, (S2, U, P, 0.005, 0, E, A, *ref, cab))   # 0 steps: measure
+    run_rows(kernel.step_measure_rows, B, (S2, U, P, 0.005, 0, E, A, *ref, cab))   # measure
     np.testing.assert_array_equal(S1, S2)
     for x, y in zip(out, ref):
         np.testing.assert_array_equal(x, y)

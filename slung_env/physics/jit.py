@@ -58,12 +58,23 @@ class CompiledOnlyDispatcher(CPUDispatcher):
                         "(jit.INNER): call it from a compiled function")
 
 
-def inner(fn):
-    """``njit(**INNER)``: a ``BORROW`` function that only compiled code calls."""
-    disp = njit(**INNER)(fn)
+def _compiled_only(fn, opts: dict):
+    disp = njit(**opts, no_cpython_wrapper=True)(fn)
     if isinstance(disp, CPUDispatcher):         # not under NUMBA_DISABLE_JIT
         disp.__class__ = CompiledOnlyDispatcher
     return disp
+
+
+def inner(fn):
+    """``njit(**INNER)``: a ``BORROW`` function that only compiled code calls."""
+    return _compiled_only(fn, BORROW)
+
+
+def inner_jit(fn):
+    """``JIT`` without the CPython wrapper: a reference-counting function that only
+    compiled code calls (e.g. a row job of ``slung_env.batch.run_jobs``, which its compiled
+    runner calls)."""
+    return _compiled_only(fn, JIT)
 
 
 @functools.lru_cache(maxsize=None)

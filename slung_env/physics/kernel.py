@@ -56,7 +56,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from .. import fields as _L
-from .jit import BORROW, INNER, JIT, inner
+from .jit import BORROW, INNER, JIT, inner, inner_jit
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vmax, vsqrt, where_positive, zero_like)
 
@@ -1005,10 +1005,12 @@ def _hook_row(hk, b, ln, c, s, Ub, p, e):
         return lambda hk, b, ln, c, s, Ub, p, e: None
 
 
-@njit(**JIT)
-def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, work1, h1, u1, ms1):
+@njit(inline="always", **JIT)
+def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr1):
     """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
-    scratch (``row_scratch``)."""
+    scratch ``scr1`` (``row_scratch``). Inlined into its callers (numba's ``inline``): a
+    layer of its own would be compiled again with all it calls, for each of them."""
+    work1, h1, u1, ms1 = scr1
     for b in range(lo, hi):
         p, e, att = row(P, b), row(E, b), row(A, b)
         for c in range(calls):
@@ -1030,8 +1032,8 @@ def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
         cnt = min(LANES, hi - b0)
         hook_begin(hk, b0, cnt)
         if cnt <= ROW_TAIL:
-            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, cab, work1, h1,
-                      u1, ms1)
+            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, cab,
+                      (work1, h1, u1, ms1))
             continue
         gather(S, sb, b0, cnt, True)
         gather(P, pb, b0, cnt, first)
@@ -1051,10 +1053,12 @@ def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
 ONE = np.int64(1)
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M, cab):
+    """Rows [lo, hi) in blocks (``step_range``), or row by row if at most ``ROW_TAIL``
+    (inlined, as ``step_rows`` is)."""
     if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
-        step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab, *row_scratch(S, P))
+        step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab, row_scratch(S, P))
     else:
         step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab,
                    block_scratch(S, U, P, E, A))
@@ -1071,24 +1075,25 @@ def rows_only(B: int) -> bool:
     return B <= ROW_TAIL
 
 
-@njit(**JIT)
+@inner_jit
 def step_measure(lo, hi, args):
     """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
     ``slung_env.batch.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
     V, cab)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the
     state and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold
     the tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep
-    their last values). ``cab``: ``link_arg`` of the systems' link model."""
+    their last values). ``cab``: ``link_arg`` of the systems' link model. A job is called
+    by its compiled runner only (``jit.inner_jit``): from Python, ``batch.run_rows``."""
     S, U, P, dt, substeps, E, A, code, T, X, V, cab = args
     _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V), cab)
 
 
-@njit(**JIT)
+@inner_jit
 def step_measure_rows(lo, hi, args):
     """``step_measure`` row by row (``rows_only``)."""
     S, U, P, dt, substeps, E, A, code, T, X, V, cab = args
     step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, (code, T, X, V), None, cab,
-              *row_scratch(S, P))
+              row_scratch(S, P))
 
 
 @njit(**JIT)
@@ -1103,7 +1108,7 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
 def step_serial_rows(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``step_serial`` row by row (``rows_only``)."""
     step_rows(S, U, P, dt, ONE, substeps, E, A, FIRST, S.shape[0], None, None, cab,
-              *row_scratch(S, P))
+              row_scratch(S, P))
 
 
 @njit(**JIT)
@@ -1149,7 +1154,7 @@ def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
     S = s0.copy().reshape((1, s0.shape[0]))
     U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
     step_rows(S, U, P, dt, ONE, substeps, None, None, FIRST, S.shape[0], None, None, cab,
-              *row_scratch(S, P))
+              row_scratch(S, P))
     return S[0]
 
 

@@ -116,12 +116,12 @@ import functools
 import math
 
 import numpy as np
-from numba import njit, types
+from numba import types
 from numba.extending import overload
 
 from .. import fields as F
 from ..physics import kernel as K
-from ..physics.jit import BORROW, JIT
+from ..physics.jit import BORROW, inner, inner_jit
 from .base import NON_FINITE, OK, Task
 
 #: Termination codes of the hover family, in priority order (0: running).
@@ -134,32 +134,36 @@ REWARD_TERMS = ("position", "attitude", "velocity", "payload_rate", "link_tilt",
 #: Observation scales (documented in the table above).
 POS_SCALE, VEL_SCALE, RATE0_SCALE, QUAD_RATE_SCALE = 1.0, 1.0, 1.0, 5.0
 
-# offsets from the one table (slung_env.fields)
-_O = {k: v[0] for k, v in F.OBS_FIELDS.items()}
+# offsets from the one table (slung_env.fields), as int64 numbers: a Python int handed to a
+# compiled helper is typed as a literal and compiles it once per value (``kernel``'s offsets)
+_i = np.int64
+_O = {k: _i(v[0]) for k, v in F.OBS_FIELDS.items()}
 O_POS, O_VEL, O_ATT, O_RATE = _O["position_error"], _O["velocity"], _O["attitude"], _O["body_rate"]
 O_LINK, O_LRATE, O_QATT, O_QRATE = _O["link"], _O["link_rate"], _O["quad_attitude"], _O["quad_rate"]
-O_RHO, O_ACT, O_OTHERS, O_OTHER = _O["rho"], _O["last_action"], F.OBS_OWN_DIM, F.OTHER_DIM
-O_RELP, O_RELV = F.OTHER_FIELDS["relative_position"][0], F.OTHER_FIELDS["relative_velocity"][0]
-O_MASS, O_DIMS, O_TEAM = (F.OBS_OWN_DIM + F.TEAM_FIELDS[k][0]
+O_RHO, O_ACT, O_OTHERS, O_OTHER = _O["rho"], _O["last_action"], _i(F.OBS_OWN_DIM), _i(F.OTHER_DIM)
+O_RELP, O_RELV = (_i(F.OTHER_FIELDS[k][0]) for k in ("relative_position", "relative_velocity"))
+O_MASS, O_DIMS, O_TEAM = (_i(F.OBS_OWN_DIM + F.TEAM_FIELDS[k][0])
                           for k in ("payload_mass", "payload_dims", "team_size"))
-O_SLOTS, O_SLOT = F.OBS_OWN_DIM + F.TEAM_DIM, F.NEIGHBOR_DIM
-N_RELP, N_RELV, N_PRESENT = (F.NEIGHBOR_FIELDS[k][0]
+O_SLOTS, O_SLOT = _i(F.OBS_OWN_DIM + F.TEAM_DIM), _i(F.NEIGHBOR_DIM)
+N_RELP, N_RELV, N_PRESENT = (_i(F.NEIGHBOR_FIELDS[k][0])
                              for k in ("relative_position", "relative_velocity", "present"))
-_G = {k: v[0] for k, v in F.GLOBAL_PAYLOAD_FIELDS.items()}
+_G = {k: _i(v[0]) for k, v in F.GLOBAL_PAYLOAD_FIELDS.items()}
 G_POS, G_VEL, G_ATT, G_RATE = _G["position_error"], _G["velocity"], _G["attitude"], _G["body_rate"]
-_GQ = {k: v[0] for k, v in F.GLOBAL_QUAD_FIELDS.items()}
-G_QUADS, G_QUAD = F.GLOBAL_PAYLOAD_DIM, F.GLOBAL_QUAD_DIM
+_GQ = {k: _i(v[0]) for k, v in F.GLOBAL_QUAD_FIELDS.items()}
+G_QUADS, G_QUAD = _i(F.GLOBAL_PAYLOAD_DIM), _i(F.GLOBAL_QUAD_DIM)
+#: Offset 0 of a row (``K.v3(x[j], _Z)``), an int64 like the others.
+_Z = _i(0)
 G_LINK, G_LRATE, G_QATT, G_QRATE, G_ACT = (_GQ[k] for k in ("link", "link_rate", "attitude",
                                                              "rate", "last_action"))
 
 
 # ----------------------------------------------------------------------------- kernels
-@njit(**BORROW)
+@inner
 def _put3(out, o, v, s):
     out[o], out[o + 1], out[o + 2] = v[0] * s, v[1] * s, v[2] * s
 
 
-@njit(**BORROW)
+@inner
 def observe_rows(lo, hi, args):
     """Per-quad observations and the global state of rows [lo, hi) (not NON_FINITE ones):
     the own part, then ``ring`` other quads in ring order (n - 1; 0 with ``neighbors``,
@@ -170,7 +174,7 @@ def observe_rows(lo, hi, args):
         if code[b] == NON_FINITE:
             continue
         s, p, gst, x, v = S[b], P[K.ri(P, b)], G[b], X[b], V[b]
-        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], _Z))
         v0 = K.v3(s, K.V0)
         R0 = K.m9(s, K.R0_)
         Om0 = K.v3(s, K.OM0)
@@ -203,16 +207,16 @@ def observe_rows(lo, hi, args):
             _put3(ob, O_RHO, K.v3(p, K.PQUADS + K.PQUAD * i + K.PRHO), 1.0 / POS_SCALE)
             for k in range(4):
                 ob[O_ACT + k] = An[b, i, k]
-            xi = K.v3(x[i], 0)
-            vi = K.v3(v[i], 0)
+            xi = K.v3(x[i], _Z)
+            vi = K.v3(v[i], _Z)
             for k in range(ring):
                 j = (i + 1 + k) % n
                 oo = O_OTHERS + O_OTHER * k
-                _put3(ob, oo + O_RELP, K.mtv(R0, K.sub(K.v3(x[j], 0), xi)), 1.0 / POS_SCALE)
-                _put3(ob, oo + O_RELV, K.mtv(R0, K.sub(K.v3(v[j], 0), vi)), 1.0 / VEL_SCALE)
+                _put3(ob, oo + O_RELP, K.mtv(R0, K.sub(K.v3(x[j], _Z), xi)), 1.0 / POS_SCALE)
+                _put3(ob, oo + O_RELV, K.mtv(R0, K.sub(K.v3(v[j], _Z), vi)), 1.0 / VEL_SCALE)
 
 
-@njit(**JIT)
+@inner_jit
 def neighbor_rows(lo, hi, args):
     """The team block and the K neighbour slots of every quad's observation (rows [lo, hi),
     not NON_FINITE ones; module docstring, ``neighbors``): ``team`` = (payload mass, its
@@ -237,14 +241,14 @@ def neighbor_rows(lo, hi, args):
             for k in range(3):
                 ob[O_DIMS + k] = team[1 + k]
             ob[O_TEAM] = size
-            xi, vi = K.v3(x[i], 0), K.v3(v[i], 0)
+            xi, vi = K.v3(x[i], _Z), K.v3(v[i], _Z)
             d_prev, j_prev = -1.0, -1
             for slot in range(K_):
                 best, jb = math.inf, -1
                 for j in range(n):
                     if j == i or not K.is_attached(att, j):
                         continue
-                    dx = K.sub(K.v3(x[j], 0), xi)
+                    dx = K.sub(K.v3(x[j], _Z), xi)
                     d = K.dot(dx, dx)
                     after = d > d_prev or (d == d_prev and j > j_prev)
                     if after and (d < best or (d == best and j < jb)):
@@ -255,12 +259,12 @@ def neighbor_rows(lo, hi, args):
                         ob[oo + k] = 0.0
                     continue
                 d_prev, j_prev = best, jb
-                _put3(ob, oo + N_RELP, K.mtv(R0, K.sub(K.v3(x[jb], 0), xi)), 1.0 / POS_SCALE)
-                _put3(ob, oo + N_RELV, K.mtv(R0, K.sub(K.v3(v[jb], 0), vi)), 1.0 / VEL_SCALE)
+                _put3(ob, oo + N_RELP, K.mtv(R0, K.sub(K.v3(x[jb], _Z), xi)), 1.0 / POS_SCALE)
+                _put3(ob, oo + N_RELV, K.mtv(R0, K.sub(K.v3(v[jb], _Z), vi)), 1.0 / VEL_SCALE)
                 ob[oo + N_PRESENT] = 1.0
 
 
-@njit(**BORROW)
+@inner
 def reward_rows(lo, hi, args):
     """The team reward and its named terms of rows [lo, hi) (``team_reward``; reward 0
     where NON_FINITE, terms kept)."""
@@ -271,7 +275,7 @@ def reward_rows(lo, hi, args):
             R[b] = 0.0
             continue
         s, c = S[b], C[b]
-        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], _Z))
         c[0] = w[0] * K.dot(ex, ex)
         c[1] = w[1] * 0.5 * (3.0 - s[K.R0_] - s[K.R0_ + 4] - s[K.R0_ + 8])
         c[2] = w[2] * K.dot(K.v3(s, K.V0), K.v3(s, K.V0))
@@ -287,7 +291,7 @@ HEADING, PRECISION = 10, 11
 PRECISION_TILT, SIGMA, SIGMA_TILT = 12, 13, 14         # weights only
 
 
-@njit(**BORROW)
+@inner
 def quad_terms(s, p, Ub, w, fhb, mmb, c, n, cy, sy):
     """The per-quad cost terms ``c[4:11]`` (link tilt and rate, quad tilt and rate, thrust
     and moment effort, heading), each averaged over the n quads. The heading cost of quad
@@ -318,7 +322,7 @@ def quad_terms(s, p, Ub, w, fhb, mmb, c, n, cy, sy):
         c[HEADING] += w[HEADING] * (1.0 - h) / n
 
 
-@njit(**BORROW)
+@inner
 def team_reward(c, w, ex, r22):
     """``r = (exp(-cost) + bonus) / (1 + w_precision + w_precision_tilt)`` in (0, 1]:
     ``cost`` the sum of the cost terms ``c[:PRECISION]``; ``bonus = w_precision
@@ -351,7 +355,7 @@ def _healthy_impl(H, b, i):
     return lambda H, b, i: H[b, i] > 0.0
 
 
-@njit(**BORROW)
+@inner
 def box_distance2(R0, r, half):
     """Squared distance (m^2) from the point at ``r`` (inertial, relative to the payload's
     centre) to the payload's box of half-sides ``half`` (payload frame); 0 inside."""
@@ -364,7 +368,7 @@ def box_distance2(R0, r, half):
     return d2
 
 
-@njit(**JIT)
+@inner_jit
 def terminate_rows(lo, hi, args):
     """Termination codes of rows [lo, hi), first reason in priority order. ``H``: None, or
     per-quad health (B, n): a failed quad (health 0) skips the tilt, collision and slack
@@ -378,7 +382,7 @@ def terminate_rows(lo, hi, args):
             continue
         s, x = S[b], X[b]
         att = K.row(A, b)
-        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], 0))
+        ex = K.sub(K.v3(s, K.X0), K.v3(TGT[b], _Z))
         c = OK
         if K.dot(ex, ex) > maxpos * maxpos:
             c = POSITION
@@ -400,7 +404,7 @@ def terminate_rows(lo, hi, args):
         if c == OK:
             R0 = K.m9(s, K.R0_)
             for i in range(n):
-                if K.is_attached(att, i) and box_distance2(R0, K.sub(K.v3(x[i], 0),
+                if K.is_attached(att, i) and box_distance2(R0, K.sub(K.v3(x[i], _Z),
                                                                  K.v3(s, K.X0)), half) < rq * rq:
                     c = CONTACT
         if c == OK and slack > 0.0:
