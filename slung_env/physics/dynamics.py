@@ -317,8 +317,13 @@ def _one_system(params: SystemParams) -> tuple:
 
 
 # --------------------------------------------------------------------------- public API
+#: ``advance``'s default link model: the one of its packed parameters.
+_MODEL_OF_P = object()
+
+
 def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: int = 1,
-            wrench: np.ndarray | None = None, attached: np.ndarray | None = None) -> None:
+            wrench: np.ndarray | None = None, attached: np.ndarray | None = None,
+            cab=_MODEL_OF_P) -> None:
     """Advance packed states ``S`` (B, D) **in place** by ``substeps`` RK4 steps of ``dt``.
 
     The batched core every task uses; no copies and no checks beyond numba's types.
@@ -326,11 +331,12 @@ def advance(S: np.ndarray, U: np.ndarray, P: np.ndarray, dt: float, substeps: in
     parameters (``packed_params``); ``wrench`` (1 or B, 6 + 6 n) external forces and
     torques (``slung_env.fields`` "wrench"); ``attached`` (1 or B, n) 1.0 / 0.0 per quad.
     None (the default) means no external wrench / every quad attached. All C-contiguous
-    float64; everything is held constant over the call. The link model is ``P``'s
-    (``kernel.link_arg_of``: rigid links compile no cable code).
+    float64; everything is held constant over the call. ``cab``: the link model's
+    ``kernel.link_arg`` (rigid links compile no cable code); by default ``P``'s.
     """
     B = S.shape[0]
-    cab = kernel.link_arg_of(P)
+    if cab is _MODEL_OF_P:
+        cab = kernel.link_arg_of(P)
     if B >= PARALLEL_MIN_BATCH:
         kernel.step_parallel(S, U, P, dt, substeps, _nchunks(B), wrench, attached, cab)
     elif kernel.rows_only(B):
@@ -346,7 +352,8 @@ def step_packed(params: SystemParams, S: np.ndarray, U: np.ndarray, dt: float,
 
     ``U`` (B, n, 4) holds ``(f_i, M_i)`` per quad, C-contiguous float64.
     """
-    advance(S, U, packed_params(params), dt, substeps)
+    one = params.__dict__.get("_one_system") or _one_system(params)
+    advance(S, U, one[0], dt, substeps, None, None, one[4])
 
 
 def _nchunks(B: int) -> int:

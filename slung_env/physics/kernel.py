@@ -109,9 +109,12 @@ def link_arg(link_model: str):
     return RIGID_LINKS if link_model == "rigid" else ANY_LINKS
 
 
+_PLINK = int(PLINK)
+
+
 def link_arg_of(P: np.ndarray):
     """The ``cab`` argument for packed parameters ``P`` (1 or B rows, one model)."""
-    return ANY_LINKS if P[0, PLINK] == CABLE else RIGID_LINKS
+    return ANY_LINKS if P.item(_PLINK) == CABLE else RIGID_LINKS
 
 
 def pack_params(p) -> np.ndarray:
@@ -1056,7 +1059,7 @@ ONE = np.int64(1)
 @njit(inline="always", **JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M, cab):
     """Rows [lo, hi) in blocks (``step_range``), or row by row if at most ``ROW_TAIL``
-    (inlined, as ``step_rows`` is)."""
+    (inlined into its callers, as ``step_rows`` is)."""
     if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
         step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab, row_scratch(S, P))
     else:

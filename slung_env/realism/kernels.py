@@ -20,10 +20,14 @@ from numba.extending import overload
 from ..physics import kernel as K
 from ..physics.lanes import ld, st, vsqrt, zero_like
 from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uniform_from
-from ..physics.jit import BORROW, JIT
+from ..physics.jit import BORROW, JIT, inner, inner_jit
+
+#: Offset 0 of a row as an int64, like ``kernel``'s offsets (a literal 0 would compile the
+#: helper it is handed to once more).
+_Z = np.int64(0)
 
 
-@njit(**BORROW)
+@inner
 def rodrigues9(p):
     """exp(hat(p)) (9-tuple, row-major) of rotation vector p: ``I + a H + c H^2`` with
     ``a = sin(th) / th``, ``c = (1 - cos th) / th^2``; for th < 0.01 (sensor noise) by
@@ -56,7 +60,7 @@ def _put(m, o, v):
     m[o], m[o + 1], m[o + 2] = v[0], v[1], v[2]
 
 
-@njit(**JIT)
+@inner_jit
 def sense_rows(lo, hi, args):
     """Measured states of rows [lo, hi) (``tests/realism_reference.measure``: groups 0..5 = position,
     velocity, attitude, rate, link, link_rate; ``sig[g] = (noise std, on)``), through the
@@ -166,14 +170,15 @@ def wind_row(b, key, ctr, turb, Ad, G, C, x, wmean, heading, wind, xi):
     return (w0, w1, w2)
 
 
-@njit(**BORROW)
-def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V):
+@inner
+def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V, cab=K.ANY_LINKS):
     """The wrench ``Wo`` (6 + 6 n) of state ``s_`` with parameters ``p`` in wind ``wv``
     (3-tuple, m/s): the task's own ``W0``, the push force ``pf`` (3-tuple, N) and the
     quadratic drag (``coef``: 1/2 rho C_d A per payload body axis) on the payload, the
     linear rotor drag ``crot`` (body x, y) on each quad. Written over the lanes DSL: a row
     (``Wo`` (W,), numbers) or a block of ``LANES`` systems (``Wo`` (W, LANES), Lanes), the
-    same bits. ``X``, ``V`` (n, 3[, LANES]) are scratch."""
+    same bits. ``X``, ``V`` (n, 3[, LANES]) are scratch; ``cab`` the link model
+    (``kernel.link_arg``)."""
     n = K.n_quads(p)
     for j in range(Wo.shape[0]):
         st(Wo, j, ld(W0, j))
@@ -188,7 +193,7 @@ def drag_wrench(s_, p, wv, pf, W0, coef, crot, Wo, X, V):
         for j in range(3):
             st(Wo, j, ld(Wo, j) + F[j])
     if crot > 0:
-        K.quad_pos_vel_row(s_, p, X, V)
+        K.quad_pos_vel_row(s_, p, X, V, cab)
         for i in range(n):
             Ri = K.m9(s_, K.PAYLOAD + K.QUAD * i + K.R_)
             vb = K.mtv(Ri, K.sub(K.v3r(V, i), wv))
@@ -205,7 +210,7 @@ def wind_at(b, s, w, xi):
                     w.heading, w.wind, xi)
 
 
-@njit(**BORROW)
+@inner
 def push_row(key, t, p_hit, force, out, d):
     """The push of control step t into ``out`` (3,): with probability ``p_hit`` a force of
     magnitude ``force`` (N) in a uniformly random direction, else zero; ``d`` (3,) is
@@ -234,7 +239,7 @@ def inputs_row(b, s_, cmd, Uo, inner, act, u):
             u[k] = c[k]
         if inner:
             Om = K.v3(s_, K.PAYLOAD + K.QUAD * i + K.OM)
-            Ji = K.m9(J[i], 0)
+            Ji = K.m9(J[i], _Z)
             e = (gain[0] * (c[4] - Om[0]), gain[1] * (c[5] - Om[1]), gain[2] * (c[6] - Om[2]))
             M = K.add(K.mv(Ji, e), K.cross(Om, K.mv(Ji, Om)))
             lim = Mmax[K.ri(Mmax, b)]
@@ -312,9 +317,10 @@ Loads = namedtuple("Loads", "W0 p_hit push_force coef crot")
 #: (None: none, the physics reads the task's), and scratch: the block's commands ``c``
 #: (LANES, n, 7), pushes ``pushes`` and winds ``wl`` (3, LANES), the gathered ``W0`` block
 #: ``w0b``, ``Xb``, ``Vb`` (n, 3, LANES), ``Xs``, ``Vs`` (n, 3), ``xi`` (5,), ``us`` (4,),
-#: ``d3`` (3,). The overloads are ``jit.BORROW`` functions: they only read and write the
+#: ``d3`` (3,), and the link model ``cab`` (``Period.cab``). The overloads are ``jit.BORROW`` functions: they only read and write the
 #: hook's arrays, so a call takes no reference of each (``slung_env.physics.jit``).
-Models = namedtuple("Models", "t src cmd act wind loads Wc c pushes wl w0b Xb Vb Xs Vs xi us d3")
+Models = namedtuple("Models",
+                    "t src cmd act wind loads Wc c pushes wl w0b Xb Vb Xs Vs xi us d3 cab")
 
 
 def _models(hk):
@@ -390,8 +396,8 @@ def _block(hk, c, sb, ub, pb, eb, b0, cnt):
                 wl[0, ln], wl[1, ln], wl[2, ln] = w[0], w[1], w[2]
         if wrench:
             loads = hk.loads
-            drag_wrench(sb, pb, K.v3(wl, 0), K.v3(hk.pushes, 0), hk.w0b, loads.coef,
-                        loads.crot, eb, hk.Xb, hk.Vb)
+            drag_wrench(sb, pb, K.v3(wl, _Z), K.v3(hk.pushes, _Z), hk.w0b, loads.coef,
+                        loads.crot, eb, hk.Xb, hk.Vb, hk.cab)
     return impl
 
 
@@ -428,11 +434,12 @@ def _row(hk, b, ln, c, s, Ub, p, e):
             loads, pushes = hk.loads, hk.pushes
             wv = wind_at(b, c, hk.wind, hk.xi)
             drag_wrench(s, p, wv, (pushes[0, ln], pushes[1, ln], pushes[2, ln]),
-                        loads.W0[K.ri(loads.W0, b)], loads.coef, loads.crot, e, hk.Xs, hk.Vs)
+                        loads.W0[K.ri(loads.W0, b)], loads.coef, loads.crot, e, hk.Xs, hk.Vs,
+                        hk.cab)
     return impl
 
 
-@njit(**JIT)
+@inner_jit
 def physics_rows(lo, hi, args):
     """One control period of rows [lo, hi) with the realism models at the physics rate,
     then the measurement (a row job: the first job of ``Task.step``'s pass): ``args =
@@ -450,7 +457,7 @@ def physics_rows(lo, hi, args):
     hk = Models(per.t, U, cmd, act, wind, loads, Wc, np.empty((K.LANES, n, 7)),
                 np.zeros((3, K.LANES)), np.empty((3, K.LANES)), K.new_block(loads.W0),
                 np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES)), np.empty((n, 3)),
-                np.empty((n, 3)), np.empty(5), np.empty(4), np.empty(3))
+                np.empty((n, 3)), np.empty(5), np.empty(4), np.empty(3), per.cab)
     calls = per.substeps if per.per else 1
     steps = 1 if per.per else per.substeps
     K.step_range(S, U, P, per.dt, calls, steps, E, A, lo, hi, M, hk, per.cab,
