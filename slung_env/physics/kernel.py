@@ -56,7 +56,7 @@ from numba import njit, prange, types
 from numba.extending import overload
 
 from .. import fields as _L
-from .jit import BORROW, JIT
+from .jit import BORROW, INNER, JIT, inner, inner_jit
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vmax, vsqrt, where_positive, zero_like)
 
@@ -73,24 +73,48 @@ if "NUMBA_THREADING_LAYER" not in os.environ:
 #: Newton-Schulz iterations after each RK4 step (quadratic convergence: 2 take an
 #: orthogonality error of 1e-6, far above what one RK4 step leaves, to machine precision).
 NS_ITERS = 2
+# The offsets below are int64 numbers, not Python ints: numba types a Python int constant
+# handed to a compiled function as a literal (``Literal[int](15)``) and compiles that function
+# once per value (``v3(s, OM0)``, ``v3(s, V0)``, ...); an int64 is one type for all offsets.
 #: Offsets inside a packed row (from the one table, ``slung_env.fields``).
-X0, V0, R0_, OM0 = (_L.PAYLOAD_FIELDS[k][0] for k in ("x0", "v0", "R0", "Omega0"))
-Q, W, R_, OM = (_L.QUAD_FIELDS[k][0] for k in ("q", "omega", "R", "Omega"))
+X0, V0, R0_, OM0 = (np.int64(_L.PAYLOAD_FIELDS[k][0]) for k in ("x0", "v0", "R0", "Omega0"))
+Q, W, R_, OM = (np.int64(_L.QUAD_FIELDS[k][0]) for k in ("q", "omega", "R", "Omega"))
 #: The cable model's per-quad offsets (its attitude fields are at R_ and OM too).
-QX, QV = (_L.CABLE_QUAD_FIELDS[k][0] for k in ("x", "v"))
-PAYLOAD, QUAD = _L.PAYLOAD_DIM, _L.QUAD_DIM
+QX, QV = (np.int64(_L.CABLE_QUAD_FIELDS[k][0]) for k in ("x", "v"))
+PAYLOAD, QUAD = np.int64(_L.PAYLOAD_DIM), np.int64(_L.QUAD_DIM)
 #: Offsets inside an external-wrench row.
-EF0, EM0 = _L.WRENCH_PAYLOAD_FIELDS["force"][0], _L.WRENCH_PAYLOAD_FIELDS["torque"][0]
-EQUADS, EQUAD = _L.WRENCH_PAYLOAD_DIM, _L.WRENCH_QUAD_DIM
-EF, EM = _L.WRENCH_QUAD_FIELDS["force"][0], _L.WRENCH_QUAD_FIELDS["torque"][0]
+EF0, EM0 = (np.int64(_L.WRENCH_PAYLOAD_FIELDS[k][0]) for k in ("force", "torque"))
+EQUADS, EQUAD = np.int64(_L.WRENCH_PAYLOAD_DIM), np.int64(_L.WRENCH_QUAD_DIM)
+EF, EM = (np.int64(_L.WRENCH_QUAD_FIELDS[k][0]) for k in ("force", "torque"))
 
 
 #: Offsets inside the packed parameters.
-PM0, PG, PJ0, PJ0I, PLINK, PQUADS = 0, 1, 2, 11, 20, 21
-PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = 0, 3, 4, 5, 14, 23, 24, 25
+PM0, PG, PJ0, PJ0I, PLINK, PQUADS = (np.int64(o) for o in (0, 1, 2, 11, 20, 21))
+PRHO, PM, PL, PJ, PJI, PK, PC, PQUAD = (np.int64(o) for o in (0, 3, 4, 5, 14, 23, 24, 25))
 #: ``P[PLINK]``: the link model (``LINK_MODELS[code]``; one model per batch).
 LINK_MODELS = ("rigid", "cable")
 CABLE = LINK_MODELS.index("cable")
+#: The ``cab`` argument of the functions whose equations depend on the link model: the
+#: model as a compile-time choice. ``RIGID_LINKS`` (None) where every system of the call has
+#: rigid links: a None argument is a type, so numba prunes the cable branches before typing
+#: them, and a rigid-link step never compiles the cable equations. ``ANY_LINKS`` (True, the
+#: entries' default) reads the model from ``P`` at run time (one branch per call), both
+#: compiled. ``link_arg`` gives the one for a link model.
+RIGID_LINKS = None
+ANY_LINKS = True
+
+
+def link_arg(link_model: str):
+    """The ``cab`` argument for systems of ``link_model`` ("rigid" or "cable")."""
+    return RIGID_LINKS if link_model == "rigid" else ANY_LINKS
+
+
+_PLINK = int(PLINK)
+
+
+def link_arg_of(P: np.ndarray):
+    """The ``cab`` argument for packed parameters ``P`` (1 or B rows, one model)."""
+    return ANY_LINKS if P.item(_PLINK) == CABLE else RIGID_LINKS
 
 
 def pack_params(p) -> np.ndarray:
@@ -107,25 +131,25 @@ def pack_params(p) -> np.ndarray:
 # ----------------------------------------------------------------------------- tuples
 # ``ld``/``st`` read and write a number of a row, or a Lane of a block (``slung_env.physics.lanes``):
 # every function below that reads arrays through them is one source for both.
-@njit(**BORROW)
+@inner
 def v3(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2))
 
 
-@njit(**BORROW)
+@inner
 def m9(a, o):
     return (ld(a, o), ld(a, o + 1), ld(a, o + 2), ld(a, o + 3), ld(a, o + 4), ld(a, o + 5),
             ld(a, o + 6), ld(a, o + 7), ld(a, o + 8))
 
 
-@njit(**BORROW)
+@inner
 def put3(a, o, x):
     """``a[o:o + 3] = x`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(3):
         emit(a, o + k, x[k])
 
 
-@njit(**BORROW)
+@inner
 def put9(a, o, X):
     """``a[o:o + 9] = X`` (``a`` an array or an RK4 stage, see ``emit``)."""
     for k in range(9):
@@ -143,7 +167,7 @@ def emit(ds, j, d):
     y = s + c d; ``STAGE_LAST``: s = s + c (acc + d)."""
 
 
-@overload(emit, jit_options=BORROW)
+@overload(emit, jit_options=INNER)
 def _emit(ds, j, d):
     if not isinstance(ds, types.BaseTuple):
         return lambda ds, j, d: st(ds, j, d)
@@ -161,45 +185,45 @@ def _emit(ds, j, d):
     return impl
 
 
-@njit(**BORROW)
+@inner
 def v3r(a, i):
     """Row i of an (n, 3) array (or block) as a 3-tuple."""
     return (ld2(a, i, 0), ld2(a, i, 1), ld2(a, i, 2))
 
 
-@njit(**BORROW)
+@inner
 def put3r(a, i, x):
     """Row i of an (n, 3) array (or block) ``= x``."""
     for k in range(3):
         st2(a, i, k, x[k])
 
 
-@njit(**BORROW)
+@inner
 def add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(**BORROW)
+@inner
 def sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(**BORROW)
+@inner
 def scl(s, a):
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(**BORROW)
+@inner
 def dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(**BORROW)
+@inner
 def cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(**BORROW)
+@inner
 def mv(A, x):
     """A x."""
     return (A[0] * x[0] + A[1] * x[1] + A[2] * x[2],
@@ -207,7 +231,7 @@ def mv(A, x):
             A[6] * x[0] + A[7] * x[1] + A[8] * x[2])
 
 
-@njit(**BORROW)
+@inner
 def mtv(A, x):
     """A^T x."""
     return (A[0] * x[0] + A[3] * x[1] + A[6] * x[2],
@@ -215,7 +239,7 @@ def mtv(A, x):
             A[2] * x[0] + A[5] * x[1] + A[8] * x[2])
 
 
-@njit(**BORROW)
+@inner
 def mm(A, B):
     """A B."""
     return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
@@ -226,7 +250,7 @@ def mm(A, B):
             A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
 
 
-@njit(**BORROW)
+@inner
 def mtm(A, B):
     """A^T B."""
     return (A[0] * B[0] + A[3] * B[3] + A[6] * B[6], A[0] * B[1] + A[3] * B[4] + A[6] * B[7],
@@ -237,25 +261,25 @@ def mtm(A, B):
             A[2] * B[2] + A[5] * B[5] + A[8] * B[8])
 
 
-@njit(**BORROW)
+@inner
 def madd(A, B, s):
     """A + s B."""
     return (A[0] + s * B[0], A[1] + s * B[1], A[2] + s * B[2], A[3] + s * B[3], A[4] + s * B[4],
             A[5] + s * B[5], A[6] + s * B[6], A[7] + s * B[7], A[8] + s * B[8])
 
 
-@njit(**BORROW)
+@inner
 def outer(a, b):
     return (a[0] * b[0], a[0] * b[1], a[0] * b[2], a[1] * b[0], a[1] * b[1], a[1] * b[2],
             a[2] * b[0], a[2] * b[1], a[2] * b[2])
 
 
-@njit(**BORROW)
+@inner
 def hat(a):
     return (0.0, -a[2], a[1], a[2], 0.0, -a[0], -a[1], a[0], 0.0)
 
 
-@njit(**BORROW)
+@inner
 def mhat(A, w):
     """A hat(w): row i is (row i of A) x w."""
     r0 = cross((A[0], A[1], A[2]), w)
@@ -264,7 +288,7 @@ def mhat(A, w):
     return (r0[0], r0[1], r0[2], r1[0], r1[1], r1[2], r2[0], r2[1], r2[2])
 
 
-@njit(**BORROW)
+@inner
 def inv3(A):
     """Inverse of a 3x3 (adjugate / determinant)."""
     c00 = A[4] * A[8] - A[5] * A[7]
@@ -278,7 +302,7 @@ def inv3(A):
 
 
 # ----------------------------------------------------------------------------- parameters
-@njit(**BORROW)
+@inner
 def n_quads(P):
     return (P.shape[0] - PQUADS) // PQUAD
 
@@ -288,14 +312,14 @@ def is_cable(P):
     return P[PLINK] == CABLE
 
 
-@overload(is_cable, jit_options=BORROW)
+@overload(is_cable, jit_options=INNER)
 def _is_cable(P):
     if P.ndim == 2:                     # a block: every lane has the batch's one model
         return lambda P: P[PLINK, 0] == CABLE
     return lambda P: P[PLINK] == CABLE
 
 
-@njit(**BORROW)
+@inner
 def quad_params(P, i):
     """(rho_i, m_i, l_i) of quad i."""
     o = PQUADS + PQUAD * i
@@ -306,7 +330,7 @@ def quad_params(P, i):
 # The optional inputs (wrench row ``e``, attached flags ``att``) may be None. These helpers
 # take them as arguments, so numba compiles the None case to nothing (dead-branch pruning)
 # and the plain path is exactly the equations without them.
-@njit(**BORROW)
+@inner
 def is_attached(att, i):
     """Whether quad i is attached (``att`` the attached-flags row, None = all attached)."""
     if att is None:
@@ -314,7 +338,7 @@ def is_attached(att, i):
     return att[i] != 0.0
 
 
-@njit(**BORROW)
+@inner
 def if_attached(att, i, x, y):
     """Number ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -323,7 +347,7 @@ def if_attached(att, i, x, y):
     return pick(ld(att, i), x, y)
 
 
-@njit(**BORROW)
+@inner
 def if_attached3(att, i, x, y):
     """3-tuple ``x`` where quad i is attached, ``y`` where it is released (lane by lane on
     a block; ``att`` None: ``x``)."""
@@ -333,7 +357,7 @@ def if_attached3(att, i, x, y):
     return (pick(f, x[0], y[0]), pick(f, x[1], y[1]), pick(f, x[2], y[2]))
 
 
-@njit(**BORROW)
+@inner
 def if_attached9(att, i, X, Y):
     """``if_attached3`` of 9-tuples."""
     if att is None:
@@ -344,7 +368,7 @@ def if_attached9(att, i, X, Y):
             pick(f, X[8], Y[8]))
 
 
-@njit(**BORROW)
+@inner
 def with_quad_force(ui, e, i):
     """``ui`` plus the external force on quad i (inertial), if any."""
     if e is None:
@@ -352,7 +376,7 @@ def with_quad_force(ui, e, i):
     return add(ui, v3(e, EQUADS + EQUAD * i + EF))
 
 
-@njit(**BORROW)
+@inner
 def with_quad_torque(Mi, e, i):
     """``Mi`` plus the external torque on quad i (quad body frame), if any."""
     if e is None:
@@ -360,7 +384,7 @@ def with_quad_torque(Mi, e, i):
     return add(Mi, v3(e, EQUADS + EQUAD * i + EM))
 
 
-@njit(**BORROW)
+@inner
 def with_payload_force(r, e):
     """``r`` plus the external force on the payload (inertial), if any."""
     if e is None:
@@ -368,7 +392,7 @@ def with_payload_force(r, e):
     return add(r, v3(e, EF0))
 
 
-@njit(**BORROW)
+@inner
 def with_payload_torque(r, e):
     """``r`` plus the external torque on the payload (payload frame), if any."""
     if e is None:
@@ -380,7 +404,7 @@ def with_payload_torque(r, e):
 # Written once over ``ld``/``st`` (``slung_env.physics.lanes``): ``s`` is a packed row (D,) or a
 # block (D, LANES), ``U`` (n, 4) or (n, 4, LANES), ``P`` a parameter row or block, ``h``,
 # ``u`` (n, 3) or (n, 3, LANES) scratch, ``e`` / ``att`` a row, a block or None.
-@njit(**BORROW)
+@inner
 def payload_accel(s, U, P, h, u, e, att):
     """Solve the 6x6 payload system: returns ``a = xdd0 - g e3`` and ``dOmega0``.
 
@@ -430,7 +454,7 @@ def payload_accel(s, U, P, h, u, e, att):
     return a, dOm0
 
 
-@njit(**BORROW)
+@inner
 def link_accel(s, P, i, a, dOm0, h):
     """``c_i = a + R0 hat(Omega0)^2 rho_i - R0 hat(rho_i) dOmega0`` (inertial)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
@@ -445,7 +469,7 @@ def link_accel(s, P, i, a, dOm0, h):
 # pulling the quad towards p_i (force -T_i r_i / d_i) and the payload towards the quad
 # (+T_i r_i / d_i at p_i). A slack cable (d_i <= l_i) carries nothing, so its direction is
 # never needed: nothing divides by d_i there (the division is by max(d_i, l_i)).
-@njit(**BORROW)
+@inner
 def attachment(s, P, i):
     """Attachment point p_i = x0 + R0 rho_i (m, inertial) and its velocity (m/s)."""
     rh = v3(P, PQUADS + PQUAD * i + PRHO)
@@ -454,7 +478,7 @@ def attachment(s, P, i):
             add(v3(s, V0), mv(R0, cross(v3(s, OM0), rh))))
 
 
-@njit(**BORROW)
+@inner
 def cable_force(s, P, i):
     """``(T_i, F_i)``: the tension (N, >= 0) of cable i and its force on the payload
     (N, inertial, at the attachment point; minus it acts on the quad). ``s`` a cable-model
@@ -473,7 +497,7 @@ def cable_force(s, P, i):
     return T, scl(T * inv, r)
 
 
-@njit(**BORROW)
+@inner
 def cable_derivatives(s, U, P, ds, e, att):
     """``derivatives_row`` of the cable model: Newton-Euler for the payload and for each
     quad under gravity, thrust, the external wrench ``e`` and the cable forces (a released
@@ -514,16 +538,16 @@ def cable_derivatives(s, U, P, ds, e, att):
     return a, dOm0
 
 
-@njit(**BORROW)
-def link_row(s, P, i):
+@inner
+def link_row(s, P, i, cab=ANY_LINKS):
     """Link i as the observations and controllers see it, for either model:
     ``(q_i, omega_i)`` (inertial). Rigid links: the state's unit direction and angular
     velocity. Cables: the quad-to-attachment vector in units of the rest length,
     ``q_i = (p_i - x_i) / l_i`` (unit when the cable is just taut, shorter when slack;
     finite everywhere, also at ``x_i = p_i``), and ``omega_i = q_i x dq_i/dt`` (the
-    angular velocity of a taut cable)."""
+    angular velocity of a taut cable). ``cab``: ``RIGID_LINKS`` or ``ANY_LINKS``."""
     o = PAYLOAD + QUAD * i
-    if not is_cable(P):
+    if cab is None or not is_cable(P):
         return v3(s, o + Q), v3(s, o + W)
     il = 1.0 / ld(P, PQUADS + PQUAD * i + PL)
     p, pd = attachment(s, P, i)
@@ -532,14 +556,15 @@ def link_row(s, P, i):
     return q, cross(q, dq)
 
 
-@njit(**BORROW)
-def derivatives_row(s, U, P, ds, h, u, e, att):
+@inner
+def derivatives_row(s, U, P, ds, h, u, e, att, cab):
     """Write the time derivative of packed state ``s`` into ``ds``; return (a, dOmega0).
 
     ``h`` and ``u`` are (n, 3) scratch arrays; ``e``, ``att`` as in ``payload_accel``.
-    The cable model (``is_cable(P)``): ``cable_derivatives``.
+    The cable model (``is_cable(P)``, unless ``cab`` is ``RIGID_LINKS``):
+    ``cable_derivatives``.
     """
-    if is_cable(P):
+    if cab is not None and is_cable(P):
         return cable_derivatives(s, U, P, ds, e, att)
     a, dOm0 = payload_accel(s, U, P, h, u, e, att)
     put3(ds, X0, v3(s, V0))
@@ -569,10 +594,11 @@ def derivatives_row(s, U, P, ds, h, u, e, att):
 
 
 @njit(**BORROW)
-def tensions_row(s, U, P, T, h, u, e, att):
+def tensions_row(s, U, P, T, h, u, e, att, cab=ANY_LINKS):
     """Link tensions T_i (N, positive = pulling) at state s under inputs U (0 for a
-    released quad). A cable's tension is a function of the state alone."""
-    if is_cable(P):
+    released quad). A cable's tension is a function of the state alone. ``cab``:
+    ``RIGID_LINKS`` or ``ANY_LINKS``."""
+    if cab is not None and is_cable(P):
         for i in range(n_quads(P)):
             Ti, _ = cable_force(s, P, i)
             st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
@@ -588,11 +614,11 @@ def tensions_row(s, U, P, T, h, u, e, att):
         st(T, i, if_attached(att, i, Ti, zero_like(Ti)))
 
 
-@njit(**BORROW)
-def quad_pos_vel_row(s, P, x, v):
+@inner
+def quad_pos_vel_row(s, P, x, v, cab=ANY_LINKS):
     """Quad positions ``x_i = x0 + R0 rho_i - l_i q_i`` and velocities (inertial); the
-    cable model's are states."""
-    if is_cable(P):
+    cable model's are states. ``cab``: ``RIGID_LINKS`` or ``ANY_LINKS``."""
+    if cab is not None and is_cable(P):
         for i in range(n_quads(P)):
             o = PAYLOAD + QUAD * i
             put3r(x, i, v3(s, o + QX))
@@ -611,13 +637,13 @@ def quad_pos_vel_row(s, P, x, v):
         put3r(v, i, sub(add(v0, mv(R0, cross(Om0, rh))), scl(li, cross(w, q))))
 
 
-@njit(**BORROW)
-def energy_row(s, P, x, v):
+@inner
+def energy_row(s, P, x, v, cab=ANY_LINKS):
     """Total energy (J); ``x``, ``v`` are (n, 3) scratch arrays. Cables add their
     elastic energy ``k_i (d_i - l_i)^2 / 2`` where taut."""
     g = P[PG]
     m0 = P[PM0]
-    quad_pos_vel_row(s, P, x, v)
+    quad_pos_vel_row(s, P, x, v, cab)
     v0 = v3(s, V0)
     Om0 = v3(s, OM0)
     E = 0.5 * m0 * dot(v0, v0) + 0.5 * dot(Om0, mv(m9(P, PJ0), Om0)) - g * m0 * s[X0 + 2]
@@ -628,7 +654,7 @@ def energy_row(s, P, x, v):
         vi = v3(v[i], 0)
         Ji = m9(P, PQUADS + PQUAD * i + PJ)
         E += 0.5 * mi * dot(vi, vi) + 0.5 * dot(Om, mv(Ji, Om)) - g * mi * x[i, 2]
-    if is_cable(P):
+    if cab is not None and is_cable(P):
         for i in range(n_quads(P)):
             op = PQUADS + PQUAD * i
             p, _ = attachment(s, P, i)
@@ -638,7 +664,7 @@ def energy_row(s, P, x, v):
     return E
 
 
-@njit(**BORROW)
+@inner
 def project_rotation(s, o):
     """Newton-Schulz polar iterations X <- X (3 I - X^T X) / 2 on the 3x3 at offset o."""
     X = m9(s, o)
@@ -651,12 +677,12 @@ def project_rotation(s, o):
 
 
 @njit(**BORROW)
-def project_row(s, P):
+def project_row(s, P, cab=ANY_LINKS):
     """Put a packed state back on SO(3) x (TS^2 x SO(3))^n (rigid links) or
     SO(3) x (R^6 x SO(3))^n (cables: only the attitudes)."""
     project_rotation(s, R0_)
     n = n_quads(P)
-    if is_cable(P):
+    if cab is not None and is_cable(P):
         for i in range(n):
             project_rotation(s, PAYLOAD + QUAD * i + R_)
         return
@@ -671,18 +697,19 @@ def project_row(s, P):
         project_rotation(s, o + R_)
 
 
-@njit(**BORROW)
+@inner
 def fold(stage, k):
     """``emit`` every entry of a stored derivative ``k`` into an RK4 stage."""
     for j in range(k.shape[0]):
         emit(stage, j, ld(k, j))
 
 
-def rk4_row(s, U, P, dt, work, h, u, e, att):
+def rk4_row(s, U, P, dt, work, h, u, e, att, cab):
     """One RK4 step of length dt followed by re-projection, in place on row ``s``.
 
     ``work`` is a (4, D) scratch array (a block: (3, D, LANES)), ``h`` and ``u`` are
-    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step). The stages
+    (n, 3); ``e``, ``att`` as in ``payload_accel`` (held over the step), ``cab`` the link
+    model (``RIGID_LINKS`` or ``ANY_LINKS``). The stages
     (``emit``) alternate y between two rows and sum acc = k1 + 2 k2 + 2 k3; the last one
     writes s + dt/6 (acc + k4).
 
@@ -694,32 +721,32 @@ def rk4_row(s, U, P, dt, work, h, u, e, att):
     """
 
 
-@overload(rk4_row, jit_options=BORROW)
-def _rk4_row(s, U, P, dt, work, h, u, e, att):
+@overload(rk4_row, jit_options=INNER)
+def _rk4_row(s, U, P, dt, work, h, u, e, att, cab):
     fused = s.ndim == 2
 
-    def impl(s, U, P, dt, work, h, u, e, att):
+    def impl(s, U, P, dt, work, h, u, e, att, cab):
         y1, y2, acc = work[0], work[1], work[2]
         stage1 = (STAGE_FIRST, y1, acc, s, 0.5 * dt)   # acc = k1, y1 = s + dt/2 k1
         stage2 = (STAGE_MID, y2, acc, s, 0.5 * dt)     # acc += 2 k2, y2 = s + dt/2 k2
         stage3 = (STAGE_MID, y1, acc, s, dt)           # acc += 2 k3, y1 = s + dt k3
         stage4 = (STAGE_LAST, y1, acc, s, dt / 6.0)    # s += dt/6 (acc + k4)
         if fused:
-            derivatives_row(s, U, P, stage1, h, u, e, att)
-            derivatives_row(y1, U, P, stage2, h, u, e, att)
-            derivatives_row(y2, U, P, stage3, h, u, e, att)
-            derivatives_row(y1, U, P, stage4, h, u, e, att)
+            derivatives_row(s, U, P, stage1, h, u, e, att, cab)
+            derivatives_row(y1, U, P, stage2, h, u, e, att, cab)
+            derivatives_row(y2, U, P, stage3, h, u, e, att, cab)
+            derivatives_row(y1, U, P, stage4, h, u, e, att, cab)
         else:
             k = work[3]
-            derivatives_row(s, U, P, k, h, u, e, att)
+            derivatives_row(s, U, P, k, h, u, e, att, cab)
             fold(stage1, k)
-            derivatives_row(y1, U, P, k, h, u, e, att)
+            derivatives_row(y1, U, P, k, h, u, e, att, cab)
             fold(stage2, k)
-            derivatives_row(y2, U, P, k, h, u, e, att)
+            derivatives_row(y2, U, P, k, h, u, e, att, cab)
             fold(stage3, k)
-            derivatives_row(y1, U, P, k, h, u, e, att)
+            derivatives_row(y1, U, P, k, h, u, e, att, cab)
             fold(stage4, k)
-        project_row(s, P)
+        project_row(s, P, cab)
     return impl
 
 
@@ -742,7 +769,7 @@ def _row(X, b):
     return lambda X, b: X[ri(X, b)]
 
 
-@njit(**BORROW)
+@inner
 def ri(X, b):
     """The index of the row of per-system array X (1 or B rows) that system b reads: a
     ``BORROW`` function (``slung_env.physics.jit``) takes the row as ``X[ri(X, b)]``, since it may
@@ -835,7 +862,7 @@ def _as_lanes(like, X):
     return lambda like, X: X.reshape((X.shape[0], X.shape[1], 1))
 
 
-def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
+def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
     """After a step of row or block ``s`` (rows b0 .. b0 + cnt of S): the tensions and
     quad positions/velocities, written to ``M = (code, T, X, V)`` (see ``step_measure``);
     ``M`` None: nothing. ``h``, ``u`` are the step's scratch (free after it), ``ms`` the
@@ -843,16 +870,16 @@ def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
 
 
 @overload(measure, jit_options=JIT)
-def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
+def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
     if isinstance(M, types.NoneType):
-        return lambda s, U, p, e, att, M, S, b0, cnt, h, u, ms: None
+        return lambda s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab: None
 
-    def impl(s, U, p, e, att, M, S, b0, cnt, h, u, ms):
+    def impl(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
         code, T, X, V = M
         n = T.shape[1]
         Ts, xs, vs = ms
-        tensions_row(s, U, p, Ts, h, u, e, att)
-        quad_pos_vel_row(s, p, xs, vs)
+        tensions_row(s, U, p, Ts, h, u, e, att, cab)
+        quad_pos_vel_row(s, p, xs, vs, cab)
         Tb, xb, vb = as_lanes(s, Ts), as_lanes(s, xs), as_lanes(s, vs)
         for ln in range(cnt):
             b = b0 + ln
@@ -921,7 +948,7 @@ def hook_begin(hk, b0, cnt):
     """Before block [b0, b0 + cnt) (any size, rows or lanes)."""
 
 
-@overload(hook_begin, jit_options=BORROW)
+@overload(hook_begin, jit_options=INNER)
 def _hook_begin(hk, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, b0, cnt: None
@@ -933,7 +960,7 @@ def hook_gather(hk, U, E, ub, eb, b0, cnt, first):
     E."""
 
 
-@overload(hook_gather, jit_options=BORROW)
+@overload(hook_gather, jit_options=INNER)
 def _hook_gather(hk, U, E, ub, eb, b0, cnt, first):
     if not isinstance(hk, types.NoneType):
         return None
@@ -954,7 +981,7 @@ def hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
     None: nothing (held)."""
 
 
-@overload(hook_block, jit_options=BORROW)
+@overload(hook_block, jit_options=INNER)
 def _hook_block(hk, c, sb, ub, pb, eb, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, c, sb, ub, pb, eb, b0, cnt: None
@@ -964,7 +991,7 @@ def hook_end(hk, U, ub, eb, b0, cnt):
     """After block [b0, b0 + cnt) is stepped and its state scattered back. None: nothing."""
 
 
-@overload(hook_end, jit_options=BORROW)
+@overload(hook_end, jit_options=INNER)
 def _hook_end(hk, U, ub, eb, b0, cnt):
     if isinstance(hk, types.NoneType):
         return lambda hk, U, ub, eb, b0, cnt: None
@@ -975,39 +1002,41 @@ def hook_row(hk, b, ln, c, s, Ub, p, e):
     wrench row ``e`` (``row(E, b)``), state ``s`` and parameters ``p``. None: nothing."""
 
 
-@overload(hook_row, jit_options=BORROW)
+@overload(hook_row, jit_options=INNER)
 def _hook_row(hk, b, ln, c, s, Ub, p, e):
     if isinstance(hk, types.NoneType):
         return lambda hk, b, ln, c, s, Ub, p, e: None
 
 
-@njit(**JIT)
-def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, work1, h1, u1, ms1):
+@njit(inline="always", **JIT)
+def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr1):
     """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
-    scratch (``row_scratch``)."""
+    scratch ``scr1`` (``row_scratch``). Inlined into its callers (numba's ``inline``): a
+    layer of its own would be compiled again with all it calls, for each of them."""
+    work1, h1, u1, ms1 = scr1
     for b in range(lo, hi):
         p, e, att = row(P, b), row(E, b), row(A, b)
         for c in range(calls):
             hook_row(hk, b, b - lo, c, S[b], U[b], p, e)
             for _ in range(steps):
-                rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att)
-        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1)
+                rk4_row(S[b], U[b], p, dt, work1, h1, u1, e, att, cab)
+        measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1, cab)
 
 
 @njit(**JIT)
-def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, scr):
+def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
     """``calls`` times the hook's inputs and ``steps`` RK4 steps (the plain path: one call
     of every substep) of rows [lo, hi) (block-aligned ``lo``) under hook ``hk`` (see
-    above), then ``measure`` (``M`` None: no measurement); ``scr`` from
-    ``block_scratch``."""
+    above), then ``measure`` (``M`` None: no measurement), for link model ``cab``
+    (``RIGID_LINKS`` or ``ANY_LINKS``); ``scr`` from ``block_scratch``."""
     sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = scr
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
         hook_begin(hk, b0, cnt)
         if cnt <= ROW_TAIL:
-            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, work1, h1, u1,
-                      ms1)
+            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, cab,
+                      (work1, h1, u1, ms1))
             continue
         gather(S, sb, b0, cnt, True)
         gather(P, pb, b0, cnt, first)
@@ -1017,68 +1046,72 @@ def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, scr):
         for c in range(calls):
             hook_block(hk, c, sb, ub, pb, eb, b0, cnt)
             for _ in range(steps):
-                rk4_row(sb, ub, pb, dt, work, h, u, eb, ab)
+                rk4_row(sb, ub, pb, dt, work, h, u, eb, ab, cab)
         scatter(S, sb, b0, cnt)
         hook_end(hk, U, ub, eb, b0, cnt)
-        measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms)
+        measure(sb, ub, pb, eb, ab, M, S, b0, cnt, h, u, ms, cab)
 
 
 #: One call of every substep (the plain path's ``calls``), an int64 as ``FIRST`` is.
 ONE = np.int64(1)
 
 
-@njit(**JIT)
-def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M):
+@njit(inline="always", **JIT)
+def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M, cab):
+    """Rows [lo, hi) in blocks (``step_range``), or row by row if at most ``ROW_TAIL``
+    (inlined into its callers, as ``step_rows`` is)."""
     if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
-        _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M)
+        step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab, row_scratch(S, P))
     else:
-        step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None,
+        step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab,
                    block_scratch(S, U, P, E, A))
-
-
-@njit(**JIT)
-def _step_rows(S, U, P, dt, substeps, E, A, lo, hi, M):
-    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, *row_scratch(S, P))
 
 
 # Each batched stepping entry has a ``_rows`` twin that steps row by row only: the same
 # bits (``ROW_TAIL``), for callers whose whole batch is at most ``ROW_TAIL`` systems
-# (``rows_only``), which then never compile the block instantiation.
+# (``rows_only``), which then never compile the block instantiation. The entries call
+# ``step_rows`` / ``step_range`` directly: every compiled layer between an entry and the
+# equations is compiled again with all it calls (LLVM optimises and emits each layer's
+# whole call tree).
 def rows_only(B: int) -> bool:
     """Whether a batch of B systems takes the ``_rows`` entries."""
     return B <= ROW_TAIL
 
 
-@njit(**JIT)
+@inner_jit
 def step_measure(lo, hi, args):
     """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
     ``slung_env.batch.run_jobs``): ``args = (S, U, P, dt, substeps, E, A, code, T, X,
-    V)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the state
-    and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold the
-    tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep
-    their last values)."""
-    S, U, P, dt, substeps, E, A, code, T, X, V = args
-    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
+    V, cab)``. After ``substeps`` RK4 steps (``step_serial``), ``code[b]`` is 0 where the
+    state and its tensions are finite (and then ``T`` (B, n) N, ``X``, ``V`` (B, n, 3) hold
+    the tensions and quad positions / velocities), 1 where not (those rows of T, X, V keep
+    their last values). ``cab``: ``link_arg`` of the systems' link model. A job is called
+    by its compiled runner only (``jit.inner_jit``): from Python, ``batch.run_rows``."""
+    S, U, P, dt, substeps, E, A, code, T, X, V, cab = args
+    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V), cab)
 
 
-@njit(**JIT)
+@inner_jit
 def step_measure_rows(lo, hi, args):
     """``step_measure`` row by row (``rows_only``)."""
-    S, U, P, dt, substeps, E, A, code, T, X, V = args
-    _step_rows(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V))
+    S, U, P, dt, substeps, E, A, code, T, X, V, cab = args
+    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, (code, T, X, V), None, cab,
+              row_scratch(S, P))
 
 
 @njit(**JIT)
-def step_serial(S, U, P, dt, substeps, E=None, A=None):
+def step_serial(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
-    E (wrench) and A (attached flags) optional (None: absent)."""
-    _step_blocks(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None)
+    E (wrench) and A (attached flags) optional (None: absent); ``cab`` the link model
+    (``link_arg``; the default reads it from P)."""
+    _step_blocks(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None, cab)
 
 
 @njit(**JIT)
-def step_serial_rows(S, U, P, dt, substeps, E=None, A=None):
+def step_serial_rows(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``step_serial`` row by row (``rows_only``)."""
-    _step_rows(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None)
+    step_rows(S, U, P, dt, ONE, substeps, E, A, FIRST, S.shape[0], None, None, cab,
+              row_scratch(S, P))
 
 
 @njit(**JIT)
@@ -1116,80 +1149,81 @@ def pack_inputs(f, M):
 
 
 @njit(**JIT)
-def step_copy1(s0, f, M, P, dt, substeps):
+def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
     """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
     (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
     inputs raise ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(s0, f, M)
     S = s0.copy().reshape((1, s0.shape[0]))
     U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
-    _step_rows(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None)
+    step_rows(S, U, P, dt, ONE, substeps, None, None, FIRST, S.shape[0], None, None, cab,
+              row_scratch(S, P))
     return S[0]
 
 
 @njit(**JIT)
-def step_copy(S0, f, M, P, dt, substeps):
+def step_copy(S0, f, M, P, dt, substeps, cab=ANY_LINKS):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
     moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy.
     Non-finite inputs raise ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(S0, f, M)
     S = S0.copy()
     U = pack_inputs(f, M)
-    _step_blocks(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None)
+    _step_blocks(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None, cab)
     return S
 
 
 @njit(parallel=True, **JIT)
-def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None):
+def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None, cab=ANY_LINKS):
     """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
     bounds on whole blocks of LANES systems)."""
     nb = (S.shape[0] + LANES - 1) // LANES
     for c in prange(nchunks):
         lo = min(S.shape[0], LANES * ((c * nb) // nchunks))
         hi = min(S.shape[0], LANES * (((c + 1) * nb) // nchunks))
-        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None)
+        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None, cab)
 
 
 @njit(**JIT)
-def derivatives_batch(S, U, P, dS, E, A):
+def derivatives_batch(S, U, P, dS, E, A, cab=ANY_LINKS):
     n = n_quads(P[0])
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(S.shape[0]):
-        derivatives_row(S[b], U[b], row(P, b), dS[b], h, u, row(E, b), row(A, b))
+        derivatives_row(S[b], U[b], row(P, b), dS[b], h, u, row(E, b), row(A, b), cab)
 
 
 @njit(**JIT)
-def tensions_batch(S, U, P, T, E, A):
+def tensions_batch(S, U, P, T, E, A, cab=ANY_LINKS):
     n = n_quads(P[0])
     h = np.empty((n, 3))
     u = np.empty((n, 3))
     for b in range(S.shape[0]):
-        tensions_row(S[b], U[b], row(P, b), T[b], h, u, row(E, b), row(A, b))
+        tensions_row(S[b], U[b], row(P, b), T[b], h, u, row(E, b), row(A, b), cab)
 
 
 @njit(**JIT)
-def quad_pos_vel_batch(S, P, X, V):
+def quad_pos_vel_batch(S, P, X, V, cab=ANY_LINKS):
     for b in range(S.shape[0]):
-        quad_pos_vel_row(S[b], row(P, b), X[b], V[b])
+        quad_pos_vel_row(S[b], row(P, b), X[b], V[b], cab)
 
 
 @njit(**JIT)
-def links_batch(S, P, Q_, W_):
+def links_batch(S, P, Q_, W_, cab=ANY_LINKS):
     """``link_row`` of every quad of every row: Q_, W_ (B, n, 3)."""
     for b in range(S.shape[0]):
         p = row(P, b)
         for i in range(n_quads(p)):
-            q, w = link_row(S[b], p, i)
+            q, w = link_row(S[b], p, i, cab)
             for k in range(3):
                 Q_[b, i, k] = q[k]
                 W_[b, i, k] = w[k]
 
 
 @njit(**JIT)
-def energy_batch(S, P, out):
+def energy_batch(S, P, out, cab=ANY_LINKS):
     n = n_quads(P[0])
     x = np.empty((n, 3))
     v = np.empty((n, 3))
     for b in range(S.shape[0]):
-        out[b] = energy_row(S[b], row(P, b), x, v)
+        out[b] = energy_row(S[b], row(P, b), x, v, cab)
