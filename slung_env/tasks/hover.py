@@ -533,10 +533,10 @@ def quad_clearance(S: np.ndarray, P: np.ndarray) -> np.ndarray:
     """Closest distance (m) between two quads of each packed state S (E, D) (``P`` the
     packed parameters, 1 or E rows); inf for n = 1."""
     n = (S.shape[1] - F.PAYLOAD_DIM) // F.QUAD_DIM
-    X = np.empty((S.shape[0], n, 3))
-    K.quad_pos_vel_batch(S, P, X, np.empty_like(X))
     if n < 2:
         return np.full(S.shape[0], np.inf)
+    X = np.empty((S.shape[0], n, 3))
+    K.quad_pos_vel_batch(S, P, X, np.empty_like(X), K.link_arg_of(P))  # rigid: no cable code
     i, j = _pairs(n)
     return np.min(np.linalg.norm(X[:, i] - X[:, j], axis=-1), axis=1)
 
