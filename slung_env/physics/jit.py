@@ -24,6 +24,15 @@ default: boxing and unboxing code for each argument and result, lowered and comp
 for each signature, about half the cold compile of the physics. The equations' own code,
 and so every bit, is the same.
 
+**Calls by address.** ``call_job(address, lo, hi, args)`` calls a row job ``fn(lo, hi,
+args)`` through the address of its compiled code (``job_address``, ``job_addresses``)
+instead of linking it in. numba links, optimises and emits the whole code of every callee
+again inside each compiled caller, so a layer over the physics step (the batch runner, a
+parallel or copying entry) costs as much to compile as the step itself, once for every
+caller and signature; called by address, the step is compiled once per signature and its
+callers compile their own few lines. The machine code that runs, and so every bit, is the
+job's own.
+
 ``tests/test_borrow.py`` checks that stepping every task leaks no reference and (slow suite,
 in a process with an empty numba cache: a caller loaded from the cache compiles none of its
 callees) the results of every compiled ``BORROW`` signature.
@@ -40,8 +49,11 @@ import functools
 import hashlib
 import os
 
-from numba import njit
+from numba import njit, typeof, types
+from numba._dispatcher import compute_fingerprint
+from numba.core import cgutils
 from numba.core.registry import CPUDispatcher
+from numba.extending import intrinsic
 
 JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy", no_cfunc_wrapper=True)
 BORROW = dict(JIT, _nrt=False)
@@ -75,6 +87,67 @@ def inner_jit(fn):
     compiled code calls (e.g. a row job of ``slung_env.batch.run_jobs``, which its compiled
     runner calls)."""
     return _compiled_only(fn, JIT)
+
+
+#: A job's signature: rows [lo, hi) as int64, then its argument tuple.
+_ROWS = (types.int64, types.int64)
+
+
+@intrinsic
+def call_job(typingctx, address, lo, hi, args):
+    """``fn(lo, hi, args)`` for the job compiled at ``address`` (``job_address``) with
+    numba's calling convention for ``(int64, int64, typeof(args)) -> None``. An exception
+    the job raises propagates to the caller."""
+    if not isinstance(address, types.Integer):
+        return None
+
+    def codegen(context, builder, signature, llargs):
+        argtys = (*_ROWS, args)
+        fnty = context.call_conv.get_function_type(types.none, argtys)
+        fn = builder.inttoptr(llargs[0], fnty.as_pointer())
+        lo_, hi_ = (context.cast(builder, v, t, types.int64)
+                    for v, t in zip(llargs[1:3], signature.args[1:3]))
+        status, _ = context.call_conv.call_function(builder, fn, types.none, argtys,
+                                                    (lo_, hi_, llargs[3]))
+        with cgutils.if_unlikely(builder, status.is_error):
+            context.call_conv.return_status_propagate(builder, status)
+        return context.get_dummy_value()
+
+    return types.none(address, lo, hi, args), codegen
+
+
+def job_address(fn, args: tuple) -> int:
+    """The address of ``fn``'s compiled code for ``fn(lo, hi, args)`` (compiled, or loaded
+    from the cache, on first use)."""
+    sig = (*_ROWS, typeof(args))
+    cres = fn.overloads.get(sig)
+    if cres is None:
+        fn.compile(sig)
+        cres = fn.overloads[sig]
+    if cres.signature.return_type != types.none:
+        raise TypeError(f"a job returns nothing; {fn.py_func.__qualname__} returns "
+                        f"{cres.signature.return_type}")
+    return cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
+
+
+#: (job functions, argument types' fingerprint) -> the jobs' addresses.
+_ADDRESSES: dict = {}
+
+
+def job_addresses(fns: tuple, args: tuple) -> tuple:
+    """``job_address`` of each job ``fns[j](lo, hi, args[j])``, cached by the functions and
+    the argument types (numba's type fingerprint: one C call per update)."""
+    try:
+        key = fns, compute_fingerprint(args)
+    except (TypeError, ValueError):          # a type numba fingerprints by typeof only
+        key = fns, str(typeof(args))
+    addrs = _ADDRESSES.get(key)
+    if addrs is None:
+        for f in fns:
+            if not isinstance(f, CPUDispatcher):
+                raise TypeError(f"a job is a compiled numba function, got {f!r}")
+        addrs = _ADDRESSES[key] = tuple(job_address(f, a) for f, a in zip(fns, args))
+    return addrs
 
 
 @functools.lru_cache(maxsize=None)

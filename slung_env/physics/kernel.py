@@ -53,10 +53,11 @@ import os
 import numba
 import numpy as np
 from numba import njit, prange, types
+from numba._dispatcher import compute_fingerprint
 from numba.extending import overload
 
 from .. import fields as _L
-from .jit import BORROW, INNER, JIT, inner, inner_jit
+from .jit import BORROW, INNER, JIT, call_job, inner, inner_jit, job_address, job_addresses
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vmax, vsqrt, where_positive, zero_like)
 
@@ -1058,13 +1059,10 @@ ONE = np.int64(1)
 
 @njit(inline="always", **JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M, cab):
-    """Rows [lo, hi) in blocks (``step_range``), or row by row if at most ``ROW_TAIL``
-    (inlined into its callers, as ``step_rows`` is)."""
-    if hi - lo <= ROW_TAIL:     # a row or two: no block scratch to allocate
-        step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab, row_scratch(S, P))
-    else:
-        step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab,
-                   block_scratch(S, U, P, E, A))
+    """Rows [lo, hi) in blocks (``step_range``, which steps a block of at most
+    ``ROW_TAIL`` rows row by row), inlined into its callers as ``step_rows`` is."""
+    step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab,
+               block_scratch(S, U, P, E, A))
 
 
 # Each batched stepping entry has a ``_rows`` twin that steps row by row only: the same
@@ -1099,19 +1097,46 @@ def step_measure_rows(lo, hi, args):
               row_scratch(S, P))
 
 
-@njit(**JIT)
+@inner_jit
+def step_job(lo, hi, args):
+    """``substeps`` RK4 steps of dt of rows [lo, hi), inputs held (a row job, called by
+    address: ``jit.call_job``): ``args = (S, U, P, dt, substeps, E, A, cab)``."""
+    S, U, P, dt, substeps, E, A, cab = args
+    _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None, cab)
+
+
+@inner_jit
+def step_job_rows(lo, hi, args):
+    """``step_job`` row by row (``rows_only``)."""
+    S, U, P, dt, substeps, E, A, cab = args
+    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, None, None, cab, row_scratch(S, P))
+
+
+# The stepping entries below run ``step_job`` / ``step_job_rows``, compiled once per
+# signature, through its address: an entry compiles its own few lines, not the equations
+# again (a compiled caller that called the job directly would link, optimise and emit the
+# job's whole code once more).
+def _step_args(S, U, P, dt, substeps, E, A, cab) -> tuple:
+    return (S, U, P, float(dt), int(substeps), E, A, cab)
+
+
+@njit(nogil=True, **JIT)
+def _call_at(job, lo, hi, args):
+    call_job(job, lo, hi, args)
+
+
 def step_serial(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``substeps`` RK4 steps of dt with inputs U (B, n, 4) held, in place on rows of S;
     E (wrench) and A (attached flags) optional (None: absent); ``cab`` the link model
-    (``link_arg``; the default reads it from P)."""
-    _step_blocks(S, U, P, dt, substeps, E, A, FIRST, S.shape[0], None, cab)
+    (``link_arg``; the default reads it from P). In this thread."""
+    args = _step_args(S, U, P, dt, substeps, E, A, cab)
+    _call_at(job_addresses((step_job,), (args,))[0], FIRST, S.shape[0], args)
 
 
-@njit(**JIT)
 def step_serial_rows(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     """``step_serial`` row by row (``rows_only``)."""
-    step_rows(S, U, P, dt, ONE, substeps, E, A, FIRST, S.shape[0], None, None, cab,
-              row_scratch(S, P))
+    args = _step_args(S, U, P, dt, substeps, E, A, cab)
+    _call_at(job_addresses((step_job_rows,), (args,))[0], FIRST, S.shape[0], args)
 
 
 @njit(**JIT)
@@ -1149,39 +1174,69 @@ def pack_inputs(f, M):
 
 
 @njit(**JIT)
-def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
-    """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
-    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
-    inputs raise ``ValueError`` (``check_step_inputs``)."""
+def _step_copy1_at(job, s0, f, M, P, dt, substeps, cab):
     check_step_inputs(s0, f, M)
     S = s0.copy().reshape((1, s0.shape[0]))
     U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
-    step_rows(S, U, P, dt, ONE, substeps, None, None, FIRST, S.shape[0], None, None, cab,
-              row_scratch(S, P))
+    call_job(job, FIRST, S.shape[0], (S, U, P, dt, substeps, None, None, cab))
     return S[0]
 
 
 @njit(**JIT)
+def _step_copy_at(job, S0, f, M, P, dt, substeps, cab):
+    check_step_inputs(S0, f, M)
+    S = S0.copy()
+    U = pack_inputs(f, M)
+    call_job(job, FIRST, S.shape[0], (S, U, P, dt, substeps, None, None, cab))
+    return S
+
+
+#: (job, P's type fingerprint, cab) -> the job's address for a fresh copy's arguments.
+_COPY_JOBS: dict = {}
+
+
+def _copy_job(job, P, cab) -> int:
+    """The address of ``job`` for ``(S, U, P, dt, substeps, None, None, cab)`` with S, U
+    the fresh C-contiguous float64 copies the ``_step_copy*_at`` entries make."""
+    key = job, compute_fingerprint(P), cab
+    address = _COPY_JOBS.get(key)
+    if address is None:
+        proto = (np.empty((1, 1)), np.empty((1, 1, 1)), P, 0.0, 1, None, None, cab)
+        address = _COPY_JOBS[key] = job_address(job, proto)
+    return address
+
+
+def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
+    """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
+    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
+    inputs raise ``ValueError`` (``check_step_inputs``)."""
+    return _step_copy1_at(_copy_job(step_job_rows, P, cab), s0, f, M, P, float(dt),
+                          int(substeps), cab)
+
+
 def step_copy(S0, f, M, P, dt, substeps, cab=ANY_LINKS):
     """``step_serial`` of a copy of S0 (B, D) with inputs packed from thrusts f (B, n) and
     moments M (B, n, 3) (the public ``dynamics.step`` in one call); returns the copy.
     Non-finite inputs raise ``ValueError`` (``check_step_inputs``)."""
-    check_step_inputs(S0, f, M)
-    S = S0.copy()
-    U = pack_inputs(f, M)
-    _step_blocks(S, U, P, dt, substeps, None, None, FIRST, S.shape[0], None, cab)
-    return S
+    return _step_copy_at(_copy_job(step_job, P, cab), S0, f, M, P, float(dt),
+                         int(substeps), cab)
 
 
 @njit(parallel=True, **JIT)
-def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None, cab=ANY_LINKS):
-    """Same as ``step_serial``, rows split in ``nchunks`` chunks over the threads (chunk
-    bounds on whole blocks of LANES systems)."""
+def _step_parallel_at(job, S, U, P, dt, substeps, nchunks, E, A, cab):
     nb = (S.shape[0] + LANES - 1) // LANES
     for c in prange(nchunks):
         lo = min(S.shape[0], LANES * ((c * nb) // nchunks))
         hi = min(S.shape[0], LANES * (((c + 1) * nb) // nchunks))
-        _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None, cab)
+        call_job(job, lo, hi, (S, U, P, dt, substeps, E, A, cab))
+
+
+def step_parallel(S, U, P, dt, substeps, nchunks, E=None, A=None, cab=ANY_LINKS):
+    """Same as ``step_serial``, rows split in ``nchunks`` chunks over numba's threads
+    (chunk bounds on whole blocks of LANES systems)."""
+    args = _step_args(S, U, P, dt, substeps, E, A, cab)
+    _step_parallel_at(job_addresses((step_job,), (args,))[0], *args[:5], int(nchunks),
+                      *args[5:])
 
 
 @njit(**JIT)
