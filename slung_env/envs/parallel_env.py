@@ -13,6 +13,7 @@ observations, reward and termination all live there.
 
 from __future__ import annotations
 
+import operator
 import sys
 import types
 import warnings
@@ -63,7 +64,8 @@ class TaskRow:
     the info dict built from them: the adapters' cheap read path."""
 
     __slots__ = ("task", "obs", "state", "tensions", "inputs", "quad_pos", "x0", "reward",
-                 "code", "target", "terms", "pos_err", "term_names", "episode_hook")
+                 "code", "target", "terms", "pos_err", "term_names", "episode_hook",
+                 "terminated", "truncated")
 
     def __init__(self, task: Task):
         self.task = task
@@ -79,11 +81,16 @@ class TaskRow:
         self.target = task.target[0]
         self.terms = task.reward_terms[0]
         self.term_names = task.REWARD_TERMS
+        self.terminated, self.truncated = task.terminated, task.truncated
         # the task's own info keys for system 0 (e.g. engine_out's LP verdict), or None
         self.episode_hook = getattr(task, "episode_info", None)
 
     def __reduce__(self):  # rebuild the views on unpickling (pickled views would detach)
         return (TaskRow, (self.task,))
+
+    def ends(self) -> tuple[bool, bool]:
+        """``(terminated, truncated)`` of system 0's last step (``Task.advance``)."""
+        return self.terminated.item(0), self.truncated.item(0)
 
     def info(self, reason: str) -> dict:
         """The team's info: fresh copies (the thrusts and moments are views of one copy)."""
@@ -254,14 +261,18 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
         n = cfg.n
         self.possible_agents = [f"quad_{i}" for i in range(n)]
         self.agents: list[str] = []
-        self._names = tuple(self.possible_agents)
+        self._names = names = tuple(self.possible_agents)
         self._pairs = tuple(enumerate(self.possible_agents))
+        self._running = dict.fromkeys(names, False)  # terminations / truncations mid-episode
         self.observation_spaces = {a: observation_box(self.task) for a in self.possible_agents}
         self.action_spaces = {a: action_box(self.task) for a in self.possible_agents}
         self.state_space = state_box(self.task)
         self._k = self.task.action_map.action_dim
         self._A = np.zeros((1, n, self._k))
-        self._shape = (n, self._k)  # one agent's action per row of ``_A[0]``
+        # every agent's action in one C call: a tuple of them, stacked (n, k) (of one agent
+        # its action itself, (k,)), one agent per row of ``_A[0]``
+        self._gather = operator.itemgetter(*names)
+        self._shape = (n, self._k) if n > 1 else (self._k,)
         self._row = TaskRow(self.task)
 
     # ------------------------------------------------------------------ spaces
@@ -287,18 +298,20 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
             raise RuntimeError("step() with no live agents: the episode is over (or reset() "
                                "was never called); call reset()")
         self._read_actions(actions)
-        terminated, truncated = self.task.step(self._A)
-        term, trunc = bool(terminated[0]), bool(truncated[0])
-        agents = self._names  # all agents live and end together
+        self.task.advance(self._A)
         row = self._row
+        term, trunc = row.ends()
+        agents = self._names  # all agents live and end together
         obs = dict(zip(agents, row.obs.copy()))
         rewards = dict.fromkeys(agents, row.reward.item())
-        terminations = dict.fromkeys(agents, term)
-        truncations = dict.fromkeys(agents, trunc)
         if term or trunc:
+            terminations = dict.fromkeys(agents, term)
+            truncations = dict.fromkeys(agents, trunc)
             infos = self._infos(self.task.reason(0, trunc))
             self.agents = []
         else:
+            terminations = self._running.copy()
+            truncations = self._running.copy()
             infos = self._infos("")
         if self.render_mode == "human":
             self.render()
@@ -313,7 +326,7 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
                              f"{type(actions).__name__}")
         if len(actions) == len(self._names):
             try:
-                X = np.array([actions[agent] for agent in self._names])
+                X = np.array(self._gather(actions))
             except Exception:  # a missing agent or a ragged action: checked one by one below
                 X = None
             if X is not None and X.shape == self._shape and X.dtype.kind in "fiub":
@@ -344,9 +357,10 @@ class SlungParallelEnv(TaskRendering, ParallelEnv):
     def _infos(self, reason: str) -> dict:
         """One info dict per agent: the team's (its arrays shared) plus the agent's own
         ``tension`` and ``thrust``."""
-        common = self._row.info(reason)
+        row = self._row
+        common = row.info(reason)
         infos = {}
-        for agent, tension, thrust in zip(self._names, common["tensions"].tolist(),
+        for agent, tension, thrust in zip(self._names, row.tensions.tolist(),
                                           common["thrusts"].tolist()):
             info = infos[agent] = common.copy()
             info["tension"] = tension

@@ -63,7 +63,8 @@ Buffers (updated in place, read by the adapters): ``obs`` (B, n, obs_dim) float3
 (B, len(REWARD_TERMS)), ``code`` (B,) termination codes, ``tensions`` (B, n) N,
 ``quad_pos`` / ``quad_vel`` (B, n, 3), ``inputs`` (B, n, 4) applied ``(f, M)``,
 ``last_action`` (B, n, 4) normalized, ``t`` (B,) steps since reset, ``S`` (B, D) packed
-physics state.
+physics state, ``terminated`` / ``truncated`` (B,) bool the episode ends of the last step
+(``advance``; not cleared by a reset).
 """
 
 from __future__ import annotations
@@ -84,6 +85,9 @@ from ..seeding import generators
 
 #: The reasons every task has: running, and a state that is no longer finite.
 OK, NON_FINITE = 0, 1
+
+#: Action dtypes the action maps take as they are (C-contiguous); others become float64.
+_MAPPED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 # ----------------------------------------------------------------------------- emitting results
@@ -128,24 +132,23 @@ def emit_info_rows(lo, hi, args):
 
 # ----------------------------------------------------------------------------- counting steps
 # Compiled: at B = 1 a step is bound by per-call costs, and numpy's ufuncs cost more per
-# call than a compiled function on these (B,) arrays.
-@njit(**JIT)
+# call than a compiled function on these (B,) arrays. Both write into arrays they are
+# given (no allocation, no returned array: the cheapest call there is).
+@njit(**BORROW)
 def count_step(t):
     """``t += 1`` in place (the systems' step counters, (B,) int64)."""
     for b in range(t.shape[0]):
         t[b] += 1
 
 
-@njit(**JIT)
-def episode_ends(code, t, max_steps):
-    """``(terminated, truncated)``, new (B,) booleans: ``code != OK``, and ``t >=
-    max_steps`` where not terminated."""
-    term = np.empty(code.shape[0], dtype=np.bool_)
-    trunc = np.empty(code.shape[0], dtype=np.bool_)
+@njit(**BORROW)
+def episode_ends(code, t, max_steps, term, trunc):
+    """The episode ends into the (B,) booleans ``term`` and ``trunc``: ``code != OK``, and
+    ``t >= max_steps`` where not terminated."""
     for b in range(code.shape[0]):
-        term[b] = code[b] != OK
-        trunc[b] = t[b] >= max_steps and not term[b]
-    return term, trunc
+        ended = code[b] != OK
+        term[b] = ended
+        trunc[b] = t[b] >= max_steps and not ended
 
 
 # ----------------------------------------------------------------------------- position integral
@@ -309,6 +312,9 @@ class Task:
         self.quad_pos = np.zeros((B, n, 3))
         self.quad_vel = np.zeros((B, n, 3))
         self.t = np.zeros(B, dtype=np.int64)
+        self.terminated = np.zeros(B, dtype=np.bool_)
+        self.truncated = np.zeros(B, dtype=np.bool_)
+        self._action_shape = (B, n, self.action_map.action_dim)
         self.rngs = [np.random.default_rng() for _ in range(B)]
         self.reset_ranges = config.reset
         self._dt, self._substeps = config.physics_dt, config.timing.substeps
@@ -553,13 +559,12 @@ class Task:
     # ------------------------------------------------------------------ step
     def apply_actions(self, actions) -> None:
         """Validate, clip and map actions (B, n, k) into ``inputs`` and ``last_action``."""
-        a = np.asarray(actions)
-        shape = (self.B, self.n, self.action_map.action_dim)
-        if a.shape != shape:
-            raise ValueError(f"actions must have shape {shape}, got {a.shape}")
-        if a.dtype.kind not in "fiub":
-            raise ValueError(f"actions must be numbers, got dtype {a.dtype}")
-        if a.dtype not in (np.float32, np.float64) or not a.flags.c_contiguous:
+        a = actions if type(actions) is np.ndarray else np.asarray(actions)
+        if a.shape != self._action_shape:
+            raise ValueError(f"actions must have shape {self._action_shape}, got {a.shape}")
+        if a.dtype not in _MAPPED_DTYPES or not a.flags.c_contiguous:
+            if a.dtype.kind not in "fiub":
+                raise ValueError(f"actions must be numbers, got dtype {a.dtype}")
             a = np.ascontiguousarray(a, dtype=np.float64)
         if not self.action_map.apply(a, self):
             raise ValueError("actions must be finite (no NaN or inf)")
@@ -567,20 +572,28 @@ class Task:
     def step(self, actions, emit: tuple = ()) -> tuple[np.ndarray, np.ndarray]:
         """Apply actions (B, n, k), advance every system one control period, observe.
 
-        Returns ``(terminated, truncated)`` boolean arrays; the other results are in the
-        buffers. Systems are not reset here (the adapters decide). The physics (with the
-        realism models where they are on), the measurement and the task's jobs run in one
-        compiled pass over each chunk of systems (``_physics_job`` as the first job).
-        ``emit``: more jobs ``(kernel, args)`` for the end of that pass, e.g. an adapter's
-        copies of the results into the arrays it hands out (``copy_rows``,
-        ``emit_info_rows``), made while each chunk's rows are still in cache.
+        Returns ``(terminated, truncated)``, new boolean arrays (copies of the buffers
+        ``advance`` fills); the other results are in the buffers. Systems are not reset
+        here (the adapters decide). The physics (with the realism models where they are
+        on), the measurement and the task's jobs run in one compiled pass over each chunk
+        of systems (``_physics_job`` as the first job). ``emit``: more jobs ``(kernel,
+        args)`` for the end of that pass, e.g. an adapter's copies of the results into the
+        arrays it hands out (``copy_rows``, ``emit_info_rows``), made while each chunk's
+        rows are still in cache.
         """
+        self.advance(actions, emit)
+        return self.terminated.copy(), self.truncated.copy()
+
+    def advance(self, actions, emit: tuple = ()) -> None:
+        """``step`` without its return: the episode ends are left in the buffers
+        ``terminated`` and ``truncated`` (overwritten by the next step), for an adapter
+        that reads them there."""
         self.apply_actions(actions)
         self.before_physics()
         physics = self._physics_job()
         count_step(self.t)
         self.update(None, physics=physics, emit=emit)
-        return episode_ends(self.code, self.t, self._max_steps)
+        episode_ends(self.code, self.t, self._max_steps, self.terminated, self.truncated)
 
     def update(self, rows=None, physics=None, emit: tuple = ()) -> None:
         """Measure, observe, reward and terminate every system (rows None) or the index
