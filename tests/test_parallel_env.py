@@ -197,6 +197,41 @@ def test_action_dict_errors():
     assert e.task.t[0] == 1
 
 
+def test_one_agent_actions():
+    """With one agent its action alone is read (the same checks as for a team), and a
+    pickled copy steps alike."""
+    import pickle
+
+    e = parallel_env(n=1)
+    e.reset(seed=0)
+    for bad in (np.zeros((1, 4)), np.zeros(3), 0.0):
+        with pytest.raises(ValueError, match=r"action of quad_0 must be .*shape \(4,\)"):
+            e.step({"quad_0": bad})
+    assert e.task.t[0] == 0
+    twin = pickle.loads(pickle.dumps(e))
+    a = np.array([0.2, -0.1, 0.05, 0.3], np.float32)
+    outs = [x.step({"quad_0": act}) for x, act in ((e, a), (twin, a.tolist()))]
+    np.testing.assert_array_equal(e.task.last_action[0, 0], a.astype(np.float64))
+    np.testing.assert_array_equal(outs[0][0]["quad_0"], outs[1][0]["quad_0"])
+    assert outs[0][1] == outs[1][1] and outs[0][4]["quad_0"]["thrust"] > 0.0
+
+
+def test_returned_dicts_are_fresh():
+    """Every step returns new dicts: a caller's edits of one step's terminations,
+    truncations, rewards or infos do not reach the next step's."""
+    e = parallel_env(n=3)
+    e.reset(seed=0)
+    first = e.step(zero_actions(e))
+    for d in first[1:]:
+        d["quad_0"] = "edited"
+    first[4]["quad_1"]["reason"] = "edited"
+    second = e.step(zero_actions(e))
+    for d, old in zip(second[1:], first[1:]):
+        assert d is not old and d["quad_0"] != "edited"
+    assert second[2] == second[3] == dict.fromkeys(e.possible_agents, False)
+    assert second[4]["quad_1"]["reason"] == ""
+
+
 def test_out_of_range_actions_are_clipped():
     e1, e2 = parallel_env(n=3), parallel_env(n=3)
     e1.reset(seed=1)

@@ -165,3 +165,38 @@ def test_step_counts_and_ends_episodes():
     np.testing.assert_array_equal(term, [False, True, False])
     np.testing.assert_array_equal(trunc, [True, False, True])
     assert t.reason(1) == "non_finite" and t.reason(0, truncated=True) == "time_limit"
+    # the returns are copies of the buffers ``advance`` leaves the ends in
+    np.testing.assert_array_equal(t.terminated, term)
+    np.testing.assert_array_equal(t.truncated, trunc)
+    assert not np.shares_memory(term, t.terminated) and not np.shares_memory(trunc, t.truncated)
+
+
+def test_advance_leaves_the_ends_in_the_buffers():
+    """``Task.advance`` is ``step`` without its return: the same states, counters and
+    ends, the ends in ``terminated`` / ``truncated``, overwritten each step."""
+    a, b = (make_task(num_envs=2, episode_seconds=0.03, control_hz=100.0) for _ in range(2))
+    for t in (a, b):
+        t.reset(seeds=[4, 5])
+    rng = np.random.default_rng(0)
+    for k in range(1, 4):
+        act = rng.uniform(-0.3, 0.3, (2, a.n, 4))
+        if k == 2:
+            for t in (a, b):
+                t.S[0, F.PAYLOAD_FIELDS["v0"][0]] = np.inf
+        term, trunc = a.step(act)
+        assert b.advance(act) is None
+        np.testing.assert_array_equal(b.terminated, term)
+        np.testing.assert_array_equal(b.truncated, trunc)
+        np.testing.assert_array_equal(a.S, b.S)
+        np.testing.assert_array_equal(a.t, b.t)
+        np.testing.assert_array_equal(a.obs, b.obs)
+        if k == 2:
+            np.testing.assert_array_equal(b.terminated, [True, False])
+    np.testing.assert_array_equal(b.truncated, [False, True])    # the time limit, step 3
+    with pytest.raises(ValueError, match="shape"):
+        b.advance(np.zeros((1, b.n, 4)))
+    with pytest.raises(ValueError, match="numbers"):
+        b.advance(np.full((2, b.n, 4), "x"))
+    with pytest.raises(ValueError, match="finite"):
+        b.advance(np.full((2, b.n, 4), np.nan, np.float32))
+    np.testing.assert_array_equal(b.t, [3, 3])                   # none of them stepped
