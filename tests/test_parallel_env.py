@@ -341,6 +341,9 @@ def test_infos_content():
         np.testing.assert_array_equal(inf["quad_positions"], t.quad_pos[0])
         np.testing.assert_array_equal(inf["payload_position"], t.S[0, 0:3])
         assert inf["tension"] == t.tensions[0, i] and inf["thrust"] == t.inputs[0, i, 0]
+        terms = inf["reward_terms"]
+        assert list(terms) == list(t.REWARD_TERMS) and terms == t.reward_info(0)
+        assert all(type(x) is float for x in terms.values())
         assert isinstance(inf["tension"], float) and isinstance(inf["thrust"], float)
         assert inf["tensions"].shape == (3,) and inf["moments"].shape == (3, 3)
         assert inf["quad_positions"].shape == (3, 3) and inf["payload_position"].shape == (3,)
