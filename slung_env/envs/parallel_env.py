@@ -59,24 +59,12 @@ def check_reset_options(options, strict: bool) -> dict:
     return options
 
 
-def keyed_dict(keys: tuple):
-    """``f(*values) -> {keys[0]: values[0], ...}`` for fixed string keys: one dict display
-    compiled once, cheaper per call than ``dict(zip(keys, values))`` (no pair per key)."""
-    if not all(isinstance(k, str) for k in keys):
-        return lambda *values: dict(zip(keys, values))
-    args = ", ".join(f"v{j}" for j in range(len(keys)))
-    items = ", ".join(f"{k!r}: v{j}" for j, k in enumerate(keys))
-    scope: dict = {}
-    exec(f"def keyed({args}):\n    return {{{items}}}\n", scope)
-    return scope["keyed"]
-
-
 class TaskRow:
     """Views of system 0's rows of a task's buffers (which the task updates in place), and
     the info dict built from them: the adapters' cheap read path."""
 
     __slots__ = ("task", "obs", "state", "tensions", "inputs", "quad_pos", "x0", "reward",
-                 "code", "target", "terms", "pos_err", "term_names", "term_dict", "episode_hook",
+                 "code", "target", "terms", "pos_err", "term_names", "episode_hook",
                  "terminated", "truncated")
 
     def __init__(self, task: Task):
@@ -93,7 +81,6 @@ class TaskRow:
         self.target = task.target[0]
         self.terms = task.reward_terms[0]
         self.term_names = task.REWARD_TERMS
-        self.term_dict = keyed_dict(self.term_names)
         self.terminated, self.truncated = task.terminated, task.truncated
         # the task's own info keys for system 0 (e.g. engine_out's LP verdict), or None
         self.episode_hook = getattr(task, "episode_info", None)
@@ -115,7 +102,7 @@ class TaskRow:
         info = {"reason": reason, "tensions": self.tensions.copy(), "thrusts": U[:, 0],
                 "moments": U[:, 1:], "quad_positions": self.quad_pos.copy(),
                 "payload_position": x0,
-                "reward_terms": self.term_dict(*self.terms.tolist())}
+                "reward_terms": dict(zip(self.term_names, self.terms.tolist()))}
         if self.episode_hook is not None:
             info.update(self.episode_hook(0))
         return info
