@@ -29,8 +29,8 @@ from .physics.dynamics import PARALLEL_MIN_BATCH
 from .physics.jit import cache_root, job_addresses, package_digest
 from .threads import run_ranges
 
-#: Most jobs one update may run (the physics, counting and ends, and the task's own).
-MAX_JOBS = 16
+#: Most jobs one update may run (measure + the task's own).
+MAX_JOBS = 12
 
 #: Rows per pass of a runner's jobs (a multiple of ``kernel.LANES``): every job runs over
 #: one such chunk before the next chunk starts, so a chunk's rows stay in cache between
