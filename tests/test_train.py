@@ -94,7 +94,17 @@ def test_resume_continues_from_latest_checkpoint(tmp_path):
 
 
 # ---------------------------------------------------------------------------- pretrained
-@pytest.mark.parametrize("directory", _pretrained_dirs() or [None])
+def _pretrained_params():
+    """Every shipped policy: the README's default (``shared_n3``) in the unit suite, the
+    others in the slow suite (each compiles the kernels of its own config)."""
+    dirs = _pretrained_dirs()
+    if not dirs:
+        return [None]
+    return [d if os.path.basename(d) == "shared_n3" else pytest.param(d, marks=pytest.mark.slow)
+            for d in dirs]
+
+
+@pytest.mark.parametrize("directory", _pretrained_params())
 def test_pretrained_beats_constant_thrust_and_matches_record(directory, tmp_path):
     if directory is None:
         pytest.fail("no pretrained policy in agents/pretrained/")
