@@ -1,6 +1,6 @@
 """The batch runner (``slung_env.batch``) and its calls by address (``physics.jit``): every
-row once and in order, errors that propagate, bad jobs refused, and a job called by address
-compiled once for every combination of jobs it runs in."""
+row once and in order, errors that propagate, bad jobs refused, and a job compiled once for
+every combination of jobs it runs in."""
 
 import numpy as np
 import pytest
@@ -8,21 +8,20 @@ from numba import njit
 
 from slung_env import batch
 from slung_env.physics import jit
-from slung_env.physics.jit import called_by_address, inner_jit
+from slung_env.physics.jit import inner_jit
 
 
 @inner_jit
 def _add_row_index(lo, hi, args):
-    """X[b] += b + s on rows [lo, hi) (called directly by its runner)."""
+    """X[b] += b + s on rows [lo, hi)."""
     X, s = args
     for b in range(lo, hi):
         X[b] += b + s
 
 
-@called_by_address
 @njit(**jit.BORROW)
 def _double_into(lo, hi, args):
-    """Y[b] = 2 X[b] on rows [lo, hi) (called by address); past row 1000 ValueError."""
+    """Y[b] = 2 X[b] on rows [lo, hi); past row 1000 ValueError."""
     X, Y = args
     if hi > 1000:
         raise ValueError("rows past 1000")
@@ -30,7 +29,6 @@ def _double_into(lo, hi, args):
         Y[b] = 2.0 * X[b]
 
 
-@called_by_address
 @njit(**jit.JIT)
 def _returns_a_value(lo, hi, args):
     return args[0][lo]
@@ -47,7 +45,7 @@ def test_every_row_runs_each_job_once_in_order(B, parts):
 
 
 @pytest.mark.parametrize("parts", [1, 2])
-def test_an_exception_in_a_job_called_by_address_reaches_the_caller(parts):
+def test_an_exception_in_a_job_reaches_the_caller(parts):
     X, Y = np.zeros(1200), np.zeros(1200)
     with pytest.raises(ValueError, match="rows past 1000"):
         batch.run_rows(_double_into, 1200, (X, Y), parts=parts)
@@ -64,14 +62,14 @@ def test_bad_jobs_are_refused_before_any_row_runs():
         batch.run_jobs((), 4)
 
 
-def test_a_job_called_by_address_compiles_once_for_every_combination():
+def test_a_job_compiles_once_for_every_combination_it_runs_in():
     X, Y = np.zeros(8), np.zeros(8)
     batch.run_jobs(((_add_row_index, (X, 1.0)), (_double_into, (X, Y))), 8)
-    compiled = len(_double_into.overloads)
+    compiled = len(_add_row_index.overloads), len(_double_into.overloads)
     batch.run_jobs(((_double_into, (X, Y)), (_add_row_index, (X, 1.0))), 8)
     batch.run_rows(_double_into, 8, (X, Y))
-    assert len(_double_into.overloads) == compiled  # three runners, one compile of the job
-    runners = {fns: r for fns, r in batch._RUNNERS.items() if _double_into in fns}
-    assert {r[1] for r in runners.values()} == {(0,), (1,)}   # its index in each sequence
+    batch.run_rows(_add_row_index, 8, (X, 1.0))
+    assert (len(_add_row_index.overloads), len(_double_into.overloads)) == compiled
+    assert {1, 2} <= set(batch._RUNNERS)           # one runner per number of jobs
     batch.run_rows(_double_into, 8, (X, Y.astype(np.float32)))   # a new argument type
-    assert len(_double_into.overloads) == compiled + 1
+    assert len(_double_into.overloads) == compiled[1] + 1

@@ -130,19 +130,6 @@ def job_address(fn, args: tuple) -> int:
     return cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
 
 
-def by_address(fn) -> bool:
-    """Whether the batch runner calls job ``fn`` through its address (``called_by_address``)
-    rather than linking its code."""
-    return getattr(fn, "_by_address", False)
-
-
-def called_by_address(fn):
-    """Mark a row job as one the batch runner calls through its address (``call_job``):
-    for a job whose code is large (the physics step), so that no runner compiles it again."""
-    fn._by_address = True
-    return fn
-
-
 #: (job functions, argument types' fingerprint) -> the jobs' addresses.
 _ADDRESSES: dict = {}
 

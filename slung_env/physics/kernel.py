@@ -57,8 +57,7 @@ from numba._dispatcher import compute_fingerprint
 from numba.extending import overload
 
 from .. import fields as _L
-from .jit import (BORROW, INNER, JIT, call_job, called_by_address, inner, inner_jit, job_address,
-                  job_addresses)
+from .jit import BORROW, INNER, JIT, call_job, inner, inner_jit, job_address, job_addresses
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vmax, vsqrt, where_positive, zero_like)
 
@@ -1077,7 +1076,6 @@ def rows_only(B: int) -> bool:
     return B <= ROW_TAIL
 
 
-@called_by_address
 @inner_jit
 def step_measure(lo, hi, args):
     """Step rows [lo, hi) and measure them in the same pass over each block (a row job,
@@ -1091,7 +1089,6 @@ def step_measure(lo, hi, args):
     _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, (code, T, X, V), cab)
 
 
-@called_by_address
 @inner_jit
 def step_measure_rows(lo, hi, args):
     """``step_measure`` row by row (``rows_only``)."""

@@ -20,7 +20,7 @@ from numba.extending import overload
 from ..physics import kernel as K
 from ..physics.lanes import ld, st, vsqrt, zero_like
 from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uniform_from
-from ..physics.jit import BORROW, JIT, called_by_address, inner, inner_jit
+from ..physics.jit import BORROW, JIT, inner, inner_jit
 
 #: Offset 0 of a row as an int64, like ``kernel``'s offsets (a literal 0 would compile the
 #: helper it is handed to once more).
@@ -439,7 +439,6 @@ def _row(hk, b, ln, c, s, Ub, p, e):
     return impl
 
 
-@called_by_address
 @inner_jit
 def physics_rows(lo, hi, args):
     """One control period of rows [lo, hi) with the realism models at the physics rate,
