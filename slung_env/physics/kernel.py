@@ -1105,17 +1105,11 @@ def step_job(lo, hi, args):
     _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None, cab)
 
 
-@inner_jit
-def step_job_rows(lo, hi, args):
-    """``step_job`` row by row (``rows_only``)."""
-    S, U, P, dt, substeps, E, A, cab = args
-    step_rows(S, U, P, dt, ONE, substeps, E, A, lo, hi, None, None, cab, row_scratch(S, P))
-
-
-# The stepping entries below run ``step_job`` / ``step_job_rows``, compiled once per
-# signature, through its address: an entry compiles its own few lines, not the equations
-# again (a compiled caller that called the job directly would link, optimise and emit the
-# job's whole code once more).
+# The block-path stepping entries below run ``step_job``, compiled once per signature,
+# through its address: an entry compiles its own few lines, not the equations again (a
+# compiled caller that called the job directly would link, optimise and emit the job's
+# whole code once more). The one-system entries (``step_serial_rows``, ``step_copy1``) step
+# the row path themselves: at B = 1 a call's fixed cost counts.
 def _step_args(S, U, P, dt, substeps, E, A, cab) -> tuple:
     return (S, U, P, float(dt), int(substeps), E, A, cab)
 
@@ -1133,10 +1127,12 @@ def step_serial(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
     _call_at(job_addresses((step_job,), (args,))[0], FIRST, S.shape[0], args)
 
 
+@njit(**JIT)
 def step_serial_rows(S, U, P, dt, substeps, E=None, A=None, cab=ANY_LINKS):
-    """``step_serial`` row by row (``rows_only``)."""
-    args = _step_args(S, U, P, dt, substeps, E, A, cab)
-    _call_at(job_addresses((step_job_rows,), (args,))[0], FIRST, S.shape[0], args)
+    """``step_serial`` row by row (``rows_only``): a compiled entry of its own, the B = 1
+    path of ``dynamics.advance``, where a call's fixed cost counts."""
+    step_rows(S, U, P, dt, ONE, substeps, E, A, FIRST, S.shape[0], None, None, cab,
+              row_scratch(S, P))
 
 
 @njit(**JIT)
@@ -1174,11 +1170,16 @@ def pack_inputs(f, M):
 
 
 @njit(**JIT)
-def _step_copy1_at(job, s0, f, M, P, dt, substeps, cab):
+def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
+    """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
+    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``: a compiled
+    entry of its own, where a call's fixed cost counts). Non-finite inputs raise
+    ``ValueError`` (``check_step_inputs``)."""
     check_step_inputs(s0, f, M)
     S = s0.copy().reshape((1, s0.shape[0]))
     U = pack_inputs(f.reshape((1, f.shape[0])), M.reshape((1, M.shape[0], 3)))
-    call_job(job, FIRST, S.shape[0], (S, U, P, dt, substeps, None, None, cab))
+    step_rows(S, U, P, dt, ONE, substeps, None, None, FIRST, S.shape[0], None, None, cab,
+              row_scratch(S, P))
     return S[0]
 
 
@@ -1197,21 +1198,13 @@ _COPY_JOBS: dict = {}
 
 def _copy_job(job, P, cab) -> int:
     """The address of ``job`` for ``(S, U, P, dt, substeps, None, None, cab)`` with S, U
-    the fresh C-contiguous float64 copies the ``_step_copy*_at`` entries make."""
+    the fresh C-contiguous float64 copies ``_step_copy_at`` makes."""
     key = job, compute_fingerprint(P), cab
     address = _COPY_JOBS.get(key)
     if address is None:
         proto = (np.empty((1, 1)), np.empty((1, 1, 1)), P, 0.0, 1, None, None, cab)
         address = _COPY_JOBS[key] = job_address(job, proto)
     return address
-
-
-def step_copy1(s0, f, M, P, dt, substeps, cab=ANY_LINKS):
-    """``step_copy`` of one unbatched system: s0 (D,), f (n,), M (n, 3); returns the new
-    (D,) state (the public ``dynamics.step`` of an unbatched ``SlungState``). Non-finite
-    inputs raise ``ValueError`` (``check_step_inputs``)."""
-    return _step_copy1_at(_copy_job(step_job_rows, P, cab), s0, f, M, P, float(dt),
-                          int(substeps), cab)
 
 
 def step_copy(S0, f, M, P, dt, substeps, cab=ANY_LINKS):
