@@ -25,10 +25,6 @@ import os
 import sys
 import tempfile
 
-from numba import typeof
-from numba._dispatcher import compute_fingerprint
-from numba.core.registry import CPUDispatcher
-
 from .physics.dynamics import PARALLEL_MIN_BATCH
 from .physics.jit import cache_root, job_addresses, package_digest
 from .threads import run_ranges
@@ -86,8 +82,6 @@ def _make_runner(k: int):
 
 #: Number of jobs -> its runner.
 _RUNNERS: dict = {}
-#: Jobs -> {their arguments' type fingerprint: the jobs' addresses}.
-_ADDRESSES: dict = {}
 
 
 def run_jobs(jobs, B: int, parts: int | None = None) -> None:
@@ -99,19 +93,7 @@ def run_jobs(jobs, B: int, parts: int | None = None) -> None:
     if not 1 <= len(jobs) <= MAX_JOBS:
         raise ValueError(f"an update runs 1 to {MAX_JOBS} jobs, got {len(jobs)}")
     fns, args = zip(*jobs)              # one C-level pass (the B = 1 step is per-call bound)
-    seen = _ADDRESSES.get(fns)
-    if seen is None:
-        for f in fns:
-            if not isinstance(f, CPUDispatcher):
-                raise TypeError(f"a job is a compiled numba function, got {f!r}")
-        seen = _ADDRESSES[fns] = {}
-    try:
-        key = compute_fingerprint(args)
-    except (TypeError, ValueError):     # a type numba fingerprints by typeof only
-        key = str(typeof(args))
-    p = seen.get(key)
-    if p is None:
-        p = seen[key] = job_addresses(fns, args)
+    p = job_addresses(fns, args)
     run = _RUNNERS.get(len(fns))
     if run is None:
         run = _RUNNERS[len(fns)] = _make_runner(len(fns))

@@ -143,6 +143,9 @@ def job_addresses(fns: tuple, args: tuple) -> tuple:
         key = fns, str(typeof(args))
     addrs = _ADDRESSES.get(key)
     if addrs is None:
+        for f in fns:
+            if not isinstance(f, CPUDispatcher):
+                raise TypeError(f"a job is a compiled numba function, got {f!r}")
         addrs = _ADDRESSES[key] = tuple(job_address(f, a) for f, a in zip(fns, args))
     return addrs
 
