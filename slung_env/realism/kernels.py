@@ -439,6 +439,19 @@ def _row(hk, b, ln, c, s, Ub, p, e):
     return impl
 
 
+@njit(inline="always", **JIT)
+def _hook_of(per, cmd, act, wind, loads, Wc):
+    """The ``Models`` hook of a physics job's arguments, with its block scratch, and its
+    ``(calls, steps)``: ``per.per`` False (nothing changes within the period) runs the
+    inputs once, then every substep."""
+    n = K.n_quads(per.P[0])
+    hk = Models(per.t, per.U, cmd, act, wind, loads, Wc, np.empty((K.LANES, n, 7)),
+                np.zeros((3, K.LANES)), np.empty((3, K.LANES)), K.new_block(loads.W0),
+                np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES)), np.empty((n, 3)),
+                np.empty((n, 3)), np.empty(5), np.empty(4), np.empty(3), per.cab)
+    return hk, (per.substeps if per.per else 1), (1 if per.per else per.substeps)
+
+
 @inner_jit
 def physics_rows(lo, hi, args):
     """One control period of rows [lo, hi) with the realism models at the physics rate,
@@ -452,13 +465,20 @@ def physics_rows(lo, hi, args):
     every substep. Afterwards ``per.U`` and ``Wc`` hold the last physics step's inputs
     and wrench, and ``M = (code, T, X, V)`` the measurement."""
     per, cmd, act, wind, loads, Wc, M = args
-    S, P, A, U, E = per.S, per.P, per.A, per.U, per.E
-    n = K.n_quads(P[0])
-    hk = Models(per.t, U, cmd, act, wind, loads, Wc, np.empty((K.LANES, n, 7)),
-                np.zeros((3, K.LANES)), np.empty((3, K.LANES)), K.new_block(loads.W0),
-                np.empty((n, 3, K.LANES)), np.empty((n, 3, K.LANES)), np.empty((n, 3)),
-                np.empty((n, 3)), np.empty(5), np.empty(4), np.empty(3), per.cab)
-    calls = per.substeps if per.per else 1
-    steps = 1 if per.per else per.substeps
+    hk, calls, steps = _hook_of(per, cmd, act, wind, loads, Wc)
+    S, U, P, E, A = per.S, per.U, per.P, per.E, per.A
     K.step_range(S, U, P, per.dt, calls, steps, E, A, lo, hi, M, hk, per.cab,
                  K.block_scratch(S, U, P, E, A))
+
+
+@inner_jit
+def physics_rows_only(lo, hi, args):
+    """``physics_rows`` of a batch of at most ``kernel.ROW_TAIL`` systems
+    (``kernel.rows_only``): what ``kernel.step_range`` does with such a block (the hook's
+    block start, then the rows one by one; the same bits), without compiling its SIMD block
+    path."""
+    per, cmd, act, wind, loads, Wc, M = args
+    hk, calls, steps = _hook_of(per, cmd, act, wind, loads, Wc)
+    K.hook_begin(hk, lo, hi - lo)
+    K.step_rows(per.S, per.U, per.P, per.dt, calls, steps, per.E, per.A, lo, hi, M, hk,
+                per.cab, K.row_scratch(per.S, per.P))

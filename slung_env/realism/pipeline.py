@@ -41,7 +41,8 @@ from .disturbances import Dryden, face_areas, noise
 from .. import fields as F
 from ..physics import kernel as K
 from . import randomization, sensors
-from .kernels import Actuators, Command, Loads, Period, Wind, physics_rows, sense_rows
+from .kernels import (Actuators, Command, Loads, Period, Wind, physics_rows, physics_rows_only,
+                      sense_rows)
 
 
 class Realism:
@@ -195,7 +196,8 @@ class Realism:
                 self.rc.push_impulse / self.control_dt)
 
     def physics_job(self, code, T, X, V) -> tuple:
-        """The compiled job (``kernels.physics_rows``) that advances every system
+        """The compiled job (``kernels.physics_rows``; ``physics_rows_only`` for a batch of at
+        most ``kernel.ROW_TAIL`` systems) that advances every system
         one control period with the models on and measures it into ``code, T, X, V``;
         built before ``task.t`` counts the step. Afterwards ``task.inputs`` holds the
         inputs of the last physics step and ``applied_wrench`` its wrench."""
@@ -225,7 +227,7 @@ class Realism:
             Loads(self._W0 if task.wrench is None else task.wrench, float(p_hit), float(force),
                   self._coef, float(self.rc.rotor_drag)),
             self._applied if need_w else None, (code, T, X, V))
-        return physics_rows, args
+        return (physics_rows_only if K.rows_only(task.B) else physics_rows), args
 
     # ------------------------------------------------------------------ sensing
     def observe_view(self, v, rows):
