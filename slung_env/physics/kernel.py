@@ -1011,10 +1011,12 @@ def _hook_row(hk, b, ln, c, s, Ub, p, e):
 
 @njit(inline="always", **JIT)
 def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr1):
-    """``step_range`` row by row (the scalar instantiation): rows [lo, hi), with the row
-    scratch ``scr1`` (``row_scratch``). Inlined into its callers (numba's ``inline``): a
-    layer of its own would be compiled again with all it calls, for each of them."""
+    """``step_range`` row by row (the scalar instantiation): rows [lo, hi) as one block of
+    the hook (``hook_begin``; with a hook, at most ``LANES`` rows), with the row scratch
+    ``scr1`` (``row_scratch``). Inlined into its callers (numba's ``inline``): a layer of
+    its own would be compiled again with all it calls, for each of them."""
     work1, h1, u1, ms1 = scr1
+    hook_begin(hk, lo, hi - lo)
     for b in range(lo, hi):
         p, e, att = row(P, b), row(E, b), row(A, b)
         for c in range(calls):
@@ -1034,11 +1036,11 @@ def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
-        hook_begin(hk, b0, cnt)
         if cnt <= ROW_TAIL:
             step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, cab,
                       (work1, h1, u1, ms1))
             continue
+        hook_begin(hk, b0, cnt)
         gather(S, sb, b0, cnt, True)
         gather(P, pb, b0, cnt, first)
         gather(A, ab, b0, cnt, first)

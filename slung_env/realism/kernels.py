@@ -474,11 +474,9 @@ def physics_rows(lo, hi, args):
 @inner_jit
 def physics_rows_only(lo, hi, args):
     """``physics_rows`` of a batch of at most ``kernel.ROW_TAIL`` systems
-    (``kernel.rows_only``): what ``kernel.step_range`` does with such a block (the hook's
-    block start, then the rows one by one; the same bits), without compiling its SIMD block
-    path."""
+    (``kernel.rows_only``): ``kernel.step_rows``, which ``kernel.step_range`` runs for such
+    a block (the same bits), without compiling its SIMD block path."""
     per, cmd, act, wind, loads, Wc, M = args
     hk, calls, steps = _hook_of(per, cmd, act, wind, loads, Wc)
-    K.hook_begin(hk, lo, hi - lo)
     K.step_rows(per.S, per.U, per.P, per.dt, calls, steps, per.E, per.A, lo, hi, M, hk,
                 per.cab, K.row_scratch(per.S, per.P))
