@@ -17,6 +17,7 @@ from numba.core.registry import CPUDispatcher
 
 from slung_env import EnvConfig, task_names
 from slung_env.actions import action_map_names
+from slung_env.physics.kernel import ROW_TAIL
 from slung_env.tasks import make_task
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -59,10 +60,11 @@ def _steps(task, rng, k):
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: "-".join(map(str, c.values())))
-@pytest.mark.parametrize("B", [3, 21])
+@pytest.mark.parametrize("B", [ROW_TAIL, 21])
 def test_stepping_leaks_no_reference(case, B):
-    """Row (B = 3) and block (B = 21) paths: after warm-up steps, 30 more steps and resets
-    leave the reference count of every array the task holds unchanged."""
+    """Row (B = ``kernel.ROW_TAIL``, stepped row by row) and block (B = 21) paths: after
+    warm-up steps, 30 more steps and resets leave the reference count of every array the
+    task holds unchanged."""
     task = make_task(EnvConfig.make(n=3, **case), num_envs=B)
     task.reset(seeds=np.arange(B))
     rng = np.random.default_rng(0)
@@ -79,7 +81,7 @@ def check_return_types() -> int:
     number of signatures checked. Only a compile from source shows them: a caller loaded
     from numba's cache leaves its callees uncompiled (hence the fresh cache below)."""
     for case in CASES:
-        for B in (3, 21):
+        for B in (ROW_TAIL, 21):
             task = make_task(EnvConfig.make(n=3, **case), num_envs=B)
             task.reset(seeds=np.arange(B))
             _steps(task, np.random.default_rng(1), 2)

@@ -200,3 +200,32 @@ def test_advance_leaves_the_ends_in_the_buffers():
     with pytest.raises(ValueError, match="finite"):
         b.advance(np.full((2, b.n, 4), np.nan, np.float32))
     np.testing.assert_array_equal(b.t, [3, 3])                   # none of them stepped
+
+
+def test_row_views_copies_and_inputs_keep_one_array_type():
+    """numba types an array's writability, so a writable copy of a read-only array would
+    compile the physics once more: a partial reset's row view and an unpickled task keep the
+    per-system parameters read-only, and the low-level ``step`` takes a read-only input
+    (``np.broadcast_to``'s) as a writable copy, with the same result."""
+    import pickle
+
+    from slung_env.tasks.base import _Rows
+
+    task = make_task(EnvConfig.make(n=3), num_envs=4)
+    p = task.params
+    task.set_system_params([1, 3], [p.replace(m0=1.7), p.replace(m0=1.9)])
+    assert task.P.shape[0] == 4 and not task.P.flags.writeable
+    assert not _Rows(task, np.array([0, 3])).P.flags.writeable
+    task.reset(seeds=range(4))
+    task.reset(np.array([1, 2]))
+    copy = pickle.loads(pickle.dumps(task))
+    assert not copy.P.flags.writeable and copy.S.flags.writeable
+    a = np.zeros((4, task.n, task.action_map.action_dim))
+    task.step(a)
+    copy.step(a)
+    np.testing.assert_array_equal(copy.S, task.S)
+    s, f = dyn.hover_state(p), dyn.hover_thrusts(p)
+    ro = np.broadcast_to(f, f.shape)
+    assert not ro.flags.writeable and dyn._real("f", ro).flags.writeable
+    np.testing.assert_array_equal(dyn.step(p, s, ro, np.zeros((3, 3))).data,
+                                  dyn.step(p, s, f.copy(), np.zeros((3, 3))).data)

@@ -270,10 +270,13 @@ def _checked_inputs(params: SystemParams, state: SlungState, f, M):
 
 def _real(name: str, x) -> np.ndarray:
     """``x`` as float64, refusing complex, string or object values by name (numpy would
-    drop an imaginary part with a warning)."""
+    drop an imaginary part with a warning). A read-only array (``np.broadcast_to``'s, say)
+    comes back as a writable copy: numba types an array's writability, so the compiled
+    step would compile once more for it."""
     if np.iscomplexobj(x) or np.asarray(x).dtype.kind not in "biuf":
         raise ValueError(f"{name} must be real numbers, got {x!r}")
-    return np.asarray(x, dtype=np.float64)
+    a = np.asarray(x, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
 
 
 def _finite_inputs(S: np.ndarray, f: np.ndarray, M: np.ndarray) -> None:

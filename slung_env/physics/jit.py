@@ -42,7 +42,10 @@ the code of a callee in another file that has since changed. Every cached functi
 package therefore lives in a cache directory named by a digest of the whole package's
 sources (``package_digest``): ``$SLUNG_CACHE_DIR/numba/<digest>`` (default
 ``~/.cache/slung_env``). An edited or upgraded package compiles afresh; an unchanged one
-starts from its cache. A ``NUMBA_CACHE_DIR`` set by the user is left as it is.
+starts from its cache. A ``NUMBA_CACHE_DIR`` set by the user is left as it is. The
+directory is a cache locator of numba's (``_DigestCacheLocator``), not its
+``config.CACHE_DIR``, which numba resets from the environment whenever a ``NUMBA_*``
+variable changes (``tests/test_cache.py``).
 """
 
 import functools
@@ -52,6 +55,7 @@ import os
 from numba import njit, typeof, types
 from numba._dispatcher import compute_fingerprint
 from numba.core import cgutils
+from numba.core.caching import CacheImpl, UserProvidedCacheLocator
 from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 
@@ -170,10 +174,34 @@ def cache_root() -> str:
                                                              ".cache", "slung_env")
 
 
+class _DigestCacheLocator(UserProvidedCacheLocator):
+    """numba's locator of a user-provided cache directory, at ``root`` (the package's
+    digest directory) whatever ``numba.config.CACHE_DIR`` says later: numba re-reads its
+    whole configuration from the environment on the next compile after any ``NUMBA_*``
+    variable changes (``agents.training.cli`` sets ``NUMBA_THREADING_LAYER``, a user may
+    set ``NUMBA_NUM_THREADS``), which would reset ``CACHE_DIR`` and cache every function
+    decorated or compiled afterwards beside its source file instead, where a caller keeps
+    stale code of a changed callee."""
+
+    root: str | None = None
+
+    def __init__(self, py_func, py_file):
+        self._py_file = py_file
+        self._lineno = py_func.__code__.co_firstlineno
+        self._cache_path = os.path.join(self.root, self.get_suitable_cache_subpath(py_file))
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if cls.root is None or os.environ.get("NUMBA_CACHE_DIR"):
+            return None
+        return super(UserProvidedCacheLocator, cls).from_function(py_func, py_file)
+
+
 def _versioned_numba_cache() -> None:
-    """Point numba's cache at ``cache_root()/numba/<digest>`` (see the module docstring),
-    before any function of the package is compiled; a directory that cannot be made
-    leaves numba's default (``__pycache__`` beside each file)."""
+    """Cache every numba function in ``cache_root()/numba/<digest>`` (see the module
+    docstring; ``_DigestCacheLocator``), from before any function of the package is
+    decorated; a directory that cannot be made leaves numba's default (``__pycache__``
+    beside each file)."""
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     d = os.path.join(cache_root(), "numba", package_digest().hex()[:16])
@@ -181,9 +209,9 @@ def _versioned_numba_cache() -> None:
         os.makedirs(d, exist_ok=True)
     except OSError:
         return
-    import numba
-
-    numba.config.CACHE_DIR = d
+    _DigestCacheLocator.root = d
+    if _DigestCacheLocator not in CacheImpl._locator_classes:
+        CacheImpl._locator_classes.insert(0, _DigestCacheLocator)
 
 
 _versioned_numba_cache()

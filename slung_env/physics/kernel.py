@@ -1102,7 +1102,10 @@ def step_measure_rows(lo, hi, args):
 @inner_jit
 def step_job(lo, hi, args):
     """``substeps`` RK4 steps of dt of rows [lo, hi), inputs held (a row job, called by
-    address: ``jit.call_job``): ``args = (S, U, P, dt, substeps, E, A, cab)``."""
+    address: ``jit.call_job``): ``args = (S, U, P, dt, substeps, E, A, cab)``. A job of
+    its own rather than ``step_measure`` with a measurement of no rows: with the
+    measurement's code beside it, the step with attached flags ran 5 % slower (one
+    process, alternating rounds)."""
     S, U, P, dt, substeps, E, A, cab = args
     _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, None, cab)
 

@@ -179,14 +179,20 @@ def position_integral_rows(lo, hi, args):
 # ----------------------------------------------------------------------------- row views
 class _Rows:
     """The task's arrays restricted to some systems (gathered copies); per-system arrays of
-    one row stay shared. The base scatters ``Task._OUTPUTS`` back after the hooks."""
+    one row stay shared. The base scatters ``Task._OUTPUTS`` back after the hooks. A
+    read-only array's copy is read-only too: the compiled jobs see the types they see on
+    the whole batch (numba types an array's writability), and compile nothing more."""
 
     def __init__(self, task: "Task", rows: np.ndarray):
         self.B = len(rows)
         self.rows = rows
         for name in task._PER_SYSTEM:
             a = getattr(task, name)
-            setattr(self, name, a if a is None or a.shape[0] == 1 else a[rows])
+            if a is not None and a.shape[0] != 1:
+                c = a[rows]
+                c.setflags(write=a.flags.writeable)
+                a = c
+            setattr(self, name, a)
         for name in task._BATCH:
             setattr(self, name, getattr(task, name)[rows])
 
@@ -432,6 +438,21 @@ class Task:
         if self.wrench is None:
             self.wrench = np.zeros((self.B, F.wrench_dim(self.n)))
         return self.wrench
+
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        state["_read_only"] = tuple(k for k, v in state.items()
+                                    if isinstance(v, np.ndarray) and not v.flags.writeable)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        """A copy's read-only arrays are read-only too (numpy unpickles every array
+        writable): numba types an array's writability, so a writable ``P`` would compile
+        every job of the physics once more."""
+        read_only = state.pop("_read_only", ())
+        self.__dict__.update(state)
+        for k in read_only:
+            getattr(self, k).setflags(write=False)
 
     # ------------------------------------------------------------------ hooks
     def sample_systems(self, idx: np.ndarray) -> None:
