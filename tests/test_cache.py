@@ -42,7 +42,7 @@ def test_a_numba_variable_changed_after_import_keeps_the_digest_directory(tmp_pa
     env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
     env.update(SLUNG_CACHE_DIR=str(cache), PYTHONPATH=ROOT)
     out = subprocess.run([sys.executable, "-c", PROBE, str(src)], env=env, cwd=ROOT,
-                         capture_output=True, text=True, timeout=300)
+                         capture_output=True, text=True, timeout=300, check=False)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == str(cache)
     cached = _cached_files(cache / "numba")
