@@ -55,7 +55,11 @@ import os
 from numba import njit, typeof, types
 from numba._dispatcher import compute_fingerprint
 from numba.core import cgutils
-from numba.core.caching import CacheImpl, UserProvidedCacheLocator
+try:                                    # newer numba names them without an underscore
+    from numba.core.caching import CacheImpl, UserProvidedCacheLocator
+except ImportError:                     # pragma: no cover - older numba
+    from numba.core.caching import _CacheImpl as CacheImpl
+    from numba.core.caching import _UserProvidedCacheLocator as UserProvidedCacheLocator
 from numba.core.registry import CPUDispatcher
 from numba.extending import intrinsic
 
