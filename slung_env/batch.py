@@ -25,6 +25,9 @@ import os
 import sys
 import tempfile
 
+from numba import typeof
+from numba.core.registry import CPUDispatcher
+
 from .physics.dynamics import PARALLEL_MIN_BATCH
 from .physics.jit import cache_root, job_addresses, package_digest
 from .threads import run_ranges
@@ -84,12 +87,8 @@ def _make_runner(k: int):
 _RUNNERS: dict = {}
 
 
-def run_jobs(jobs, B: int, parts: int | None = None) -> None:
-    """Run the compiled jobs ``(fn, args)`` over rows [0, B) in one pass: on ``parts``
-    ranges of rows, one per thread (``slung_env.threads``; 1: in this thread); by default
-    on every thread for B >= ``PARALLEL_MIN_BATCH``, else in this thread. Each ``fn`` must
-    be a numba function (compiled without its Python entry or with it) that writes only
-    the rows it is given (``jit.call_job``)."""
+def _resolve(jobs) -> tuple:
+    """``(runner, addresses, argument tuples)`` of ``jobs`` (``run_jobs``)."""
     if not 1 <= len(jobs) <= MAX_JOBS:
         raise ValueError(f"an update runs 1 to {MAX_JOBS} jobs, got {len(jobs)}")
     fns, args = zip(*jobs)              # one C-level pass (the B = 1 step is per-call bound)
@@ -97,10 +96,47 @@ def run_jobs(jobs, B: int, parts: int | None = None) -> None:
     run = _RUNNERS.get(len(fns))
     if run is None:
         run = _RUNNERS[len(fns)] = _make_runner(len(fns))
+    return run, p, args
+
+
+def _launch(run, B: int, p: tuple, args: tuple, parts: int | None) -> None:
     if parts is None and B >= PARALLEL_MIN_BATCH or parts is not None and parts > 1:
         run_ranges(run, B, (p, *args), parts)
     else:
         run(0, B, p, *args)
+
+
+def run_jobs(jobs, B: int, parts: int | None = None) -> None:
+    """Run the compiled jobs ``(fn, args)`` over rows [0, B) in one pass: on ``parts``
+    ranges of rows, one per thread (``slung_env.threads``; 1: in this thread); by default
+    on every thread for B >= ``PARALLEL_MIN_BATCH``, else in this thread. Each ``fn`` must
+    be a numba function (compiled without its Python entry or with it) that writes only
+    the rows it is given (``jit.call_job``)."""
+    run, p, args = _resolve(jobs)
+    _launch(run, B, p, args, parts)
+
+
+class Pass:
+    """``jobs`` resolved once, to run again and again (``Pass.run``): their addresses, and
+    the runner's compiled entry for their argument types, called without numba's dispatch
+    (which types every argument on every call: about a third of a B = 1 step's pass).
+
+    Only for jobs whose arguments keep their types: arrays whose values change in place,
+    not their dtype, dimensions or writability (``Task`` resolves its step's jobs once and
+    again after any of its attributes is assigned). ``Pass.jobs``: the jobs it runs."""
+
+    __slots__ = ("jobs", "_run", "_p", "_args")
+
+    def __init__(self, jobs: tuple):
+        self.jobs = tuple(jobs)
+        run, self._p, self._args = _resolve(self.jobs)
+        if isinstance(run, CPUDispatcher):  # not under NUMBA_DISABLE_JIT
+            run = run.compile(typeof((0, 0, self._p, *self._args)).types)
+        self._run = run
+
+    def run(self, B: int, parts: int | None = None) -> None:
+        """``run_jobs(self.jobs, B, parts)``."""
+        _launch(self._run, B, self._p, self._args, parts)
 
 
 def run_rows(fn, B: int, args: tuple, parts: int | None = None) -> None:
@@ -108,4 +144,4 @@ def run_rows(fn, B: int, args: tuple, parts: int | None = None) -> None:
     run_jobs(((fn, args),), B, parts)
 
 
-__all__ = ["CHUNK_ROWS", "MAX_JOBS", "run_jobs", "run_rows"]
+__all__ = ["CHUNK_ROWS", "MAX_JOBS", "Pass", "run_jobs", "run_rows"]

@@ -35,13 +35,18 @@ def _returns_a_value(lo, hi, args):
 
 
 @pytest.mark.parametrize("B, parts", [(1, None), (5, 1), (700, None), (700, 3)])
-def test_every_row_runs_each_job_once_in_order(B, parts):
+@pytest.mark.parametrize("resolved", [False, True], ids=["run_jobs", "Pass"])
+def test_every_row_runs_each_job_once_in_order(B, parts, resolved):
+    """``run_jobs``, and a ``Pass`` of the same jobs run twice (resolved once)."""
     X = np.zeros(B)
     Y = np.full(B, np.nan)
-    batch.run_jobs(((_add_row_index, (X, 0.5)), (_double_into, (X, Y))), B, parts)
+    jobs = ((_add_row_index, (X, 0.5)), (_double_into, (X, Y)))
     rows = np.arange(B) + 0.5
-    np.testing.assert_array_equal(X, rows)           # once per row: not twice, not skipped
-    np.testing.assert_array_equal(Y, 2.0 * rows)     # after the first job, row by row
+    run = batch.Pass(jobs).run if resolved else lambda B, parts: batch.run_jobs(jobs, B, parts)
+    for k in (1, 2):
+        run(B, parts)
+        np.testing.assert_array_equal(X, k * rows)       # once per row: not twice, not skipped
+        np.testing.assert_array_equal(Y, 2.0 * k * rows)  # after the first job, row by row
 
 
 @pytest.mark.parametrize("parts", [1, 2])
@@ -49,6 +54,8 @@ def test_an_exception_in_a_job_reaches_the_caller(parts):
     X, Y = np.zeros(1200), np.zeros(1200)
     with pytest.raises(ValueError, match="rows past 1000"):
         batch.run_rows(_double_into, 1200, (X, Y), parts=parts)
+    with pytest.raises(ValueError, match="rows past 1000"):
+        batch.Pass(((_double_into, (X, Y)),)).run(1200, parts)
 
 
 def test_bad_jobs_are_refused_before_any_row_runs():

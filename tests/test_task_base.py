@@ -229,3 +229,39 @@ def test_row_views_copies_and_inputs_keep_one_array_type():
     assert not ro.flags.writeable and dyn._real("f", ro).flags.writeable
     np.testing.assert_array_equal(dyn.step(p, s, ro, np.zeros((3, 3))).data,
                                   dyn.step(p, s, f.copy(), np.zeros((3, 3))).data)
+
+
+@pytest.mark.parametrize("kw", [
+    dict(task="hover"),
+    dict(task="track"),
+    dict(task="engine_out", failure_mode="dead_weight", failure_window=(0.06, 0.06)),
+    dict(task="engine_out", failure_mode="release", failure_window=(0.06, 0.06)),
+], ids=lambda kw: kw.get("failure_mode", kw["task"]))
+def test_a_step_resolved_once_steps_the_bits_of_jobs_built_every_step(kw):
+    """A step without realism runs its jobs as resolved on an earlier step (``Task._memo``,
+    ``batch.Pass``): the same bits as jobs built and typed afresh every step, through a
+    failure (a dead link's damping substeps, a release that switches ``attached`` on),
+    a partial reset and a swapped buffer, after which the jobs are built again."""
+    a, b = (make_task(num_envs=2, n=3, control_hz=50.0, **kw) for _ in range(2))
+    for t in (a, b):
+        t.reset(seeds=[3, 4])
+    rng = np.random.default_rng(1)
+    for k in range(12):
+        act = rng.uniform(-0.4, 0.4, (2, a.n, a.action_map.action_dim))
+        if k == 6:                          # a partial reset, then a swapped target buffer
+            for t in (a, b):
+                t.reset(np.array([1]))
+                t.target = t.target + [0.1, -0.2, 0.3]
+            assert "_job_memo" not in a.__dict__
+        b.__dict__.pop("_job_memo", None)   # b builds and types its jobs every step
+        ends = a.step(act), b.step(act)
+        if k in (2, 5, 11):                 # the same jobs as the step before: resolved
+            assert "pass" in a._job_memo, k
+        for name in ("S", "obs", "global_state", "reward", "reward_terms", "code",
+                     "tensions", "quad_pos", "inputs"):
+            np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+        np.testing.assert_array_equal(ends[0], ends[1])
+    if kw.get("failure_mode"):
+        assert a.failed.all() and b.failed.all()
+    if kw.get("failure_mode") == "release":
+        assert a.attached is not None and (a.attached == 0).any()

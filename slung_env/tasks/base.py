@@ -41,6 +41,12 @@ task's jobs run on a row, the base's measurement has checked its state and compu
 tensions and the quad positions and velocities (``v.code`` is ``NON_FINITE`` where the state
 blew up: jobs skip those rows, whose buffers keep their last finite values).
 
+The hooks' jobs over the whole batch are built once and reused every step (``Task._memo``),
+until an attribute of the task is assigned: a job's arguments are the task's buffers
+(changed in place) and settings, and a value that changes from step to step goes into a
+buffer rather than into the argument tuple. A step whose jobs are the same as the last
+one's runs them as resolved then (``batch.Pass``), with no per-step typing of its arguments.
+
 Per-system arrays (1 row = shared by every system, or B rows; None = not in use):
 
 ============== ============ ================================================================
@@ -69,11 +75,13 @@ physics state, ``terminated`` / ``truncated`` (B,) bool the episode ends of the 
 
 from __future__ import annotations
 
+from operator import is_
+
 import numpy as np
 from numba import njit
 
 from .. import fields as F
-from ..batch import run_jobs
+from ..batch import Pass, run_jobs
 from ..physics import kernel as K
 from ..actions import action_map_class
 from ..actions.base import nominal_limits
@@ -174,6 +182,11 @@ def position_integral_rows(lo, hi, args):
             for i in range(n):
                 O[b, i, o + k] = x
             G[b, g + k] = x
+
+
+def _same(a: tuple, b: tuple) -> bool:
+    """Whether two tuples hold the same objects (identity, not equality)."""
+    return len(a) == len(b) and all(map(is_, a, b))
 
 
 # ----------------------------------------------------------------------------- row views
@@ -349,8 +362,12 @@ class Task:
         if self.realism is not None:
             return self.realism.physics_job(self.code, self.tensions, self.quad_pos,
                                             self.quad_vel)
-        return self._measure_job(self, self.wrench,
-                                 self._substeps if substeps is None else int(substeps))
+        k = self._substeps if substeps is None else int(substeps)
+        memo = self._memo()
+        job = memo.get(k)
+        if job is None:
+            job = memo[k] = self._measure_job(self, self.wrench, k)
+        return job
 
     def _measure_job(self, v, E, substeps: int = 0) -> tuple:
         """``substeps`` physics steps of view ``v``'s systems under wrench ``E``, then their
@@ -441,6 +458,7 @@ class Task:
 
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
+        state.pop("_job_memo", None)            # compiled addresses: this process's only
         state["_read_only"] = tuple(k for k, v in state.items()
                                     if isinstance(v, np.ndarray) and not v.flags.writeable)
         return state
@@ -622,6 +640,9 @@ class Task:
         ``_physics_job`` that first advances every system one control period and measures
         it, in the same pass (rows None only). ``emit``: jobs run last in the pass (rows
         None only; ``step``)."""
+        if rows is None and physics is not None and self.realism is None:
+            self._step_pass(physics, emit)
+            return
         v = self if rows is None else _Rows(self, rows)
         ov, extra, E = (v, (), v.wrench) if self.realism is None else \
             self.realism.observe_view(v, rows)
@@ -639,6 +660,48 @@ class Task:
         if rows is not None:
             for k in self._OUTPUTS:
                 getattr(self, k)[rows] = getattr(v, k)
+
+    def _step_pass(self, physics, emit: tuple) -> None:
+        """``update`` of a step without realism: the hooks' jobs for the whole batch come
+        from the memo (``_memo``), and a pass whose jobs are the same objects as the last
+        step's runs again as resolved then (``batch.Pass``: no per-step typing of its
+        arguments). With ``emit`` (the vector envs' output arrays, new every step and not
+        kept here: their recycler reuses them once released) the jobs run through
+        ``run_jobs``."""
+        memo = self._memo()
+        hooks = memo.get("hooks")
+        if hooks is None:
+            hooks = memo["hooks"] = (*self.observe(self), *self._integral_job(self, physics),
+                                     *self.compute_reward(self), *self.terminate(self))
+        jobs = (physics, *hooks)
+        done = memo.get("pass")
+        if emit:                            # new output arrays every step, not kept here
+            run_jobs((*jobs, *emit), self.B)
+        elif done is not None and _same(done.jobs, jobs):
+            done.run(self.B)
+        elif _same(memo.get("last", ()), jobs):      # the same jobs twice: resolve them once
+            done = memo["pass"] = Pass(jobs)
+            done.run(self.B)
+        else:
+            memo["last"] = jobs
+            run_jobs(jobs, self.B)
+        self.after_update(self)
+
+    def _memo(self) -> dict:
+        """Jobs over the whole batch built once and reused from step to step (their
+        arguments are the task's attributes: buffers changed in place, settings): emptied
+        whenever an attribute of the task is assigned (``__setattr__``), so a hook that
+        swaps a buffer, switches an input on (``release``, ``enable_wrench``) or changes a
+        setting has its jobs built again from the next step on."""
+        memo = self.__dict__.get("_job_memo")
+        if memo is None:
+            memo = self.__dict__["_job_memo"] = {}
+        return memo
+
+    def __setattr__(self, name: str, value) -> None:
+        d = self.__dict__
+        d[name] = value
+        d.pop("_job_memo", None)
 
     def _integral_job(self, v, physics) -> tuple:
         """The position-integral job (none where it is off): integrate on a step (a
