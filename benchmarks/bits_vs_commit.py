@@ -4,9 +4,10 @@ run in this tree and in a temporary ``git worktree`` of ``--base`` (default ``HE
 and every recorded array compared exactly (``np.array_equal``, NaN equal to NaN).
 
 Cases (``CASES``): the plain path row by row (B = 1) and in blocks with a padded last
-block and a row tail (B = 19 = 2 blocks of 8 + 3), cable links, engine-out (releases and
-caps), track, and the realism pipeline (the ``realistic`` preset with pushes, per action
-mode; models only at the control rate), each 60 steps of seeded random actions with the
+block (B = 19 = 2 blocks of 8 + 3; B = 18, and B = 10 for engine-out and realism ctbr: a
+last block of ``kernel.ROW_TAIL`` systems), cable links, engine-out (releases and caps),
+track, and the realism pipeline (the ``realistic`` preset with pushes, per action mode;
+models only at the control rate), each 60 steps of seeded random actions with the
 adapters' auto-reset of ended systems. Recorded per step: state, inputs, observations,
 global state, reward, codes, tensions, quad positions, and with realism the measured state
 and the applied wrench.
@@ -41,14 +42,15 @@ from machine import short_rev, worktree  # noqa: E402
 CASES = {
     "hover B=1": (1, dict(task="hover")),
     "hover B=19": (19, dict(task="hover")),
+    "hover B=18": (18, dict(task="hover")),
     "cable B=19": (19, dict(task="hover", link_model="cable")),
-    "engine_out B=19": (19, dict(task="engine_out")),
+    "engine_out B=10": (10, dict(task="engine_out")),
     "track B=11": (11, dict(task="track")),
     "realistic B=1": (1, dict(task="hover", preset="realistic", push_rate=5.0,
                               push_impulse=0.3)),
     "realistic B=19": (19, dict(task="hover", preset="realistic", push_rate=5.0,
                                 push_impulse=0.3)),
-    "realistic ctbr B=11": (11, dict(task="hover", preset="realistic", action_mode="ctbr")),
+    "realistic ctbr B=10": (10, dict(task="hover", preset="realistic", action_mode="ctbr")),
     "realistic cable B=11": (11, dict(task="hover", preset="realistic", link_model="cable",
                                       noise_link=0.0, bias_link=0.0, noise_link_rate=0.0,
                                       bias_link_rate=0.0)),

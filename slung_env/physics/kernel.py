@@ -781,10 +781,11 @@ def ri(X, b):
 # ----------------------------------------------------------------------------- blocks
 # The stepping entries run the equations on blocks of LANES systems: rows b0 .. b0 + cnt
 # are transposed into (..., LANES) scratch (the last block of a range is padded with
-# copies of its last row, whose results are dropped), stepped, and transposed back. A last
-# block of at most ROW_TAIL systems (B = 1, say) is stepped row by row instead. Both are
-# the same equations and give the same bits (tests/test_kernel_lanes.py), so a system's
-# result does not depend on B, the chunking or the thread count.
+# copies of its last row, whose results are dropped), stepped, and transposed back. A whole
+# batch of at most ROW_TAIL systems (B = 1, say) is stepped row by row instead, by entries
+# of its own (``rows_only``). Both are the same equations and give the same bits
+# (tests/test_kernel_lanes.py), so a system's result does not depend on B, the chunking or
+# the thread count.
 def new_block(X):
     """A (m, LANES) scratch block for the per-system array X (B or 1, m); None stays
     None."""
@@ -906,8 +907,11 @@ def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
 #: would compile it once more, for the type ``Literal[int](0)``.
 FIRST = np.int64(0)
 
-#: A block with at most this many systems is stepped row by row (the scalar instantiation
-#: of the same equations, bitwise equal): cheaper than a block of LANES mostly padding.
+#: A batch of at most this many systems is stepped row by row (the scalar instantiation
+#: of the same equations, bitwise equal; ``rows_only``): cheaper than a block of LANES
+#: mostly padding. In a larger batch a last block this small is padded as any other: the
+#: block entries then compile no row path (on this 2-core VM, about a fifth of the unit
+#: suite's compiling), for a cost only where B is a few systems past a multiple of LANES.
 ROW_TAIL = 2
 
 
@@ -915,13 +919,13 @@ ROW_TAIL = 2
 def block_scratch(S, U, P, E, A):
     """The scratch arrays of ``step_range`` for these arrays (allocate once, reuse): the
     block's ``sb, ub, pb, eb, ab, work, h, u, ms`` (``ms`` the measurement's tensions,
-    quad positions and velocities), then ``row_scratch``."""
+    quad positions and velocities)."""
     n = n_quads(P[0])
     D = S.shape[1]
     ms = (np.empty((n, LANES)), np.empty((n, 3, LANES)), np.empty((n, 3, LANES)))
     return (np.empty((D, LANES)), np.empty((n, 4, LANES)), np.empty((P.shape[1], LANES)),
             new_block(E), new_block(A), np.empty((3, D, LANES)), np.empty((n, 3, LANES)),
-            np.empty((n, 3, LANES)), ms) + row_scratch(S, P)
+            np.empty((n, 3, LANES)), ms)
 
 
 @njit(**JIT)
@@ -1032,14 +1036,10 @@ def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
     of every substep) of rows [lo, hi) (block-aligned ``lo``) under hook ``hk`` (see
     above), then ``measure`` (``M`` None: no measurement), for link model ``cab``
     (``RIGID_LINKS`` or ``ANY_LINKS``); ``scr`` from ``block_scratch``."""
-    sb, ub, pb, eb, ab, work, h, u, ms, work1, h1, u1, ms1 = scr
+    sb, ub, pb, eb, ab, work, h, u, ms = scr
     first = True
     for b0 in range(lo, hi, LANES):
         cnt = min(LANES, hi - b0)
-        if cnt <= ROW_TAIL:
-            step_rows(S, U, P, dt, calls, steps, E, A, b0, b0 + cnt, M, hk, cab,
-                      (work1, h1, u1, ms1))
-            continue
         hook_begin(hk, b0, cnt)
         gather(S, sb, b0, cnt, True)
         gather(P, pb, b0, cnt, first)
@@ -1061,8 +1061,8 @@ ONE = np.int64(1)
 
 @njit(inline="always", **JIT)
 def _step_blocks(S, U, P, dt, substeps, E, A, lo, hi, M, cab):
-    """Rows [lo, hi) in blocks (``step_range``, which steps a block of at most
-    ``ROW_TAIL`` rows row by row), inlined into its callers as ``step_rows`` is."""
+    """Rows [lo, hi) in blocks (``step_range``), inlined into its callers as
+    ``step_rows`` is."""
     step_range(S, U, P, dt, ONE, substeps, E, A, lo, hi, M, None, cab,
                block_scratch(S, U, P, E, A))
 

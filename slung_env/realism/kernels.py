@@ -474,8 +474,8 @@ def physics_rows(lo, hi, args):
 @inner_jit
 def physics_rows_only(lo, hi, args):
     """``physics_rows`` of a batch of at most ``kernel.ROW_TAIL`` systems
-    (``kernel.rows_only``): ``kernel.step_rows``, which ``kernel.step_range`` runs for such
-    a block (the same bits), without compiling its SIMD block path."""
+    (``kernel.rows_only``): ``kernel.step_rows`` (the same bits as ``kernel.step_range``'s
+    blocks), without compiling the SIMD block path."""
     per, cmd, act, wind, loads, Wc, M = args
     hk, calls, steps = _hook_of(per, cmd, act, wind, loads, Wc)
     K.step_rows(per.S, per.U, per.P, per.dt, calls, steps, per.E, per.A, lo, hi, M, hk,
