@@ -1,7 +1,9 @@
 """Training survives a crash: SIGKILL mid-run then --resume continues from the last
 checkpoint (model, optimizer, normalisation statistics, step counter); a corrupt
 checkpoint is refused by name and the one before it is used; SIGINT saves one; and
-``train.py eval`` never overwrites the recorded eval.json with another protocol."""
+``train.py eval`` never overwrites the recorded eval.json with another protocol. The two
+signal tests run a training subprocess each: they are in the slow suite (``make
+test-all``)."""
 
 from __future__ import annotations
 
@@ -59,6 +61,7 @@ def _stats(directory):
     return float(vn.obs_rms.count), step, checkpoints.verify(directory)["timesteps"]
 
 
+@pytest.mark.slow      # a training subprocess killed mid-run (make test-all)
 def test_sigkill_then_resume_continues_from_the_checkpoint(tmp_path, capsys):
     out = tmp_path / "k"
     proc = _start(out, 10_000_000)
@@ -155,6 +158,7 @@ def test_resume_with_freeze_obs_norm_keeps_the_checkpoints_statistics(tmp_path, 
     assert not empty.exists()
 
 
+@pytest.mark.slow      # a training subprocess interrupted (make test-all)
 def test_sigint_saves_a_checkpoint_and_exits(tmp_path):
     out = tmp_path / "i"
     proc = _start(out, 10_000_000)
