@@ -25,11 +25,8 @@ import os
 import sys
 import tempfile
 
-from numba import typeof
-from numba.core.registry import CPUDispatcher
-
 from .physics.dynamics import PARALLEL_MIN_BATCH
-from .physics.jit import cache_root, job_addresses, package_digest
+from .physics.jit import cache_root, entry, job_addresses, package_digest
 from .threads import run_ranges
 
 #: Most jobs one update may run (measure + the task's own).
@@ -130,9 +127,7 @@ class Pass:
     def __init__(self, jobs: tuple):
         self.jobs = tuple(jobs)
         run, self._p, self._args = _resolve(self.jobs)
-        if isinstance(run, CPUDispatcher):  # not under NUMBA_DISABLE_JIT
-            run = run.compile(typeof((0, 0, self._p, *self._args)).types)
-        self._run = run
+        self._run = entry(run, 0, 0, self._p, *self._args)
 
     def run(self, B: int, parts: int | None = None) -> None:
         """``run_jobs(self.jobs, B, parts)``."""

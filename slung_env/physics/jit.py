@@ -158,6 +158,16 @@ def job_addresses(fns: tuple, args: tuple) -> tuple:
     return addrs
 
 
+def entry(fn, *args):
+    """``fn``'s compiled entry for the types of ``args`` (compiled, or loaded from the cache,
+    on first use): called from Python as ``fn`` is, without numba's typing of every
+    argument on every call. Only for calls whose arguments keep these types (an array
+    changed in place, not swapped for one of another dtype, dimension or writability)."""
+    if not isinstance(fn, CPUDispatcher):       # NUMBA_DISABLE_JIT: the Python function
+        return fn
+    return fn.compile(typeof(args).types)
+
+
 @functools.lru_cache(maxsize=None)
 def package_digest() -> bytes:
     """SHA-1 of every ``slung_env`` source file (names and contents)."""
