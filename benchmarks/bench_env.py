@@ -15,8 +15,11 @@ processes hits all parts alike), and the best round of each part is reported wit
 median. The parts:
 
 * ``HoverTask.step`` (the task; B = 1) and inside it ``apply_actions`` (checks + the
-  compiled clip/map kernel), the physics (``advance``: RK4 substeps), ``update``
-  (the compiled observation/reward/termination kernel plus its Python wrapper),
+  compiled clip/map kernel) and the step's compiled pass as the task resolved it
+  (``batch.Pass``: physics, measurement, observation, reward, termination in one call),
+  with the physics (``dynamics.advance``) and the measurement alone beside it; the rest
+  of ``HoverTask.step`` is its Python glue. A reset's update (the measurement and the
+  hooks through ``run_jobs``, typed on every call) is timed for comparison;
 * the ParallelEnv adapter: reading the actions dict, the observation dict, the
   reward/termination/truncation dicts, the infos.
 
@@ -125,19 +128,19 @@ def main(argv=None) -> int:
         "HoverTask.step": task_step,
         "  apply_actions": lambda: task.apply_actions(A),
         "    action map alone": lambda: task.action_map.apply(A, task),
-        "  physics advance": lambda: advance(task.S, task.inputs, task.P, cfg.physics_dt,
-                                             cfg.timing.substeps),
-        "  update (measure + hooks)": lambda: task.update(None),
-        "    measure kernel": lambda: run_rows(measure_fn, 1, measure_args),
-        "    observe hook": lambda: task.observe(task),
-        "    reward hook": lambda: task.compute_reward(task),
-        "    terminate hook": lambda: task.terminate(task),
+        "  the step's compiled pass": lambda: task._job_memo["pass"].run(1),
+        "    physics alone (advance)": lambda: advance(task.S, task.inputs, task.P,
+                                                      cfg.physics_dt, cfg.timing.substeps),
+        "    measurement alone": lambda: run_rows(measure_fn, 1, measure_args),
+        "a reset's update (run_jobs)": lambda: task.update(None),
         "adapter: read actions dict": lambda: env._read_actions(zero),
         "adapter: observation dict": lambda: dict(zip(agents, row.obs.copy())),
         "adapter: reward/term/trunc dicts": dicts,
         "adapter: infos": lambda: env._infos(""),
     }
     env.reset(options=opts)
+    for _ in range(2):                  # the second step resolves the task's pass
+        task_step()
     res = timed_rounds(parts, args.calls, args.rounds)
 
     def line(name):
@@ -156,17 +159,14 @@ def main(argv=None) -> int:
         if not name.startswith(("ParallelEnv", "SlungGymEnv")):
             print(line(name))
     task_b = res["HoverTask.step"][0]
-    inner = sum(res[k][0] for k in ("  apply_actions", "  physics advance",
-                                    "  update (measure + hooks)"))
+    inner = sum(res[k][0] for k in ("  apply_actions", "  the step's compiled pass"))
     adapter = sum(v[0] for k, v in res.items() if k.startswith("adapter"))
-    print(f"  {'HoverTask.step Python glue (t, ends)':36s} {task_b - inner:7.2f}")
+    print(f"  {'HoverTask.step Python glue':36s} {task_b - inner:7.2f}")
     print(f"\n  ParallelEnv.step {b_env:.2f} us = HoverTask.step {task_b:.2f} "
           f"({100 * task_b / b_env:.0f} %) + adapter {b_env - task_b:.2f} "
           f"(its parts alone: {adapter:.2f})")
-    kernels = sum(res[k][0] for k in ("    action map alone", "  physics advance",
-                                      "    measure kernel", "    observe hook",
-                                      "    reward hook", "    terminate hook"))
-    print(f"  action map + physics + measure + hooks: {kernels:.2f} us")
+    kernels = sum(res[k][0] for k in ("    action map alone", "  the step's compiled pass"))
+    print(f"  compiled work (action map + the step's pass): {kernels:.2f} us")
 
     if args.profile:
         import cProfile
