@@ -122,7 +122,7 @@ class Pass:
     not their dtype, dimensions or writability (``Task`` resolves its step's jobs once and
     again after any of its attributes is assigned). ``Pass.jobs``: the jobs it runs."""
 
-    __slots__ = ("jobs", "_run", "_p", "_args")
+    __slots__ = ("_args", "_p", "_run", "jobs")
 
     def __init__(self, jobs: tuple):
         self.jobs = tuple(jobs)

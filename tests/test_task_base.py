@@ -232,10 +232,10 @@ def test_row_views_copies_and_inputs_keep_one_array_type():
 
 
 @pytest.mark.parametrize("kw", [
-    dict(task="hover"),
-    dict(task="track"),
-    dict(task="engine_out", failure_mode="dead_weight", failure_window=(0.06, 0.06)),
-    dict(task="engine_out", failure_mode="release", failure_window=(0.06, 0.06)),
+    {"task": "hover"},
+    {"task": "track"},
+    {"task": "engine_out", "failure_mode": "dead_weight", "failure_window": (0.06, 0.06)},
+    {"task": "engine_out", "failure_mode": "release", "failure_window": (0.06, 0.06)},
 ], ids=lambda kw: kw.get("failure_mode", kw["task"]))
 def test_a_step_resolved_once_steps_the_bits_of_jobs_built_every_step(kw):
     """A step without realism runs its jobs as resolved on an earlier step (``Task._memo``,

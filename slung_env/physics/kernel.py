@@ -909,9 +909,9 @@ FIRST = np.int64(0)
 
 #: A batch of at most this many systems is stepped row by row (the scalar instantiation
 #: of the same equations, bitwise equal; ``rows_only``): cheaper than a block of LANES
-#: mostly padding. In a larger batch a last block this small is padded as any other: the
-#: block entries then compile no row path (on this 2-core VM, about a fifth of the unit
-#: suite's compiling), for a cost only where B is a few systems past a multiple of LANES.
+#: mostly padding. In a larger batch a last block this small is padded as any other, so
+#: the block entries compile no row path (a cost only where B is one or two systems past
+#: a multiple of LANES).
 ROW_TAIL = 2
 
 
@@ -946,7 +946,7 @@ def row_scratch(S, P):
 # type (the realism models) registers its own overloads. Per block of rows [b0, b0 + cnt):
 # ``hook_begin``, then (a block of LANES) ``hook_gather`` with the state and parameters,
 # ``calls`` times ``hook_block`` and ``steps`` RK4 steps, and ``hook_end`` after the state
-# is scattered back, before the measurement; (a row of a tail) ``calls`` times ``hook_row``
+# is scattered back, before the measurement; (a row, ``step_rows``) ``calls`` times ``hook_row``
 # and ``steps`` RK4 steps, then the measurement. The hook functions are ``jit.BORROW``
 # (called per block and per call, they take no reference of the hook's arrays).
 def hook_begin(hk, b0, cnt):
