@@ -663,22 +663,25 @@ class Task:
 
     def _step_pass(self, physics, emit: tuple) -> None:
         """``update`` of a step without realism: the hooks' jobs for the whole batch come
-        from the memo (``_memo``), and a pass whose jobs are the same objects as the last
-        step's runs again as resolved then (``batch.Pass``: no per-step typing of its
-        arguments). With ``emit`` (the vector envs' output arrays, new every step and not
+        from the memo (``_memo``), and once a step's jobs are the same objects as the last
+        step's they are resolved (``batch.Pass``: no per-step typing of its arguments) and
+        run so while the physics job is the one they were resolved with (the hooks are the
+        memo's, which an assigned attribute empties together with the pass). With ``emit`` (the vector envs' output arrays, new every step and not
         kept here: their recycler reuses them once released) the jobs run through
         ``run_jobs``."""
         memo = self._memo()
+        done = memo.get("pass")
+        if done is not None and not emit and done.jobs[0] is physics:
+            done.run(self.B)                # its hooks are this memo's: the same objects
+            self.after_update(self)
+            return
         hooks = memo.get("hooks")
         if hooks is None:
             hooks = memo["hooks"] = (*self.observe(self), *self._integral_job(self, physics),
                                      *self.compute_reward(self), *self.terminate(self))
         jobs = (physics, *hooks)
-        done = memo.get("pass")
         if emit:                            # new output arrays every step, not kept here
             run_jobs((*jobs, *emit), self.B)
-        elif done is not None and _same(done.jobs, jobs):
-            done.run(self.B)
         elif _same(memo.get("last", ()), jobs):      # the same jobs twice: resolve them once
             done = memo["pass"] = Pass(jobs)
             done.run(self.B)
