@@ -666,9 +666,9 @@ class Task:
         from the memo (``_memo``), and once a step's jobs are the same objects as the last
         step's they are resolved (``batch.Pass``: no per-step typing of its arguments) and
         run so while the physics job is the one they were resolved with (the hooks are the
-        memo's, which an assigned attribute empties together with the pass). With ``emit`` (the vector envs' output arrays, new every step and not
-        kept here: their recycler reuses them once released) the jobs run through
-        ``run_jobs``."""
+        memo's, which an assigned attribute empties together with the pass). With ``emit``
+        (the vector envs' output arrays, new every step and not kept here: their recycler
+        reuses them once released) the jobs run through ``run_jobs``."""
         memo = self._memo()
         done = memo.get("pass")
         if done is not None and not emit and done.jobs[0] is physics:
@@ -695,7 +695,8 @@ class Task:
         arguments are the task's attributes: buffers changed in place, settings): emptied
         whenever an attribute of the task is assigned (``__setattr__``), so a hook that
         swaps a buffer, switches an input on (``release``, ``enable_wrench``) or changes a
-        setting has its jobs built again from the next step on."""
+        setting has its jobs built again from the next step on. Keys: a number of substeps
+        (its physics job), ``"hooks"``, ``"last"`` and ``"pass"`` (``_step_pass``)."""
         memo = self.__dict__.get("_job_memo")
         if memo is None:
             memo = self.__dict__["_job_memo"] = {}
