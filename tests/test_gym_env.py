@@ -4,9 +4,7 @@ termination/truncation, and agreement with the PettingZoo env (the same task).""
 
 from __future__ import annotations
 
-import contextlib
 import gc
-import io
 import subprocess
 import sys
 import warnings
@@ -284,23 +282,3 @@ def test_gym_env_equals_parallel_env(n, seed, actions):
         assert ig["reason"] == ip["quad_0"]["reason"]
         if tg or trg:
             break
-
-
-def test_determinism_across_processes():
-    code = ("import hashlib, numpy as np\n"
-            "from slung_env.envs.gym_env import SlungGymEnv\n"
-            "e = SlungGymEnv(n=2); e.reset(seed=5); rng = np.random.default_rng(5)\n"
-            "h = hashlib.sha256()\n"
-            "for _ in range(100):\n"
-            "    o, r, te, tr, _ = e.step(rng.uniform(-1, 1, 8).astype(np.float32))\n"
-            "    h.update(o.tobytes()); h.update(np.float64(r).tobytes())\n"
-            "    if te or tr: e.reset()\n"
-            "print(h.hexdigest())\n")
-    ns: dict = {}
-    buf = io.StringIO()
-    with contextlib.redirect_stdout(buf):
-        exec(code, ns)
-    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                         text=True, timeout=300)
-    assert out.returncode == 0, out.stderr
-    assert out.stdout.strip() == buf.getvalue().strip()

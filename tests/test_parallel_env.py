@@ -395,6 +395,19 @@ _TRAJ = textwrap.dedent("""
             h.update(np.float64(rew["quad_0"]).tobytes())
             h.update(bytes([term["quad_0"], trunc["quad_0"]]))
         return h.hexdigest()
+    def gym_traj(seed=5, steps=100, n=2):
+        from slung_env.envs.gym_env import SlungGymEnv
+        e = SlungGymEnv(n=n)
+        e.reset(seed=seed)
+        rng = np.random.default_rng(seed)
+        h = hashlib.sha256()
+        for _ in range(steps):
+            o, r, te, tr, _ = e.step(rng.uniform(-1, 1, 4 * n).astype(np.float32))
+            h.update(o.tobytes())
+            h.update(np.float64(r).tobytes())
+            if te or tr:
+                e.reset()
+        return h.hexdigest()
 """)
 
 
@@ -409,11 +422,15 @@ def test_determinism_in_process():
 
 
 def test_determinism_across_processes():
-    here = _traj_hash()
-    out = subprocess.run([sys.executable, "-c", _TRAJ + "\nprint(traj())"], cwd=ROOT,
-                         capture_output=True, text=True, timeout=300)
+    """The seeded trajectories of both single-system adapters (the PettingZoo env and the
+    Gymnasium env) hash the same in a fresh process (one subprocess for both)."""
+    ns: dict = {}
+    exec(_TRAJ, ns)
+    here = [ns["traj"](), ns["gym_traj"]()]
+    out = subprocess.run([sys.executable, "-c", _TRAJ + "\nprint(traj()); print(gym_traj())"],
+                         cwd=ROOT, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] == here
+    assert out.stdout.strip().splitlines()[-2:] == here
 
 
 # ============================================================================ terminations
