@@ -24,6 +24,14 @@ default: boxing and unboxing code for each argument and result, lowered and comp
 for each signature, about half the cold compile of the physics. The equations' own code,
 and so every bit, is the same.
 
+``INNER`` and ``LINKED`` (``JIT`` for the overloads that only compiled code calls) also
+lower into a **linked library** (``LinkedCompiler``): optimised as numba optimises any
+library, linked into each caller as numba links any callee, but not emitted as machine
+code of its own until something asks for the address of a function it defines (a row job
+called by address). numba emits every compiled function, so each layer of the equations
+(payload, derivatives, RK4 step, measurement) was emitted once as its own, to be run by
+nobody, besides inside its callers: about 1.5 s of the first compile of a block step.
+
 **Calls by address.** ``call_job(address, lo, hi, args)`` calls a row job ``fn(lo, hi,
 args)`` through the address of its compiled code (``job_address``, ``job_addresses``)
 instead of linking it in. numba links, optimises and emits the whole code of every callee
@@ -60,12 +68,105 @@ try:                                    # newer numba names them without an unde
 except ImportError:                     # pragma: no cover - older numba
     from numba.core.caching import _CacheImpl as CacheImpl
     from numba.core.caching import _UserProvidedCacheLocator as UserProvidedCacheLocator
+from numba.core.codegen import JITCodeLibrary
+from numba.core.compiler import Compiler, DefaultPassBuilder
+from numba.core.compiler_machinery import register_pass
 from numba.core.registry import CPUDispatcher
+from numba.core.typed_passes import NativeLowering
 from numba.extending import intrinsic
+
+
+def _no_module(module):
+    return None
+
+
+class _DeferredEnv:
+    """A ``_LinkedLibrary``'s codegen as numba's compiler sees it: the environment of its
+    function is set when its module joins the engine (``set_env`` writes into the
+    module's global, which is only there from then on)."""
+
+    def __init__(self, library):
+        self._library = library
+
+    def __getattr__(self, name):
+        return getattr(self._library._codegen, name)
+
+    def set_env(self, env_name, env):
+        lib = self._library
+        if lib._emitted:
+            lib._codegen.set_env(env_name, env)
+        else:
+            lib._env = env_name, env
+
+
+class _LinkedLibrary(JITCodeLibrary):
+    """The code of a function that only compiled callers call (``INNER``, ``LINKED``): they
+    link it in and optimise it with their own, so it is finalised as numba finalises any
+    library, but its module joins the execution engine, and is emitted as machine code of
+    its own, only when the address of a function it defines is asked for (a row job called
+    by address: ``job_address``). Cached as bitcode (numba's 'bitcode' kind: a library
+    loaded from it is emitted on loading, as numba's are)."""
+
+    _emitted = False
+    _env = None
+
+    @property
+    def codegen(self):
+        return _DeferredEnv(self)
+
+    def _finalize_final_module(self):
+        codegen = self._codegen                 # under numba's compiler lock (finalize)
+        codegen._add_module = _no_module        # shadows the method for this call
+        try:
+            super()._finalize_final_module()
+        finally:
+            del codegen._add_module
+
+    def _finalize_specific(self):
+        pass
+
+    def get_pointer_to_function(self, name):
+        self._ensure_finalized()
+        if not self._emitted and any(f.name == name and not f.is_declaration
+                                     for f in self._final_module.functions):
+            self._emitted = True
+            self._codegen._add_module(self._final_module)
+            super()._finalize_specific()
+            if self._env is not None:
+                self._codegen.set_env(*self._env)
+        return super().get_pointer_to_function(name)
+
+    def serialize_using_object_code(self):
+        self._ensure_finalized()
+        return self.name, "bitcode", self._get_module_for_linking().as_bitcode()
+
+
+@register_pass(mutates_CFG=True, analysis_only=False)
+class _LinkedLowering(NativeLowering):
+    """numba's lowering into a ``_LinkedLibrary``."""
+    _name = "slung_linked_lowering"
+
+    def run_pass(self, state):
+        if state.library is None:
+            state.library = _LinkedLibrary(state.targetctx.codegen(), state.func_id.func_qualname)
+            state.library.enable_object_caching()
+        return super().run_pass(state)
+
+
+class LinkedCompiler(Compiler):
+    """numba's nopython pipeline, lowering into a ``_LinkedLibrary``."""
+
+    def define_pipelines(self):
+        pm = DefaultPassBuilder.define_nopython_pipeline(self.state)
+        pm.passes = [(_LinkedLowering if p is NativeLowering else p, d) for p, d in pm.passes]
+        pm.finalize()
+        return [pm]
+
 
 JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy", no_cfunc_wrapper=True)
 BORROW = dict(JIT, _nrt=False)
-INNER = dict(BORROW, no_cpython_wrapper=True)
+INNER = dict(BORROW, no_cpython_wrapper=True, pipeline_class=LinkedCompiler)
+LINKED = dict(JIT, no_cpython_wrapper=True, pipeline_class=LinkedCompiler)
 
 
 class CompiledOnlyDispatcher(CPUDispatcher):
@@ -79,7 +180,7 @@ class CompiledOnlyDispatcher(CPUDispatcher):
 
 
 def _compiled_only(fn, opts: dict):
-    disp = njit(**opts, no_cpython_wrapper=True)(fn)
+    disp = njit(**dict(opts, no_cpython_wrapper=True))(fn)
     if isinstance(disp, CPUDispatcher):         # not under NUMBA_DISABLE_JIT
         disp.__class__ = CompiledOnlyDispatcher
     return disp
@@ -87,7 +188,7 @@ def _compiled_only(fn, opts: dict):
 
 def inner(fn):
     """``njit(**INNER)``: a ``BORROW`` function that only compiled code calls."""
-    return _compiled_only(fn, BORROW)
+    return _compiled_only(fn, INNER)
 
 
 def inner_jit(fn):

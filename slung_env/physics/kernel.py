@@ -57,7 +57,7 @@ from numba._dispatcher import compute_fingerprint
 from numba.extending import overload
 
 from .. import fields as _L
-from .jit import BORROW, INNER, JIT, call_job, inner, inner_jit, job_address, job_addresses
+from .jit import BORROW, INNER, JIT, LINKED, call_job, inner, inner_jit, job_address, job_addresses
 from .lanes import (LANES, block_to_rows, ld, ld2, pick, rows_to_block, st, st2,
                     transposable, vmax, vsqrt, where_positive, zero_like)
 
@@ -761,7 +761,7 @@ def row(X, b):
     return X[0] if X.shape[0] == 1 else X[b]
 
 
-@overload(row, jit_options=JIT)
+@overload(row, jit_options=LINKED)
 def _row(X, b):
     # chosen by type at compile time: a plain ``if X is None`` inside one njit function would
     # make the result Optional for arrays too, and every use of the row would pay for it
@@ -794,7 +794,7 @@ def new_block(X):
     return np.empty((X.shape[1], LANES))
 
 
-@overload(new_block, jit_options=JIT)
+@overload(new_block, jit_options=LINKED)
 def _new_block(X):
     if isinstance(X, types.NoneType):
         return lambda X: None
@@ -806,7 +806,7 @@ def gather(X, Xb, b0, cnt, first):
     the last row). A 1-row X is broadcast once, when ``first``; None: nothing."""
 
 
-@overload(gather, jit_options=JIT)
+@overload(gather, jit_options=LINKED)
 def _gather(X, Xb, b0, cnt, first):
     if isinstance(X, types.NoneType):
         return lambda X, Xb, b0, cnt, first: None
@@ -834,7 +834,7 @@ def scatter(X, Xb, b0, cnt):
     (``gather``'s way back)."""
 
 
-@overload(scatter, jit_options=JIT)
+@overload(scatter, jit_options=LINKED)
 def _scatter(X, Xb, b0, cnt):
     fast = transposable(X, Xb)
 
@@ -855,7 +855,7 @@ def as_lanes(like, X):
     return X if like.ndim == 2 else X[..., None]
 
 
-@overload(as_lanes, jit_options=JIT)
+@overload(as_lanes, jit_options=LINKED)
 def _as_lanes(like, X):
     if like.ndim == 2:
         return lambda like, X: X
@@ -871,7 +871,7 @@ def measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
     row's or block's measurement scratch (``row_scratch`` / ``block_scratch``)."""
 
 
-@overload(measure, jit_options=JIT)
+@overload(measure, jit_options=LINKED)
 def _measure(s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab):
     if isinstance(M, types.NoneType):
         return lambda s, U, p, e, att, M, S, b0, cnt, h, u, ms, cab: None
@@ -1030,12 +1030,15 @@ def step_rows(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr1):
         measure(S[b], U[b], p, e, att, M, S, b, 1, h1, u1, ms1, cab)
 
 
-@njit(**JIT)
+@njit(inline="always", **JIT)
 def step_range(S, U, P, dt, calls, steps, E, A, lo, hi, M, hk, cab, scr):
     """``calls`` times the hook's inputs and ``steps`` RK4 steps (the plain path: one call
     of every substep) of rows [lo, hi) (block-aligned ``lo``) under hook ``hk`` (see
     above), then ``measure`` (``M`` None: no measurement), for link model ``cab``
-    (``RIGID_LINKS`` or ``ANY_LINKS``); ``scr`` from ``block_scratch``."""
+    (``RIGID_LINKS`` or ``ANY_LINKS``); ``scr`` from ``block_scratch``. Inlined into its
+    callers (numba's ``inline``), as ``step_rows`` is: no two callers share a signature
+    (the measurement and the hook differ), so a layer of its own was optimised and emitted
+    once more for each, about 1.7 s of a block step's first compile."""
     sb, ub, pb, eb, ab, work, h, u, ms = scr
     first = True
     for b0 in range(lo, hi, LANES):

@@ -25,7 +25,7 @@ from numba import types
 from numba.core import cgutils
 from numba.extending import intrinsic, models, overload, register_model
 
-from .jit import JIT
+from .jit import LINKED
 
 #: Systems per block: 8 float64 = one 512-bit vector (AVX-512), two 256-bit ones (AVX2).
 LANES = 8
@@ -88,7 +88,7 @@ _ADD, _SUB, _MUL, _DIV = (_binop(o) for o in ("fadd", "fsub", "fmul", "fdiv"))
 
 
 def _overload_binop(pyop, vop):
-    @overload(pyop, jit_options=JIT)
+    @overload(pyop, jit_options=LINKED)
     def _ov(a, b):
         if isinstance(a, LaneType) and isinstance(b, LaneType):
             return lambda a, b: vop(a, b)
@@ -114,7 +114,7 @@ def _neg(typingctx, a):
     return lane(lane), codegen
 
 
-@overload(operator.neg, jit_options=JIT)
+@overload(operator.neg, jit_options=LINKED)
 def _ov_neg(a):
     if isinstance(a, LaneType):
         return lambda a: _neg(a)
@@ -135,7 +135,7 @@ def vsqrt(x):
     return x ** 0.5
 
 
-@overload(vsqrt, jit_options=JIT)
+@overload(vsqrt, jit_options=LINKED)
 def _ov_vsqrt(x):
     if isinstance(x, LaneType):
         return lambda x: _vsqrt(x)
@@ -148,7 +148,7 @@ def zero_like(x):
     return 0.0
 
 
-@overload(zero_like, jit_options=JIT)
+@overload(zero_like, jit_options=LINKED)
 def _ov_zero_like(x):
     if isinstance(x, LaneType):
         return lambda x: splat(0.0)
@@ -169,7 +169,7 @@ def pick(flag, x, y):
     return x if flag != 0.0 else y
 
 
-@overload(pick, jit_options=JIT)
+@overload(pick, jit_options=LINKED)
 def _ov_pick(flag, x, y):
     if isinstance(flag, LaneType):
         return lambda flag, x, y: _select(flag, x, y)
@@ -189,7 +189,7 @@ def vmax(a, b):
     return b if a < b else a
 
 
-@overload(vmax, jit_options=JIT)
+@overload(vmax, jit_options=LINKED)
 def _ov_vmax(a, b):
     if isinstance(a, LaneType) and isinstance(b, LaneType):
         return lambda a, b: _vmax(a, b)
@@ -212,7 +212,7 @@ def where_positive(a, x):
     return 0.0 if a <= 0.0 else x
 
 
-@overload(where_positive, jit_options=JIT)
+@overload(where_positive, jit_options=LINKED)
 def _ov_where_positive(a, x):
     if isinstance(a, LaneType):
         return lambda a, x: _where_positive(a, x)
@@ -280,14 +280,14 @@ def st2(a, i, k, x):
     a[i, k] = x
 
 
-@overload(ld, jit_options=JIT)
+@overload(ld, jit_options=LINKED)
 def _ov_ld(a, i):
     if isinstance(a, types.Array) and a.ndim == 2:
         return lambda a, i: _vload(a, i, None)
     return lambda a, i: a[i]
 
 
-@overload(st, jit_options=JIT)
+@overload(st, jit_options=LINKED)
 def _ov_st(a, i, x):
     if isinstance(a, types.Array) and a.ndim == 2:
         return lambda a, i, x: _vstore(a, i, None, x)
@@ -297,14 +297,14 @@ def _ov_st(a, i, x):
     return impl
 
 
-@overload(ld2, jit_options=JIT)
+@overload(ld2, jit_options=LINKED)
 def _ov_ld2(a, i, k):
     if isinstance(a, types.Array) and a.ndim == 3:
         return lambda a, i, k: _vload(a, i, k)
     return lambda a, i, k: a[i, k]
 
 
-@overload(st2, jit_options=JIT)
+@overload(st2, jit_options=LINKED)
 def _ov_st2(a, i, k, x):
     if isinstance(a, types.Array) and a.ndim == 3:
         return lambda a, i, k, x: _vstore(a, i, k, x)

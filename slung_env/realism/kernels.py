@@ -20,7 +20,7 @@ from numba.extending import overload
 from ..physics import kernel as K
 from ..physics.lanes import ld, st, vsqrt, zero_like
 from .disturbances.noise import PUSH, SENSOR, WIND, base_hash, fill_normals, uniform_from
-from ..physics.jit import BORROW, JIT, inner, inner_jit
+from ..physics.jit import INNER, JIT, inner, inner_jit
 
 #: Offset 0 of a row as an int64, like ``kernel``'s offsets (a literal 0 would compile the
 #: helper it is handed to once more).
@@ -332,7 +332,7 @@ def _models(hk):
     return not isinstance(hk.types[Models._fields.index("Wc")], types.NoneType)
 
 
-@overload(K.hook_begin, jit_options=BORROW)
+@overload(K.hook_begin, jit_options=INNER)
 def _begin(hk, b0, cnt):
     """Each system's command (``command_row``) and push (``push_row``; the padding lanes
     copy the last system's), both held over the period."""
@@ -354,7 +354,7 @@ def _begin(hk, b0, cnt):
     return impl
 
 
-@overload(K.hook_gather, jit_options=BORROW)
+@overload(K.hook_gather, jit_options=INNER)
 def _gather(hk, U, E, ub, eb, b0, cnt, first):
     """The task's own wrench ``W0`` where the models add theirs to it (``hook_block``),
     else the wrench E; the inputs are the models' (``hook_block``)."""
@@ -370,7 +370,7 @@ def _gather(hk, U, E, ub, eb, b0, cnt, first):
     return impl
 
 
-@overload(K.hook_block, jit_options=BORROW)
+@overload(K.hook_block, jit_options=INNER)
 def _block(hk, c, sb, ub, pb, eb, b0, cnt):
     """Physics step c's inputs of each system (``inputs_row``) and, with the wrench, its
     wind (``wind_row``) and the block's wind/drag/push wrench (``drag_wrench`` over the
@@ -401,7 +401,7 @@ def _block(hk, c, sb, ub, pb, eb, b0, cnt):
     return impl
 
 
-@overload(K.hook_end, jit_options=BORROW)
+@overload(K.hook_end, jit_options=INNER)
 def _end(hk, U, ub, eb, b0, cnt):
     """The last physics step's inputs (and wrench) back to the systems' rows."""
     wrench = _models(hk)
@@ -420,7 +420,7 @@ def _end(hk, U, ub, eb, b0, cnt):
     return impl
 
 
-@overload(K.hook_row, jit_options=BORROW)
+@overload(K.hook_row, jit_options=INNER)
 def _row(hk, b, ln, c, s, Ub, p, e):
     """``hook_block`` of one row: its inputs into ``Ub`` and, with the wrench, its wrench
     into ``e`` (its row of ``Wc``)."""

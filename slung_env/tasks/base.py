@@ -88,7 +88,7 @@ from ..actions.base import nominal_limits
 from ..config import EnvConfig, RewardConfig, TaskOptions
 from ..physics.dynamics import (SlungState, cable_states, hover_state, hover_tensions,
                                 packed_params)
-from ..physics.jit import BORROW, JIT
+from ..physics.jit import BORROW
 from ..seeding import generators
 
 #: The reasons every task has: running, and a state that is no longer finite.

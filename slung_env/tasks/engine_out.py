@@ -110,7 +110,7 @@ from numba.extending import overload
 from ..physics import kernel as K
 from ..physics.dynamics import advance, hover_thrusts
 from ..config import TaskOptions
-from ..physics.jit import BORROW
+from ..physics.jit import BORROW, INNER
 from .hover import HoverTask, terminate_rows
 from .. import fields as F
 
@@ -198,7 +198,7 @@ def _obs_health(O, H, b, n, o_off, observed):
     none, ``neighbors``)."""
 
 
-@overload(_obs_health, jit_options=BORROW)
+@overload(_obs_health, jit_options=INNER)
 def _obs_health_impl(O, H, b, n, o_off, observed):
     if isinstance(O, types.NoneType):
         return lambda O, H, b, n, o_off, observed: None

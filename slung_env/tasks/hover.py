@@ -129,7 +129,7 @@ from numba.extending import overload
 
 from .. import fields as F
 from ..physics import kernel as K
-from ..physics.jit import BORROW, inner, inner_jit
+from ..physics.jit import INNER, inner, inner_jit
 from .base import NON_FINITE, OK, Task
 
 #: Termination codes of the hover family, in priority order (0: running).
@@ -356,7 +356,7 @@ def _healthy(H, b, i):
     return H is None or H[b, i] > 0.0
 
 
-@overload(_healthy, jit_options=BORROW)
+@overload(_healthy, jit_options=INNER)
 def _healthy_impl(H, b, i):
     if isinstance(H, types.NoneType):
         return lambda H, b, i: True
