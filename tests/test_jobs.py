@@ -1,6 +1,7 @@
 """The batch runner (``slung_env.batch``) and its calls by address (``physics.jit``): every
-row once and in order, errors that propagate, bad jobs refused, and a job compiled once for
-every combination of jobs it runs in."""
+row once and in order, errors that propagate, bad jobs refused, a job compiled once for
+every combination of jobs it runs in, and linked libraries emitted only where an address
+is asked for."""
 
 import numpy as np
 import pytest
@@ -27,6 +28,24 @@ def _double_into(lo, hi, args):
         raise ValueError("rows past 1000")
     for b in range(lo, hi):
         Y[b] = 2.0 * X[b]
+
+
+# Uncached, so that each run of the suite compiles them here (a job loaded from the cache
+# would compile none of its callees).
+_UNCACHED_INNER = dict(jit.INNER, cache=False)
+
+
+@njit(**_UNCACHED_INNER)
+def _scaled(x, s):
+    return x * s
+
+
+@njit(**_UNCACHED_INNER)
+def _scale_rows(lo, hi, args):
+    """X[b] = s X[b] on rows [lo, hi), through ``_scaled`` (linked in)."""
+    X, s = args
+    for b in range(lo, hi):
+        X[b] = _scaled(X[b], s)
 
 
 @njit(**jit.JIT)
@@ -80,3 +99,19 @@ def test_a_job_compiles_once_for_every_combination_it_runs_in():
     assert {1, 2} <= set(batch._RUNNERS)           # one runner per number of jobs
     batch.run_rows(_double_into, 8, (X, Y.astype(np.float32)))   # a new argument type
     assert len(_double_into.overloads) == compiled[1] + 1
+
+
+def test_linked_helpers_get_machine_code_only_where_an_address_is_asked_for():
+    """An ``INNER`` helper is linked into its caller and never emitted on its own; an
+    ``INNER`` job called by address is emitted when its address is asked for, and runs."""
+    X = np.arange(6.0)
+    batch.run_rows(_scale_rows, 6, (X, 2.0))
+    np.testing.assert_array_equal(X, 2.0 * np.arange(6.0))
+    (helper,), (job,) = _scaled.overloads.values(), _scale_rows.overloads.values()
+    engine = helper.library._codegen._engine
+    assert isinstance(helper.library, jit._LinkedLibrary)
+    assert not engine.is_symbol_defined(helper.fndesc.llvm_func_name)
+    assert engine.is_symbol_defined(job.fndesc.llvm_func_name)
+    assert jit.job_address(_scale_rows, (X, 2.0)) != 0
+    batch.run_rows(_scale_rows, 6, (X, 0.5))                # again, by the same address
+    np.testing.assert_array_equal(X, np.arange(6.0))
