@@ -595,12 +595,13 @@ def test_parallel_kernel_equals_serial_kernel_large_batch():
     st = random_state(p, rng, batch=B, rate=2.0)
     U = packed_inputs(*random_inputs(p, rng, batch=B))
     P = kernel.pack_params(p)[None]
+    cab = kernel.link_arg_of(P)                            # as dynamics.advance picks it
     S1 = st.data.copy()
     S2 = st.data.copy()
-    kernel.step_serial(S1, U, P, 0.005, 2)
+    kernel.step_serial(S1, U, P, 0.005, 2, cab=cab)
     for nchunks in (1, 7, 64):
         S2[...] = st.data
-        kernel.step_parallel(S2, U, P, 0.005, 2, nchunks)
+        kernel.step_parallel(S2, U, P, 0.005, 2, nchunks, cab=cab)
         assert np.array_equal(S1, S2), nchunks
 
 
