@@ -6,7 +6,9 @@ Each probe runs in its own subprocess, in this tree and in a temporary ``git wor
 ``--base`` (default ``bb44de3``, the package before the platform work), with
 ``SLUNG_CACHE_DIR`` (this package's numba cache, ``slung_env.physics.jit``) and
 ``NUMBA_CACHE_DIR`` (a tree that predates ``SLUNG_CACHE_DIR``) set to a new empty directory
-(cold), then again with the same directory (warm). Probes:
+(cold), then again with the same directory (warm); ``--cold-rounds`` times, the trees
+alternating, each round with new empty directories (the record gives the median and the
+range: one cold run on a shared machine can be seconds off). Probes:
 
 * ``physics``: the README's first code block (``SystemParams.paper_example()``,
   ``hover_state``, ``hover_thrusts``, one ``step``, ``tensions``);
@@ -17,7 +19,7 @@ Each probe runs in its own subprocess, in this tree and in a temporary ``git wor
   resets at episode ends; the best of ``--rounds`` rounds of 5,000 steps, the trees
   alternating (which goes first swaps every round).
 
-    python benchmarks/bench_cold_start.py [--base bb44de3] [--rounds 6]
+    python benchmarks/bench_cold_start.py [--base bb44de3] [--rounds 6] [--cold-rounds 3]
         [--out benchmarks/results/cold_start_latest.txt]
 """
 
@@ -83,28 +85,36 @@ def run(code: str, tree: str, cache: str) -> tuple[float, str]:
     return time.perf_counter() - t0, r.stdout
 
 
+def _median_range(t: list) -> str:
+    t = sorted(t)
+    mid = t[len(t) // 2] if len(t) % 2 else 0.5 * (t[len(t) // 2 - 1] + t[len(t) // 2])
+    return f"{mid:.1f} ({t[0]:.1f}-{t[-1]:.1f})" if len(t) > 1 else f"{mid:.1f}"
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", default="bb44de3")
     ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--cold-rounds", type=int, default=3)
     ap.add_argument("--out", default=os.path.join(HERE, "results", "cold_start_latest.txt"))
     args = ap.parse_args(argv)
     base = short_rev(args.base, ROOT)
     rows = []
     with worktree(args.base, ROOT) as wt, tempfile.TemporaryDirectory() as tmp:
         trees = {"this tree": ROOT, f"base {base}": wt}
+        order = list(trees.items())
         for name, code in PROBES.items():
-            cells = []
-            for label, tree in trees.items():
-                cache = tempfile.mkdtemp(dir=tmp)
-                cold, _ = run(code, tree, cache)
-                warm, _ = run(code, tree, cache)
-                cells += [f"{cold:.1f}", f"{warm:.1f}"]
+            times = {label: ([], []) for label in trees}
+            for r in range(args.cold_rounds):
+                for label, tree in (order if r % 2 == 0 else order[::-1]):
+                    cache = tempfile.mkdtemp(dir=tmp)
+                    for t in times[label]:
+                        t.append(run(code, tree, cache)[0])
+            cells = [_median_range(t) for label in trees for t in times[label]]
             rows.append(f"| {name} | " + " | ".join(cells) + " |")
             print(rows[-1], flush=True)
         caches = {label: tempfile.mkdtemp(dir=tmp) for label in trees}
         best = dict.fromkeys(trees, 0.0)
-        order = list(trees.items())
         for r in range(args.rounds):
             for label, tree in (order if r % 2 == 0 else order[::-1]):
                 best[label] = max(best[label], float(run(STEP_B1, tree, caches[label])[1]))
@@ -114,7 +124,8 @@ def main(argv=None) -> int:
         "# Cold start and the B = 1 step (`benchmarks/bench_cold_start.py`)", "",
         "Machine: " + ", ".join(f"{k} {v}" for k, v in info.items()), "",
         f"Wall time (s) of a fresh `python -c` (import included), from empty compile caches "
-        f"and then from the caches that run left, in this tree and at {base}:", "",
+        f"and then from the caches that run left, in this tree and at {base}: the median "
+        f"of {args.cold_rounds} rounds, the trees alternating, with the range:", "",
         f"| probe | this tree, cold | this tree, warm | {base}, cold | {base}, warm |",
         "|---|---|---|---|---|", *rows, "",
         f"Warm `ParallelEnv.step` at B = 1, 100 Hz, 2 RK4 substeps of 5 ms, exact hover, zero "
