@@ -101,6 +101,7 @@ def test_a_job_compiles_once_for_every_combination_it_runs_in():
     assert len(_double_into.overloads) == compiled[1] + 1
 
 
+@pytest.mark.skipif(not jit._LINKED_PIPELINE, reason="this numba lacks the library hooks")
 def test_linked_helpers_get_machine_code_only_where_an_address_is_asked_for():
     """An ``INNER`` helper is linked into its caller and never emitted on its own; an
     ``INNER`` job called by address is emitted when its address is asked for, and runs."""

@@ -63,13 +63,15 @@ import os
 from numba import njit, typeof, types
 from numba._dispatcher import compute_fingerprint
 from numba.core import cgutils
+
 try:                                    # newer numba names them without an underscore
     from numba.core.caching import CacheImpl, UserProvidedCacheLocator
 except ImportError:                     # pragma: no cover - older numba
     from numba.core.caching import _CacheImpl as CacheImpl
     from numba.core.caching import _UserProvidedCacheLocator as UserProvidedCacheLocator
-from numba.core.codegen import JITCodeLibrary
+from numba.core.codegen import JITCodeLibrary, JITCPUCodegen
 from numba.core.compiler import Compiler, DefaultPassBuilder
+from numba.core.compiler_lock import global_compiler_lock
 from numba.core.compiler_machinery import register_pass
 from numba.core.registry import CPUDispatcher
 from numba.core.typed_passes import NativeLowering
@@ -126,15 +128,16 @@ class _LinkedLibrary(JITCodeLibrary):
         pass
 
     def get_pointer_to_function(self, name):
-        self._ensure_finalized()
-        if not self._emitted and any(f.name == name and not f.is_declaration
-                                     for f in self._final_module.functions):
-            self._emitted = True
-            self._codegen._add_module(self._final_module)
-            super()._finalize_specific()
-            if self._env is not None:
-                self._codegen.set_env(*self._env)
-        return super().get_pointer_to_function(name)
+        with global_compiler_lock:              # the engine is numba's, shared
+            self._ensure_finalized()
+            if not self._emitted and any(f.name == name and not f.is_declaration
+                                         for f in self._final_module.functions):
+                self._emitted = True
+                self._codegen._add_module(self._final_module)
+                super()._finalize_specific()
+                if self._env is not None:
+                    self._codegen.set_env(*self._env)
+            return super().get_pointer_to_function(name)
 
     def serialize_using_object_code(self):
         self._ensure_finalized()
@@ -163,10 +166,18 @@ class LinkedCompiler(Compiler):
         return [pm]
 
 
+#: The linked pipeline where this numba has the library hooks it overrides (numba's own
+#: pipeline otherwise: the same code, emitted once more per layer).
+_LINKED_PIPELINE = ({"pipeline_class": LinkedCompiler}
+                    if all(hasattr(JITCodeLibrary, a) for a in
+                           ("_finalize_final_module", "_finalize_specific",
+                            "get_pointer_to_function", "serialize_using_object_code"))
+                    and hasattr(JITCPUCodegen, "_add_module") else {})
+
 JIT = dict(cache=True, fastmath={"contract"}, error_model="numpy", no_cfunc_wrapper=True)
 BORROW = dict(JIT, _nrt=False)
-INNER = dict(BORROW, no_cpython_wrapper=True, pipeline_class=LinkedCompiler)
-LINKED = dict(JIT, no_cpython_wrapper=True, pipeline_class=LinkedCompiler)
+INNER = dict(BORROW, no_cpython_wrapper=True, **_LINKED_PIPELINE)
+LINKED = dict(JIT, no_cpython_wrapper=True, **_LINKED_PIPELINE)
 
 
 class CompiledOnlyDispatcher(CPUDispatcher):
