@@ -5,9 +5,6 @@ site_description: >-
 docs_dir: docs
 site_dir: site
 strict: true
-exclude_docs: |
-  *.py
-  scripts/
 
 theme:
   name: material
@@ -17,9 +14,9 @@ theme:
     - content.code.copy
     - search.highlight
 
-# The task pages' tables are generated from the code at build time (docs/gen_tables.py).
+# The task pages' tables are generated from the code at build time (tools/gen_tables.py).
 hooks:
-  - docs/gen_tables.py
+  - tools/gen_tables.py
 
 markdown_extensions:
   - admonition

@@ -2,7 +2,7 @@
 
 Run from the repository root::
 
-    .venv/bin/python docs/make_architecture_figure.py
+    .venv/bin/python tools/make_architecture_figure.py
 
 The figure is 9 in wide at 150 dpi (1350 px); every label is at least 9 pt, so it stays
 legible shown 900 px wide. Arrows point from a layer to what it calls or reads.
@@ -18,7 +18,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.patches import FancyArrowPatch, FancyBboxPatch  # noqa: E402
 
-OUT = Path(__file__).with_name("architecture.png")
+OUT = Path(__file__).resolve().parent.parent / "docs" / "architecture.png"
 
 # colours by role
 C_CORE = "#dbe9f6"      # physics

@@ -16,7 +16,7 @@ Used two ways:
   from their records), ``throughput`` (their training time) or ``team_sizes`` (success
   against team size, ``experiments/team_sizes.py``'s record); ``<!-- gen:record PATH -->`` includes a run record
   (a Markdown report under ``experiments/results/``) with its headings demoted;
-* from the command line, ``python docs/gen_tables.py hover`` prints a task's tables.
+* from the command line, ``python tools/gen_tables.py hover`` prints a task's tables.
 
 Importing a task module is cheap: numba compiles lazily, and nothing here runs a kernel.
 """
